@@ -1,0 +1,160 @@
+"""Adaptive robust integral impedance control law shared by ARII and RBFNN-I. No ROS.
+
+Both controllers compute (5.16)/(6.7)
+
+    u = M^ (v' + q~''_tau) + C^ (v + q~'_tau) - K_p r - K_i int(r) - tau_r + tau_p,meas
+
+with the virtual reference (5.17)-(5.18), the sliding error (5.19) and the smoothed robust
+term tau_r = K_r r / (|r| + eps) (5.34 and the smoothing of section 5.3.1). They differ
+only in the estimator of M^ a + C^ b (see estimators.py). Saturation and the software
+safety limits of section 4.4.2 are part of the law.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .estimators import QubeRegressor, RbfEstimator, SlotineLiEstimator, TwoLinkRegressor
+from .impedance import ImpedanceModel
+from .reference import Sample
+
+__all__ = ["Gains", "SafetyLimits", "ControlStep", "AdaptiveImpedanceController",
+           "make_estimator", "CONTROLLERS"]
+
+CONTROLLERS = ("arii", "rbfnn")
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Lambda, K_p, K_i, K_r, eps of Tables 5.2/5.7/6.1/6.5 (per joint)."""
+
+    lam: np.ndarray
+    kp: np.ndarray
+    ki: np.ndarray
+    kr: np.ndarray
+    eps: np.ndarray
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Software limits (section 4.4.2): motor torque, joint range and velocity.
+
+    Leaving [position_min - tolerance, position_max + tolerance] or exceeding
+    velocity_max latches a fault: the command becomes zero (the patient's own stiffness
+    then returns the arm to rest) and stays zero until :meth:`reset`.
+    """
+
+    torque_max: np.ndarray
+    position_min: np.ndarray
+    position_max: np.ndarray
+    position_tolerance: float
+    velocity_max: np.ndarray
+
+
+@dataclass
+class ControlStep:
+    """Everything one control step produces (published as ControllerState)."""
+
+    command: np.ndarray
+    command_unsaturated: np.ndarray
+    position_impedance: np.ndarray
+    velocity_impedance: np.ndarray
+    impedance_error: np.ndarray
+    impedance_error_rate: np.ndarray
+    sliding_error: np.ndarray
+    saturated: bool
+    adapting: bool
+    estimates: np.ndarray
+    fault: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+class AdaptiveImpedanceController:
+    """One controller instance; call :meth:`update` once per control period."""
+
+    def __init__(self, name: str, estimator, impedance: ImpedanceModel, gains: Gains,
+                 limits: SafetyLimits):
+        self.name = name
+        self.estimator = estimator
+        self.impedance = impedance
+        self.gains = gains
+        self.limits = limits
+        self.n = impedance.j.shape[0]
+        self.integral = np.zeros(self.n)          # int r dt
+        self.fault = ""
+
+    def reset(self) -> None:
+        self.integral = np.zeros(self.n)
+        self.impedance.reset()
+        self.fault = ""
+
+    def _check_limits(self, q: np.ndarray, qd: np.ndarray) -> str:
+        lim = self.limits
+        low, high = lim.position_min - lim.position_tolerance, lim.position_max + lim.position_tolerance
+        for i in range(self.n):
+            if not (low[i] <= q[i] <= high[i]):
+                return (f"joint {i + 1} at {np.degrees(q[i]):.1f} deg left the software range "
+                        f"[{np.degrees(low[i]):.1f}, {np.degrees(high[i]):.1f}] deg")
+            if abs(qd[i]) > lim.velocity_max[i]:
+                return (f"joint {i + 1} velocity {qd[i]:.2f} rad/s exceeds "
+                        f"{lim.velocity_max[i]:.2f} rad/s")
+        return ""
+
+    def update(self, q, qd, ref: Sample, tau_p_meas, tau_net, dt: float,
+               adapt: bool = True) -> ControlStep:
+        """Compute u for the measured (q, q'), reference and human torques; advance by dt."""
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        g = self.gains
+        imp = self.impedance
+        q_tilde_dd = imp.acceleration(imp.position, imp.velocity, tau_net)       # (5.5)
+        xi = q - ref.position - imp.position                                     # (5.13)
+        xi_dot = qd - ref.velocity - imp.velocity                                # (5.14)
+        v = ref.velocity - g.lam * xi                                            # (5.17)
+        v_dot = ref.acceleration - g.lam * xi_dot                                # (5.18)
+        r = xi_dot + g.lam * xi                                                  # (5.19)
+        a = v_dot + q_tilde_dd
+        b = v + imp.velocity
+        tau_r = g.kr * r / (np.abs(r) + g.eps)                                   # (5.34), smoothed
+        u_raw = (self.estimator.feedforward(q, qd, a, b)                         # (5.16)/(6.7)
+                 - g.kp * r - g.ki * self.integral - tau_r + np.asarray(tau_p_meas, dtype=float))
+        if not self.fault:
+            self.fault = self._check_limits(q, qd)
+        if not np.all(np.isfinite(u_raw)) and not self.fault:
+            self.fault = "control law produced a non-finite command"
+        if self.fault:
+            u = np.zeros(self.n)
+            adapt = False
+        else:
+            u = np.clip(u_raw, -self.limits.torque_max, self.limits.torque_max)
+        saturated = bool(np.any(np.abs(u_raw) > self.limits.torque_max))
+        estimates = self.estimator.values()
+        q_imp = ref.position + imp.position                                     # (5.10)
+        qd_imp = ref.velocity + imp.velocity                                    # (5.11)
+        if adapt:
+            self.estimator.adapt(q, qd, a, b, r, dt)                            # (5.44)/(6.35-6.36)
+        if not self.fault:
+            self.integral = self.integral + r * dt
+            # Anti-windup: the integral term alone never asks for more than the motor limit.
+            bound = self.limits.torque_max / np.maximum(g.ki, 1e-12)
+            self.integral = np.clip(self.integral, -bound, bound)
+        imp.step(tau_net, dt)
+        return ControlStep(u, u_raw, q_imp, qd_imp, xi, xi_dot, r, saturated, adapt,
+                           estimates, self.fault)
+
+
+def make_estimator(kind: str, n_joints: int, *, gamma=None, initial=None, m_centers=None,
+                   c_centers=None, width=20.0, gamma_m=None, gamma_c=None):
+    """Build the ARII (``arii``) or RBFNN-I (``rbfnn``) estimator for 1 or 2 joints."""
+    if kind == "arii":
+        regressor = QubeRegressor() if n_joints == 1 else TwoLinkRegressor()
+        if n_joints not in (1, 2):
+            raise ValueError("ARII regressors exist for 1 and 2 joints")
+        n_params = len(regressor.names)
+        gamma = np.ones(n_params) if gamma is None else np.asarray(gamma, dtype=float)
+        initial = np.zeros(n_params) if initial is None else np.asarray(initial, dtype=float)
+        return SlotineLiEstimator(regressor, gamma, initial)
+    if kind == "rbfnn":
+        return RbfEstimator(n_joints, m_centers, c_centers, width, gamma_m, gamma_c)
+    raise ValueError(f"unknown controller '{kind}' (choose from {', '.join(CONTROLLERS)})")

@@ -1,0 +1,62 @@
+"""Impedance model of section 5.2. No ROS imports."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ImpedanceModel", "damping_for_ratio"]
+
+
+def damping_for_ratio(inertia: np.ndarray, stiffness: np.ndarray, zeta: float) -> np.ndarray:
+    """b_i = sqrt(4 zeta^2 j_i k_i), eq. (5.7)."""
+    return np.sqrt(4.0 * zeta**2 * inertia * stiffness)
+
+
+class ImpedanceModel:
+    """Per-joint (J s^2 + B s + K) q~_tau_net = -tau_net, eq. (5.5)-(5.6).
+
+    The printed (5.5) has +tau_net on the right. With tau_p signed as in (4.1) (positive
+    when the patient resists positive motion) that would push q_d,imp *past* q_d; the
+    thesis' figures (q_d,imp peaks at 68.2 deg for q_d = 90 deg) need the resisting torque
+    to pull q_d,imp back toward rest, hence the minus sign (docs/design.md).
+
+    The state (q~, q~') is integrated exactly enough with RK4 for any period used here
+    (the model's fastest pole is ~47 rad/s with the thesis values).
+    """
+
+    def __init__(self, inertia, damping, stiffness):
+        self.j = np.asarray(inertia, dtype=float)
+        self.b = np.asarray(damping, dtype=float)
+        self.k = np.asarray(stiffness, dtype=float)
+        if np.any(self.j <= 0) or np.any(self.b < 0) or np.any(self.k < 0):
+            raise ValueError("impedance J must be > 0 and B, K >= 0")
+        self.position = np.zeros_like(self.j)   # q~_tau_net
+        self.velocity = np.zeros_like(self.j)   # q~_tau_net'
+
+    @property
+    def damping_ratio(self) -> np.ndarray:
+        """zeta = b / (2 sqrt(j k)), inverse of (5.7)."""
+        return self.b / (2.0 * np.sqrt(self.j * self.k))
+
+    def acceleration(self, position, velocity, tau_net) -> np.ndarray:
+        """q~'' = (-tau_net - B q~' - K q~) / J, eq. (5.5)."""
+        return (-np.asarray(tau_net) - self.b * velocity - self.k * position) / self.j
+
+    def step(self, tau_net, dt: float) -> np.ndarray:
+        """Advance by dt with tau_net held; returns q~'' at the start of the step."""
+        tau = np.asarray(tau_net, dtype=float)
+
+        def f(p, v):
+            return v, self.acceleration(p, v, tau)
+
+        p0, v0 = self.position, self.velocity
+        k1p, k1v = f(p0, v0)
+        k2p, k2v = f(p0 + 0.5 * dt * k1p, v0 + 0.5 * dt * k1v)
+        k3p, k3v = f(p0 + 0.5 * dt * k2p, v0 + 0.5 * dt * k2v)
+        k4p, k4v = f(p0 + dt * k3p, v0 + dt * k3v)
+        self.position = p0 + dt / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        self.velocity = v0 + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        return k1v
+
+    def reset(self) -> None:
+        self.position = np.zeros_like(self.j)
+        self.velocity = np.zeros_like(self.j)

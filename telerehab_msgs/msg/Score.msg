@@ -1,0 +1,10 @@
+# Live or final score of a run, published by the evaluation node.
+std_msgs/Header header
+string scenario
+string controller
+string strategy
+string mode
+uint32 seed
+float64 duration_s          # simulated seconds covered by the score
+bool final                  # true once the run's whole duration has been scored
+JointScore[] joints

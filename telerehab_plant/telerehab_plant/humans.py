@@ -1,0 +1,67 @@
+"""Human models (thesis sections 4.3.2-4.3.4). No ROS imports."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["KelvinVoigtPatient", "PhmiCoupling", "IntegralTherapist"]
+
+
+@dataclass(frozen=True)
+class KelvinVoigtPatient:
+    """Patient joint stiffness K_p, damping D_p and rest position q_o, eq. (4.3)."""
+
+    stiffness: np.ndarray
+    damping: np.ndarray
+    rest: np.ndarray
+
+    def torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Visco-elastic torque K_p (q - q_o) + D_p q' of (4.3)."""
+        return self.stiffness * (q - self.rest) + self.damping * qd
+
+
+@dataclass(frozen=True)
+class PhmiCoupling:
+    """Spring-damper cuffs between exoskeleton and patient arm, eq. (4.4)-(4.18).
+
+    ``stiffness``/``damping`` are k_i, d_i of (4.4)-(4.5) (the thesis' K_pHMI, D_pHMI,
+    applied to the sensor displacement l_si (q_ei - q_pi)); ``sensor_position`` are the
+    l_si of (4.6), which the thesis does not give (docs/assumptions.md).
+    """
+
+    stiffness: np.ndarray
+    damping: np.ndarray
+    sensor_position: np.ndarray
+
+    def sensor_forces(self, qe, qde, qp, qdp) -> np.ndarray:
+        """Cuff forces F_i = k_i ds_i + d_i ds_i', ds_i = l_si (q_ei - q_pi); (4.4)-(4.7)."""
+        ls = self.sensor_position
+        return self.stiffness * ls * (qe - qp) + self.damping * ls * (qde - qdp)
+
+    def joint_torque(self, forces: np.ndarray, q: np.ndarray, l1: float) -> np.ndarray:
+        """Joint torques J1^T F1 + J2^T F2 of (4.16)-(4.18) for a body with angles q.
+
+        The cuff forces act perpendicular to their links (4.10)-(4.11); projecting the
+        Jacobians (4.16)-(4.17) on those directions leaves the lever arms below. The sign
+        follows tau_p of (4.1): positive when the exoskeleton is ahead of the arm, i.e. a
+        torque that resists the exoskeleton's positive motion.
+        """
+        ls = self.sensor_position
+        if forces.shape[0] == 1:
+            return ls * forces
+        f1, f2 = forces
+        return np.array([ls[0] * f1 + (l1 * np.cos(q[1]) + ls[1]) * f2, ls[1] * f2])
+
+
+@dataclass
+class IntegralTherapist:
+    """Therapist as an integral controller, tau_t = K_t int(q_desL - q_s), eq. (4.19)."""
+
+    gain: np.ndarray
+    integral: np.ndarray
+
+    def update(self, q_desired: np.ndarray, q_slave: np.ndarray, dt: float) -> np.ndarray:
+        """Advance the integral by one sample and return tau_t (4.19)."""
+        self.integral = self.integral + (q_desired - q_slave) * dt
+        return self.gain * self.integral

@@ -1,0 +1,171 @@
+"""Master-side plants: exoskeleton (or QUBE) + patient + force sensing. No ROS imports.
+
+A plant is stepped with a motor command held over one control period (zero-order hold)
+and integrated with fixed RK4 sub-steps. It returns what its sensors measure: encoder
+angles/rates and the noisy, quantized patient torque of section 4.4.1.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dynamics import PlanarTwoLink, QubeModel, TwoLinkParams, QubeParams
+from .humans import KelvinVoigtPatient, PhmiCoupling
+from .integrators import rk4_step
+from .sensor import NoisySensor, SensorNoise
+
+__all__ = ["JointLimits", "Measurement", "QubeMasterPlant", "ExoMasterPlant"]
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Motor torque saturation and mechanical hard stops (section 4.4.2).
+
+    The hard stops are stiff spring-dampers beyond [position_min, position_max]; they are
+    the exoskeleton's mechanical end stops, wider than the controller's software range.
+    """
+
+    torque_max: np.ndarray
+    position_min: np.ndarray
+    position_max: np.ndarray
+    stop_stiffness: float = 200.0
+    stop_damping: float = 2.0
+
+    def saturate(self, u: np.ndarray) -> np.ndarray:
+        """Clip the motor command to +-torque_max."""
+        return np.clip(u, -self.torque_max, self.torque_max)
+
+    def stop_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Reaction torque of the end stops (zero inside the range)."""
+        over = np.maximum(q - self.position_max, 0.0)
+        under = np.minimum(q - self.position_min, 0.0)
+        engaged = (over > 0.0) | (under < 0.0)
+        return -self.stop_stiffness * (over + under) - self.stop_damping * qd * engaged
+
+
+@dataclass
+class Measurement:
+    """What one plant sample reports (SI units)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    applied_torque: np.ndarray      # saturated motor torque actually applied
+    human_torque_true: np.ndarray   # tau_p before the sensor
+    human_torque: np.ndarray        # tau_p,meas: noisy, quantized sensor reading
+    human_position: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+class _Plant:
+    """Shared stepping logic; subclasses define the state derivative and the sensors."""
+
+    n_joints: int
+    joint_names: tuple[str, ...]
+
+    def __init__(self, limits: JointLimits, noise: SensorNoise, seed: int, substeps: int):
+        if substeps < 1:
+            raise ValueError("substeps must be >= 1")
+        self.limits = limits
+        self.substeps = substeps
+        self.sensor = NoisySensor(noise, np.random.default_rng(seed))
+        self.applied = np.zeros(self.n_joints)
+        self.x = self.initial_state()
+
+    def initial_state(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def step(self, command: np.ndarray, dt: float) -> None:
+        """Hold the saturated command for dt and integrate the plant."""
+        u = self.limits.saturate(np.asarray(command, dtype=float))
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(self.n_joints)
+        self.applied = u
+        h = dt / self.substeps
+        for _ in range(self.substeps):
+            self.x = rk4_step(self.derivative, self.x, u, h)
+
+    def measure(self) -> Measurement:
+        raise NotImplementedError
+
+
+class QubeMasterPlant(_Plant):
+    """QUBE (4.22) driving a virtual Kelvin-Voigt patient (4.3) rigidly attached to it.
+
+    On the QUBE testbed the patient is emulated: tau_p = K_p (q - q_o) + D_p q' acts on
+    the disk, and the controller receives it through the sensor noise model.
+    """
+
+    n_joints = 1
+    joint_names = ("joint1",)
+
+    def __init__(self, qube: QubeParams, patient: KelvinVoigtPatient, limits: JointLimits,
+                 noise: SensorNoise, seed: int = 0, substeps: int = 1):
+        self.model = QubeModel(qube)
+        self.patient = patient
+        super().__init__(limits, noise, seed, substeps)
+
+    def initial_state(self) -> np.ndarray:
+        return np.array([self.patient.rest[0], 0.0])
+
+    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        q, qd = x[0:1], x[1:2]
+        tau_p = self.patient.torque(q, qd)
+        torque = u - tau_p + self.limits.stop_torque(q, qd)          # (4.1)
+        return np.array([qd[0], self.model.acceleration(qd[0], torque[0])])
+
+    def measure(self) -> Measurement:
+        q, qd = self.x[0:1].copy(), self.x[1:2].copy()
+        tau_p = self.patient.torque(q, qd)
+        return Measurement(q, qd, self.applied.copy(), tau_p, self.sensor.measure(tau_p), q.copy())
+
+
+class ExoMasterPlant(_Plant):
+    """2-DOF exoskeleton (3.6, 4.1) and patient arm (4.3) as two bodies joined by the pHMI.
+
+    State: exoskeleton q_e, q_e', patient q_p, q_p'. The cuff forces (4.4)-(4.7) act on
+    both bodies with opposite signs (Newton's third law); each body maps them to joint
+    torques with its own Jacobian (4.16)-(4.18). The force sensors measure the cuff
+    forces; tau_p,meas is computed from the noisy readings with the exoskeleton Jacobian.
+    """
+
+    n_joints = 2
+    joint_names = ("elbow", "wrist")
+
+    def __init__(self, exo: TwoLinkParams, arm: TwoLinkParams, patient: KelvinVoigtPatient,
+                 phmi: PhmiCoupling, limits: JointLimits, noise: SensorNoise,
+                 seed: int = 0, substeps: int = 1, viscous_friction: np.ndarray | None = None):
+        self.exo = PlanarTwoLink(exo)
+        self.arm = PlanarTwoLink(arm)
+        self.patient = patient
+        self.phmi = phmi
+        self.viscous_friction = np.zeros(2) if viscous_friction is None else viscous_friction
+        super().__init__(limits, noise, seed, substeps)
+
+    def initial_state(self) -> np.ndarray:
+        rest = self.patient.rest
+        return np.concatenate([rest, np.zeros(2), rest, np.zeros(2)])
+
+    def _cuff_forces(self, x: np.ndarray) -> np.ndarray:
+        return self.phmi.sensor_forces(x[0:2], x[2:4], x[4:6], x[6:8])
+
+    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        qe, qde, qp, qdp = x[0:2], x[2:4], x[4:6], x[6:8]
+        forces = self._cuff_forces(x)
+        tau_on_exo = self.phmi.joint_torque(forces, qe, self.exo.params.l1)        # (4.18)
+        tau_on_arm = self.phmi.joint_torque(forces, qp, self.arm.params.l1)
+        exo_torque = (u - tau_on_exo - self.viscous_friction * qde                 # (4.1)
+                      + self.limits.stop_torque(qe, qde))
+        arm_torque = tau_on_arm - self.patient.torque(qp, qdp)                     # (4.3)
+        return np.concatenate([qde, self.exo.acceleration(qe, qde, exo_torque),
+                               qdp, self.arm.acceleration(qp, qdp, arm_torque)])
+
+    def measure(self) -> Measurement:
+        x = self.x
+        qe = x[0:2].copy()
+        forces = self._cuff_forces(x)
+        tau_true = self.phmi.joint_torque(forces, qe, self.exo.params.l1)
+        tau_meas = self.phmi.joint_torque(self.sensor.measure(forces), qe, self.exo.params.l1)
+        return Measurement(qe, x[2:4].copy(), self.applied.copy(), tau_true, tau_meas, x[4:6].copy())
