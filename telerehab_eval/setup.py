@@ -34,7 +34,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'evaluator = telerehab_eval.evaluation_node:main',
+            'evaluator = telerehab_eval.evaluator_node:main',
         ],
     },
 )

@@ -18,6 +18,8 @@
   <exec_depend>telerehab_eval</exec_depend>
   <exec_depend>telerehab_channel</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,0 +1,397 @@
+"""Starts a scenario's node set, follows the run and collects its results.
+
+Each node is a separate OS process (or, with ``compose``, all nodes share this process
+and one executor) on the run's own ROS_DOMAIN_ID with discovery kept on this host. The
+launcher is itself a small ROS node (``telerehab_launcher``): the plant waits until it
+and every other node of the scenario are in the graph before time starts. The launcher
+prints each node's output with a ``[node]`` prefix, fails fast naming a node that exits,
+and stops every process on Ctrl-C or at the end.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from telerehab_common.spec import ParamError
+
+from .registry import NODES, node_class, specs_of
+from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
+
+__all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
+
+LAUNCHER_NODE = "telerehab_launcher"
+
+
+class RunError(RuntimeError):
+    """A run that could not start or did not finish (message is one line)."""
+
+
+@dataclass
+class RunOptions:
+    scenario: str
+    controller: str | None = None
+    mode: str | None = None
+    seed: int | None = None
+    duration: float | None = None
+    out: str | None = None
+    sets: list[str] = field(default_factory=list)
+    compose: bool = False
+    domain_id: int | None = None
+    quiet: bool = False
+    progress: bool = True
+    stall_timeout: float = 60.0
+
+
+def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
+    """Load the scenario, apply the options and ``--set`` overrides, validate everything."""
+    sc = load(opts.scenario)
+    unknown = [n for n in sc.nodes if n not in NODES]
+    if unknown:
+        raise ScenarioError(f"scenario '{sc.name}': unknown node '{unknown[0]}' "
+                            f"(known: {', '.join(NODES)})")
+    if opts.controller is not None:
+        sc.set("master_controller", "controller", opts.controller)
+    if opts.mode is not None:
+        sc.set(GLOBAL, "mode", opts.mode)
+    if opts.duration is not None:
+        sc.set(GLOBAL, "duration", float(opts.duration))
+    if opts.seed is not None:
+        sc.set("master_plant", "seed", int(opts.seed))
+    for text in opts.sets:
+        node, param, value = parse_set(text)
+        sc.set(node, param, value)
+    # what the evaluator writes into the score
+    if "evaluator" in sc.nodes:
+        sc.set("evaluator", "scenario", sc.name)
+        sc.set("evaluator", "controller", sc.get("master_controller", "controller", "arii"))
+        sc.set("evaluator", "strategy", sc.get("evaluator", "strategy", "") or "none")
+        sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
+    others = [n for n in sc.nodes if n != "master_plant"] + [LAUNCHER_NODE]
+    sc.set("master_plant", "expected_nodes", others)
+    values = sc.validate({n: specs_of(n) for n in sc.nodes})
+    return sc, values
+
+
+def _free_domain_id() -> int:
+    # 1..100 by process id: parallel runs of one machine rarely collide; --domain-id wins
+    return 1 + os.getpid() % 100
+
+
+def _jsonable(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+class _Child:
+    """One node process with a prefixed, logged output stream."""
+
+    def __init__(self, name: str, argv: list[str], env: dict, log_path: Path, echo: bool):
+        self.name = name
+        self.log = open(log_path, "w", buffering=1)
+        self.tail: list[str] = []
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, text=True, bufsize=1,
+                                     start_new_session=True)
+        self.thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
+        self.thread.start()
+
+    def _pump(self, echo: bool) -> None:
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            self.log.write(line + "\n")
+            self.tail = (self.tail + [line])[-10:]
+            if echo:
+                print(f"[{self.name}] {line}", file=sys.stderr, flush=True)
+
+    def signal(self, sig) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def close(self) -> None:
+        self.thread.join(timeout=2.0)
+        self.log.close()
+
+
+def _stop_children(children: list[_Child], grace: float = 5.0) -> None:
+    for c in children:
+        c.signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for c in children:
+        try:
+            c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.signal(signal.SIGKILL)
+            c.proc.wait()
+    for c in children:
+        c.close()
+
+
+def _executable(kind) -> str:
+    prefix = os.environ.get("AMENT_PREFIX_PATH", "")
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        candidates.append(Path(get_package_prefix(kind.package)) / "lib" / kind.package / kind.executable)
+    except Exception:
+        pass
+    candidates.append(Path(sys.prefix) / "lib" / kind.package / kind.executable)
+    for c in candidates:
+        if c.exists():
+            return str(c)
+    raise RunError(f"executable {kind.package}/{kind.executable} not found "
+                   f"(AMENT_PREFIX_PATH={prefix or 'unset'}); run scripts/bootstrap.sh")
+
+
+class _Monitor:
+    """The launcher's own node: start signal, progress, final score, loop statistics."""
+
+    def __init__(self, context, mode: str):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Header
+
+        from telerehab_common.qos import LATCHED_QOS, STATUS_QOS
+        from telerehab_msgs.msg import Score
+
+        self.node = Node(LAUNCHER_NODE, context=context)
+        self.started_wall = None
+        self.sim_time = 0.0
+        self.last_progress = time.monotonic()
+        self.score = None
+        self.plant_stats = None
+        self.mode = mode
+        self.epoch_ns = None
+        n = self.node
+        n.create_subscription(Header, "/telerehab/start", self._on_start, LATCHED_QOS)
+        n.create_subscription(Clock, "/clock", self._on_clock,
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        n.create_subscription(Score, "/eval/score", self._on_score, LATCHED_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS_QOS)
+
+    def _on_start(self, msg) -> None:
+        if self.started_wall is None:
+            self.started_wall = time.monotonic()
+            self.epoch_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+            self.last_progress = self.started_wall
+
+    def _on_clock(self, msg) -> None:
+        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        if t > self.sim_time:
+            self.sim_time = t
+            self.last_progress = time.monotonic()
+
+    def _on_score(self, msg) -> None:
+        if msg.final:
+            self.score = msg
+        self.last_progress = time.monotonic()
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            if st.name != "master_plant":
+                continue
+            values = {kv.key: kv.value for kv in st.values}
+            if self.mode == "realtime":
+                try:
+                    self.sim_time = float(values.get("sim_time_s", self.sim_time))
+                except ValueError:
+                    pass
+            self.last_progress = time.monotonic()
+            if values.get("final") == "True":
+                self.plant_stats = {k: _parse(v) for k, v in values.items() if k != "final"}
+
+
+def _parse(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+class _Progress:
+    """tqdm bar on a terminal, a line every 10 % otherwise."""
+
+    def __init__(self, total: float, enabled: bool):
+        self.total = total
+        self.enabled = enabled
+        self.bar = None
+        self.next_line = 0.1
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=round(total, 3), unit="s sim", file=sys.stderr,
+                            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}{postfix}]")
+
+    def update(self, sim: float, wall: float) -> None:
+        rtf = sim / wall if wall > 0 else 0.0
+        if self.bar is not None:
+            self.bar.n = round(min(sim, self.total), 3)
+            self.bar.set_postfix_str(f"RTF {rtf:.2f}", refresh=True)
+        elif self.enabled and self.total > 0 and sim >= self.next_line * self.total:
+            print(f"progress: {sim:.1f}/{self.total:.1f} s simulated, RTF {rtf:.2f}",
+                  file=sys.stderr, flush=True)
+            while sim >= self.next_line * self.total:
+                self.next_line += 0.1
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_scenario(opts: RunOptions) -> dict:
+    """Run one scenario to the end; returns the metrics dict (also written to metrics.json)."""
+    try:
+        sc, values = prepare(opts)
+    except (ScenarioError, ParamError) as exc:
+        raise RunError(str(exc)) from None
+    mode = values["master_plant"]["mode"]
+    duration = values["master_plant"]["duration"]
+    controller = values.get("master_controller", {}).get("controller", "")
+    seed = values["master_plant"]["seed"]
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(opts.out or Path("runs") / f"{sc.name}-{controller}-{mode}-{stamp}")
+    try:
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
+    params_file = out / "params.yaml"
+    params_file.write_text(sc.to_yaml())
+
+    domain = opts.domain_id if opts.domain_id is not None else _free_domain_id()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
+               RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] {message}")
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from telerehab_common.node_main import NodeExit
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    executor = SingleThreadedExecutor(context=context)
+    children: list[_Child] = []
+    composed = []
+    monitor = None
+    progress = _Progress(duration, opts.progress and not opts.quiet)
+    wall0 = time.monotonic()
+    try:
+        monitor = _Monitor(context, mode)
+        executor.add_node(monitor.node)
+        for name in sc.nodes:
+            kind = NODES[name]
+            ros_args = ["--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
+            if kind.sim_time and mode == "lockstep":
+                ros_args += ["-p", "use_sim_time:=true"]
+            if opts.compose:
+                try:
+                    node = node_class(name)(name, context=context, cli_args=ros_args)
+                except ParamError as exc:
+                    raise RunError(f"node {name}: {exc}") from None
+                composed.append(node)
+                executor.add_node(node)
+            else:
+                children.append(_Child(name, [_executable(kind)] + ros_args, env,
+                                       out / "logs" / f"{name}.log", echo=not opts.quiet))
+        if not opts.quiet:
+            print(f"telerehab: {sc.name} ({controller}, {mode}, seed {seed}, {duration:g} s) "
+                  f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose else f'{len(children)} processes'}"
+                  f"; output in {out}", file=sys.stderr, flush=True)
+        while True:
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except NodeExit as done:
+                if done.code:
+                    raise RunError(f"node failed: {done.reason}") from None
+            for c in children:
+                rc = c.proc.poll()
+                if rc is not None:
+                    time.sleep(0.2)  # let the output thread drain the last lines
+                    last = next((l for l in reversed(c.tail) if l.strip()), "")
+                    raise RunError(f"node {c.name} exited with code {rc}"
+                                   + (f": {last}" if last else ""))
+            if monitor.started_wall is not None:
+                progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
+            if monitor.score is not None and (monitor.plant_stats is not None or
+                                              time.monotonic() - monitor.last_progress > 5.0):
+                break
+            if monitor.started_wall is None:
+                if time.monotonic() - wall0 > opts.stall_timeout + 60.0:
+                    raise RunError("the run did not start (plant never published /telerehab/start)")
+            elif time.monotonic() - monitor.last_progress > opts.stall_timeout:
+                raise RunError(f"no progress for {opts.stall_timeout:g} s at t = "
+                               f"{monitor.sim_time:.2f} s simulated")
+        progress.update(duration, time.monotonic() - monitor.started_wall)
+    except KeyboardInterrupt:
+        raise RunError("interrupted") from None
+    finally:
+        progress.close()
+        _stop_children(children)
+        for node in composed:
+            executor.remove_node(node)
+            node.destroy_node()
+        if monitor is not None:
+            monitor.node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+    score = monitor.score
+    joints = []
+    for j in score.joints:
+        joints.append({k: _jsonable(v) for k, v in (
+            ("name", j.name), ("xi_max_deg", j.xi_max_deg), ("xi_rmse_deg", j.xi_rmse_deg),
+            ("q_imp_max_deg", j.q_imp_max_deg), ("q_imp_min_deg", j.q_imp_min_deg),
+            ("tp_max_nm", j.tp_max_nm), ("tp_rmse_nm", j.tp_rmse_nm),
+            ("region_e_start_s", j.region_e_start_s), ("region_f_start_s", j.region_f_start_s),
+            ("samples", int(j.samples)))})
+    metrics = {"scenario": sc.name, "controller": score.controller, "strategy": score.strategy,
+               "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
+               "joints": joints,
+               "run": {"compose": opts.compose, "domain_id": domain,
+                       "plant": monitor.plant_stats or {}},
+               "thesis": sc.launcher.get("thesis", "")}
+    expected = int(round(duration / values["master_plant"]["period"]))
+    if joints and joints[0]["samples"] != expected:
+        raise RunError(f"evaluator scored {joints[0]['samples']} samples, expected {expected}")
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    metrics["out"] = str(out)
+    return metrics
+
+
+def format_table(m: dict) -> str:
+    lines = [f"{m['scenario']}  controller={m['controller']}  strategy={m['strategy']}  "
+             f"mode={m['mode']}  seed={m['seed']}  {m['duration_s']:g} s",
+             f"{'joint':<10}{'xi_max [deg]':>14}{'xi_rmse [deg]':>15}{'q_imp max [deg]':>17}"
+             f"{'q_imp min [deg]':>17}"]
+    for j in m["joints"]:
+        lines.append(f"{j['name']:<10}{j['xi_max_deg']:>14.3f}{j['xi_rmse_deg']:>15.3f}"
+                     f"{j['q_imp_max_deg']:>17.2f}{j['q_imp_min_deg']:>17.2f}")
+    plant = m.get("run", {}).get("plant", {})
+    if plant:
+        line = (f"wall {plant.get('wall_time_s', float('nan')):.1f} s, "
+                f"{plant.get('steps_per_s', 0):.0f} steps/s, "
+                f"real-time factor {plant.get('real_time_factor', 0):.2f}")
+        if "jitter_p99_ms" in plant:
+            line += (f"; loop period {plant['period_mean_ms']:.3f} ms mean, "
+                     f"jitter p99 {plant['jitter_p99_ms']:.3f} ms, max {plant['jitter_max_ms']:.3f} ms, "
+                     f"late ticks {plant.get('late_ticks', 0)}")
+        lines.append(line)
+    if m.get("thesis"):
+        lines.append(f"thesis: {m['thesis']}")
+    return "\n".join(lines)

@@ -1,0 +1,46 @@
+"""In-process run of a single-system scenario: the same laws, no middleware. No ROS.
+
+Used to cross-check the DDS graph (a lockstep run must give bit-identical metrics, since
+both build the plant, the controller and the reference from the same parameters and
+feed the law the same numbers in the same order) and for quick parameter studies.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from telerehab_common.timing import SampleGrid
+from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
+from telerehab_eval.metrics import TrackingScore
+from telerehab_plant.config import PLANT_PARAMS, build_master_plant
+from telerehab_common.spec import resolve
+
+__all__ = ["simulate_single"]
+
+
+def simulate_single(scenario, record: bool = False) -> dict:
+    """Run a loaded scenario's plant/controller/reference loop; returns metrics (and traces)."""
+    known = lambda specs: {s.name for s in specs}  # noqa: E731
+    pv = resolve(PLANT_PARAMS, {k: v for k, v in scenario.values_for("master_plant").items()
+                                if k in known(PLANT_PARAMS)}, "master_plant")
+    cv = resolve(CONTROLLER_PARAMS, scenario.values_for("master_controller"), "master_controller")
+    rv = resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference")
+    plant, law, traj = build_master_plant(pv), build_controller(cv), build_trajectory(rv)
+    grid = SampleGrid.of(0, pv["period"])
+    dt = grid.period
+    score = TrackingScore(pv["joint_names"])
+    trace = []
+    for k in range(grid.steps(pv["duration"])):
+        t = grid.time(k)
+        m = plant.measure()
+        ref = traj.sample(t)
+        step = law.update(m.position, m.velocity, ref, m.human_torque, m.human_torque, dt,
+                          adapt=t < cv["adaptation_end"])
+        score.update(m.position, step.position_impedance)
+        if record:
+            trace.append(np.concatenate([[t], m.position, step.position_impedance, ref.position,
+                                         m.human_torque, step.command]))
+        plant.step(step.command, dt)
+    out = {"joints": [j.as_dict() for j in score.result()]}
+    if record:
+        out["trace"] = np.array(trace)
+    return out

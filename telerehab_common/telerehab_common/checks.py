@@ -1,0 +1,33 @@
+"""Validation of incoming message contents. No ROS."""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["InputError", "finite_vector", "stamp_ns", "tick_of"]
+
+
+class InputError(ValueError):
+    """An incoming message that cannot be used (message is one line)."""
+
+
+def finite_vector(values: Sequence[float], n: int, what: str) -> np.ndarray:
+    """``values`` as a float array of length ``n`` with finite entries, or InputError."""
+    if len(values) != n:
+        raise InputError(f"{what}: expected {n} values, got {len(values)}")
+    arr = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what}: non-finite value {arr.tolist()}")
+    return arr
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def tick_of(ns: int, epoch_ns: int, period_ns: int) -> int:
+    """Sample index of a stamp on the run's grid (nearest)."""
+    return int(math.floor((ns - epoch_ns) / period_ns + 0.5))

@@ -1,0 +1,62 @@
+"""The main() of every telerehab node: init, spin, clean shutdown, exit code."""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from .spec import ParamError
+
+__all__ = ["run_node", "NodeExit"]
+
+
+class NodeExit(Exception):
+    """Raised inside a callback to end the node with ``code`` and a one-line ``reason``."""
+
+    def __init__(self, code: int, reason: str = ""):
+        super().__init__(reason)
+        self.code = code
+        self.reason = reason
+
+
+def spin_until_exit(executor, nodes) -> int:
+    """Spin until a callback raises NodeExit; returns its code (0 on Ctrl-C)."""
+    try:
+        while rclpy.ok(context=executor.context):
+            executor.spin_once(timeout_sec=0.2)
+    except NodeExit as done:
+        if done.reason:
+            for node in nodes[:1]:
+                (node.get_logger().error if done.code else node.get_logger().info)(done.reason)
+        return done.code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    return 0
+
+
+def run_node(make: Callable[[], object], args=None) -> int:
+    """Create the node from ``make``, spin it and return the process exit code.
+
+    A bad parameter is one line on stderr and exit code 2, never a traceback.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = make()
+        except ParamError as exc:
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        code = spin_until_exit(executor, [node])
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,28 @@
+"""QoS profiles of the telerehab topics (docs/topics.md)."""
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS"]
+
+# Per-sample loop data (states, torques, commands, controller states). Reliable with a
+# deep history: in lockstep no sample may be lost, and the evaluator may lag a little.
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Reference chunks are published ahead of time; late joiners get what is still pending.
+REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Start signal and final score: the last value is kept for late subscribers.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /clock: reliable writer, compatible with rclpy's best-effort clock subscription.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+# Live scores, diagnostics.
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)

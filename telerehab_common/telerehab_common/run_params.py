@@ -1,0 +1,24 @@
+"""Parameters every telerehab node shares (set once under ``/**`` in a scenario). No ROS."""
+from __future__ import annotations
+
+from .spec import ParamSpec
+
+__all__ = ["COMMON_PARAMS", "TESTBEDS", "MODES", "n_joints_of"]
+
+TESTBEDS = ("qube", "exo")
+MODES = ("lockstep", "realtime")
+
+COMMON_PARAMS = (
+    ParamSpec("testbed", "exo", "Testbed: 'qube' (1-DOF Quanser QUBE) or 'exo' (2-DOF "
+              "elbow-wrist exoskeleton)", choices=TESTBEDS),
+    ParamSpec("mode", "lockstep", "Time mode: 'lockstep' (plant owns a simulated /clock, "
+              "deterministic) or 'realtime' (wall clock)", choices=MODES),
+    ParamSpec("period", 0.001, "Control/plant sample period [s]", low=1e-4, high=0.1),
+    ParamSpec("duration", 150.0, "Length of the run in simulated time [s]", low=0.0, high=86400.0),
+    ParamSpec("joint_names", ["elbow", "wrist"], "Joint names, in joint order (JointState.name)"),
+)
+
+
+def n_joints_of(testbed: str) -> int:
+    """Joint count of a testbed."""
+    return 1 if testbed == "qube" else 2

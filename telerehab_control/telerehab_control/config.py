@@ -1,0 +1,144 @@
+"""Parameter tables of the controller and reference nodes, and their factories. No ROS.
+
+Gains are kept per method (``arii.*``, ``rbfnn.*``) so that one scenario file carries the
+tables of both chapters (Tables 5.2/6.1, 5.7/6.5) and ``controller`` picks one.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
+from telerehab_common.spec import ParamError, ParamSpec
+
+from .controller import CONTROLLERS, AdaptiveImpedanceController, Gains, SafetyLimits, make_estimator
+from .impedance import ImpedanceModel
+from .reference import JointProfile, Trajectory
+
+__all__ = ["CONTROLLER_PARAMS", "REFERENCE_PARAMS", "build_controller", "build_trajectory"]
+
+_BIG = 1e6
+
+
+def _gain_specs(method: str, lam, kp, ki, kr, eps):
+    return (
+        ParamSpec(f"{method}.lam", lam, "Sliding-surface slope Lambda of (5.19) [1/s]", 0.0, _BIG),
+        ParamSpec(f"{method}.kp", kp, "Proportional gain K_p (K_d in Table 5.2) on r [Nm s/rad]",
+                  0.0, _BIG),
+        ParamSpec(f"{method}.ki", ki, "Integral gain K_i on int(r) [Nm/rad]", 0.0, _BIG),
+        ParamSpec(f"{method}.kr", kr, "Robust gain K_r of (5.34) [Nm]", 0.0, _BIG),
+        ParamSpec(f"{method}.eps", eps, "Smoothing epsilon of the robust term [rad/s]", 1e-9, _BIG),
+    )
+
+
+CONTROLLER_PARAMS = COMMON_PARAMS + (
+    ParamSpec("controller", "arii", "Adaptive impedance method: 'arii' (ch. 5) or 'rbfnn' (ch. 6)",
+              choices=CONTROLLERS),
+    ParamSpec("adaptation_end", 48.0, "Estimates are held after this time (end of region A) [s]",
+              0.0, 1e9),
+    ParamSpec("tau_net_source", "patient", "tau_net of the impedance model: 'patient' (measured "
+              "tau_p of the same sample, single system) or 'topic' (/master/tau_net)",
+              choices=("patient", "topic")),
+    ParamSpec("input_timeout", 0.5, "Realtime: a state older than this is stale [s]", 1e-3, 60.0),
+    ParamSpec("impedance.inertia", [0.013, 0.013], "Impedance inertia J [kg m^2]", 1e-6, _BIG),
+    ParamSpec("impedance.damping", [0.667, 0.667], "Impedance damping B [Nm s/rad]", 0.0, _BIG),
+    ParamSpec("impedance.stiffness", [2.667, 2.667], "Impedance stiffness K [Nm/rad]", 0.0, _BIG),
+    ParamSpec("arii.gamma", [0.02, 1.0, 1.0], "ARII adaptation gains diag(Gamma) of (5.44)", 1e-9, _BIG),
+    ParamSpec("arii.initial", [0.0, 0.0, 0.0], "ARII initial estimates p^(0)", -_BIG, _BIG),
+    *_gain_specs("arii", [1.0, 4.0], [8.0, 2.0], [0.1, 0.1], [0.01, 0.01], [0.08, 0.08]),
+    ParamSpec("rbfnn.gamma_m", [1.0] * 5, "RBFNN-I Gamma_M, one per node (6.35)", 0.0, _BIG),
+    ParamSpec("rbfnn.gamma_c", [0.4] * 5, "RBFNN-I Gamma_C, one per node (6.36)", 0.0, _BIG),
+    ParamSpec("rbfnn.m_centers", [-1.0, -0.5, 0.0, 0.5, 1.0] * 2, "Centres of the M network, "
+              "one row of nodes per input q_i, row-major", -_BIG, _BIG),
+    ParamSpec("rbfnn.c_centers", [-1.0, -0.5, 0.0, 0.5, 1.0] * 4, "Centres of the C network, "
+              "one row per input of [q, q'], row-major", -_BIG, _BIG),
+    ParamSpec("rbfnn.width", 20.0, "Gaussian width sigma of (6.1)", 1e-6, _BIG),
+    *_gain_specs("rbfnn", [1.0, 5.0], [12.0, 1.0], [0.1, 0.1], [0.01, 0.01], [0.08, 0.08]),
+    ParamSpec("safety.torque_max", [10.0, 5.0], "Command saturation [Nm]", 1e-3, 1e4),
+    ParamSpec("safety.position_min", [0.0, -0.7853981633974483], "Software range, low [rad]",
+              -6.3, 6.3),
+    ParamSpec("safety.position_max", [1.5707963267948966, 0.7853981633974483],
+              "Software range, high [rad]", -6.3, 6.3),
+    ParamSpec("safety.position_tolerance", 0.1745, "Allowed excursion beyond the software range "
+              "before the controller faults [rad]", 0.0, 6.3),
+    ParamSpec("safety.velocity_max", [10.0, 10.0], "Velocity above which the controller faults "
+              "[rad/s]", 1e-3, 1e4),
+)
+
+REFERENCE_PARAMS = COMMON_PARAMS + (
+    ParamSpec("amplitude", [math.pi / 4] * 2, "Oscillation amplitude A of (5.49) [rad]", 0.0, 6.3),
+    ParamSpec("frequency", [math.pi / 4] * 2, "Oscillation frequency omega [rad/s]", 1e-3, 100.0),
+    ParamSpec("offset", [math.pi / 4, 0.0], "Oscillation centre [rad]", -6.3, 6.3),
+    ParamSpec("oscillation_end", 48.0, "The oscillation stops at the last trough before this "
+              "time (region A) [s]", 0.0, 1e9),
+    ParamSpec("step_start", [60.0, 120.0], "Start of the first increment [s]", 0.0, 1e9),
+    ParamSpec("step_count", [4.0, 1.0], "Number of increments (whole number)", 0.0, 1000.0),
+    ParamSpec("step_size", [math.radians(22.5), math.pi / 2], "Size of each increment [rad]",
+              -6.3, 6.3),
+    ParamSpec("step_interval", [8.5, 8.5], "Time between increment starts [s]", 0.0, 1e9),
+    ParamSpec("step_ramp", [4.0, 4.0], "Duration of each minimum-jerk increment [s]", 1e-3, 1e9),
+    ParamSpec("chunk_length", 0.1, "Reference samples are sent in chunks of this length [s]",
+              1e-3, 10.0),
+    ParamSpec("horizon", 1.0, "How far ahead of the clock the reference is published [s]",
+              1e-3, 60.0),
+)
+
+
+def _vec(values: dict, name: str, n: int) -> np.ndarray:
+    v = np.asarray(values[name], dtype=float)
+    if v.shape != (n,):
+        raise ParamError(f"{name}: expected {n} values (one per joint), got {v.size}")
+    return v
+
+
+def build_controller(values: dict) -> AdaptiveImpedanceController:
+    """ARII or RBFNN-I controller from resolved CONTROLLER_PARAMS values."""
+    n = n_joints_of(values["testbed"])
+    method = values["controller"]
+    impedance = ImpedanceModel(_vec(values, "impedance.inertia", n),
+                               _vec(values, "impedance.damping", n),
+                               _vec(values, "impedance.stiffness", n))
+    gains = Gains(*(_vec(values, f"{method}.{k}", n) for k in ("lam", "kp", "ki", "kr", "eps")))
+    low, high = _vec(values, "safety.position_min", n), _vec(values, "safety.position_max", n)
+    if np.any(low >= high):
+        raise ParamError("safety.position_min must be below safety.position_max")
+    limits = SafetyLimits(_vec(values, "safety.torque_max", n), low, high,
+                          values["safety.position_tolerance"], _vec(values, "safety.velocity_max", n))
+    if method == "arii":
+        n_params = 2 if n == 1 else 3
+        gamma = _vec(values, "arii.gamma", n_params)
+        initial = _vec(values, "arii.initial", n_params)
+        estimator = make_estimator("arii", n, gamma=gamma, initial=initial)
+    else:
+        gamma_m = np.asarray(values["rbfnn.gamma_m"], dtype=float)
+        nodes = gamma_m.size
+        m_centers = np.asarray(values["rbfnn.m_centers"], dtype=float)
+        c_centers = np.asarray(values["rbfnn.c_centers"], dtype=float)
+        if len(values["rbfnn.gamma_c"]) != nodes:
+            raise ParamError(f"rbfnn.gamma_c: expected {nodes} values (one per node)")
+        if m_centers.size != n * nodes:
+            raise ParamError(f"rbfnn.m_centers: expected {n}x{nodes} values, got {m_centers.size}")
+        if c_centers.size != 2 * n * nodes:
+            raise ParamError(f"rbfnn.c_centers: expected {2 * n}x{nodes} values, got {c_centers.size}")
+        estimator = make_estimator("rbfnn", n, m_centers=m_centers, c_centers=c_centers,
+                                   width=values["rbfnn.width"], gamma_m=gamma_m,
+                                   gamma_c=values["rbfnn.gamma_c"])
+    return AdaptiveImpedanceController(method, estimator, impedance, gains, limits)
+
+
+def build_trajectory(values: dict) -> Trajectory:
+    """Reference trajectory (5.49-5.51, Tables 5.1/5.6) from resolved REFERENCE_PARAMS."""
+    n = n_joints_of(values["testbed"])
+    cols = {k: _vec(values, k, n) for k in ("amplitude", "frequency", "offset", "step_start",
+                                            "step_count", "step_size", "step_interval",
+                                            "step_ramp")}
+    if np.any(cols["step_count"] != np.round(cols["step_count"])):
+        raise ParamError("step_count: expected whole numbers")
+    profiles = [JointProfile(amplitude=cols["amplitude"][i], frequency=cols["frequency"][i],
+                             offset=cols["offset"][i], oscillation_end=values["oscillation_end"],
+                             step_start=cols["step_start"][i], step_count=int(cols["step_count"][i]),
+                             step_size=cols["step_size"][i], step_interval=cols["step_interval"][i],
+                             step_ramp=cols["step_ramp"][i])
+                for i in range(n)]
+    return Trajectory(profiles)

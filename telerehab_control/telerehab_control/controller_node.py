@@ -1,0 +1,197 @@
+"""Master controller node: ARII or RBFNN-I adaptive impedance control (chapters 5-6).
+
+Event driven: when the joint state, the measured human torque (and tau_net when it comes
+from a topic) and the reference of one sample are all in, it calls the control law once
+and publishes the command and the ControllerState stamped with that sample. No timer sits
+in the loop, so in lockstep the plant->controller->plant round trip is the only hop.
+Bad input never becomes torque: the command of that sample is zero and the log says why.
+"""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
+
+from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.node_main import run_node
+from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
+from telerehab_common.ros_params import declare_params
+from telerehab_common.timing import SampleGrid
+from telerehab_msgs.msg import ControllerState, JointTorque
+
+from .config import CONTROLLER_PARAMS, build_controller
+from .reference import Sample
+
+_MAX_PENDING = 5000
+
+
+class ControllerNode(Node):
+    def __init__(self, name: str = "master_controller", **kwargs):
+        super().__init__(name, **kwargs)
+        p = declare_params(self, CONTROLLER_PARAMS)
+        self.p = p
+        self.law = build_controller(p)
+        self.names = list(p["joint_names"])
+        self.n = len(self.names)
+        self.lockstep = p["mode"] == "lockstep"
+        self.use_tau_topic = p["tau_net_source"] == "topic"
+        self.pub_cmd = publisher(self, JointTorque, "/master/command", SAMPLE_QOS)
+        self.pub_state = publisher(self, ControllerState, "/master/controller_state", SAMPLE_QOS)
+        subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
+        subscription(self, JointTorque, "/master/human_torque", self.on_human_torque, SAMPLE_QOS)
+        subscription(self, JointTrajectory, "/master/reference", self.on_reference, REFERENCE_QOS)
+        subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
+        if self.use_tau_topic:
+            subscription(self, JointTorque, "/master/tau_net", self.on_tau_net, SAMPLE_QOS)
+        self.grid: SampleGrid | None = None
+        self.states: dict[int, tuple] = {}
+        self.torques: dict[int, np.ndarray] = {}
+        self.refs: dict[int, Sample] = {}
+        self.tau_net = np.zeros(self.n)      # latest tau_net from the topic (one sample old)
+        self.last_k = -1
+        self.fault_logged = False
+        self.estimate_names = list(getattr(self.law.estimator, "names", ()))
+        self.get_logger().info(f"{p['controller']} controller for {self.n} joint(s)")
+
+    # -- inputs -----------------------------------------------------------------
+    def _bad(self, what: str, exc: Exception) -> None:
+        self.get_logger().error(f"rejected {what}: {exc}", throttle_duration_sec=1.0)
+
+    def on_start(self, msg: Header) -> None:
+        if self.grid is None:
+            self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
+            self.try_step()
+
+    def on_reference(self, msg: JointTrajectory) -> None:
+        base = stamp_ns(msg.header.stamp)
+        try:
+            if list(msg.joint_names) != self.names:
+                raise InputError(f"joint names {list(msg.joint_names)} != {self.names}")
+            samples = []
+            for pt in msg.points:
+                s = Sample(finite_vector(pt.positions, self.n, "positions"),
+                           finite_vector(pt.velocities, self.n, "velocities"),
+                           finite_vector(pt.accelerations, self.n, "accelerations"))
+                samples.append((base + stamp_ns(pt.time_from_start), s))
+        except InputError as exc:
+            self._bad("/master/reference chunk", exc)
+            return
+        for ns, s in samples:
+            self.refs[ns] = s
+        self.try_step()
+
+    def on_state(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        try:
+            q = finite_vector(msg.position, self.n, "/master/joint_states position")
+            qd = finite_vector(msg.velocity, self.n, "/master/joint_states velocity")
+        except InputError as exc:
+            self._bad("joint state", exc)
+            self._publish_zero(msg.header)
+            return
+        self.states[ns] = (q, qd, msg.header)
+        self.try_step()
+
+    def on_human_torque(self, msg: JointTorque) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        try:
+            self.torques[ns] = finite_vector(msg.torque, self.n, "/master/human_torque torque")
+        except InputError as exc:
+            self._bad("human torque", exc)
+            self.torques[ns] = None
+        self.try_step()
+
+    def on_tau_net(self, msg: JointTorque) -> None:
+        try:
+            self.tau_net = finite_vector(msg.torque, self.n, "/master/tau_net torque")
+        except InputError as exc:
+            self._bad("tau_net", exc)
+
+    # -- the control step -------------------------------------------------------
+    def try_step(self) -> None:
+        if self.grid is None:
+            return
+        for ns in sorted(self.states):
+            if ns not in self.torques:
+                break
+            if ns not in self.refs:
+                if self.refs and max(self.refs) > ns and min(self.refs) > ns:
+                    self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
+                    self._drop(ns, zero=True)
+                    continue
+                break
+            self._step(ns)
+        self._prune()
+
+    def _drop(self, ns: int, zero: bool) -> None:
+        q, qd, header = self.states.pop(ns)
+        self.torques.pop(ns, None)
+        if zero:
+            self._publish_zero(header)
+
+    def _prune(self) -> None:
+        if len(self.states) > _MAX_PENDING:
+            for ns in sorted(self.states)[:-_MAX_PENDING]:
+                self.states.pop(ns)
+        for table in (self.torques, self.refs):
+            if self.last_k >= 0:
+                cut = self.grid.stamp(self.last_k)
+                for ns in [x for x in table if x <= cut]:
+                    table.pop(ns)
+
+    def _step(self, ns: int) -> None:
+        q, qd, header = self.states.pop(ns)
+        tau_p = self.torques.pop(ns)
+        ref = self.refs.pop(ns)
+        k = self.grid.tick(ns)
+        if k <= self.last_k:
+            self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
+            return
+        if tau_p is None:
+            self._publish_zero(header)
+            return
+        dt = self.grid.period * (1 if self.last_k < 0 else k - self.last_k)
+        self.last_k = k
+        t = self.grid.time(k)
+        tau_net = self.tau_net if self.use_tau_topic else tau_p
+        step = self.law.update(q, qd, ref, tau_p, tau_net, dt, adapt=t < self.p["adaptation_end"])
+        if step.fault and not self.fault_logged:
+            self.fault_logged = True
+            self.get_logger().error(f"fault latched, command held at zero: {step.fault}")
+        cmd = JointTorque(header=header, role="command", name=self.names,
+                          torque=step.command.tolist())
+        self.pub_cmd.publish(cmd)
+        st = ControllerState(header=header, controller=self.law.name, name=self.names)
+        st.position_desired = ref.position.tolist()
+        st.velocity_desired = ref.velocity.tolist()
+        st.acceleration_desired = ref.acceleration.tolist()
+        st.position_impedance = step.position_impedance.tolist()
+        st.velocity_impedance = step.velocity_impedance.tolist()
+        st.impedance_error = step.impedance_error.tolist()
+        st.impedance_error_rate = step.impedance_error_rate.tolist()
+        st.sliding_error = step.sliding_error.tolist()
+        st.tau_net = np.asarray(tau_net, dtype=float).tolist()
+        st.command_unsaturated = [float(x) if np.isfinite(x) else 0.0 for x in step.command_unsaturated]
+        st.command = step.command.tolist()
+        st.adapting = bool(step.adapting)
+        st.saturated = bool(step.saturated)
+        st.fault = bool(step.fault)
+        st.fault_reason = step.fault
+        st.estimate_names = self.estimate_names
+        st.estimates = np.asarray(step.estimates, dtype=float).tolist()
+        self.pub_state.publish(st)
+
+    def _publish_zero(self, header) -> None:
+        self.pub_cmd.publish(JointTorque(header=header, role="command", name=self.names,
+                                         torque=[0.0] * self.n))
+
+
+def main(args=None) -> int:
+    return run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,120 @@
+"""Evaluation node: scores a run live from the recorded raw signals.
+
+Joins /master/joint_states (q) with /master/controller_state (q_d,imp) by stamp, feeds
+the metric accumulators and publishes telerehab_msgs/Score on /eval/score (latched):
+every ``publish_period`` while running, and once with ``final`` set when the run's last
+sample is in. It is not part of the control loop.
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.node_main import run_node
+from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros_params import declare_params
+from telerehab_common.run_params import COMMON_PARAMS
+from telerehab_common.spec import ParamSpec
+from telerehab_common.timing import SampleGrid
+from telerehab_msgs.msg import ControllerState, JointScore, Score
+
+from .metrics import TrackingScore
+
+EVAL_PARAMS = COMMON_PARAMS + (
+    ParamSpec("scenario", "", "Scenario name written into the score"),
+    ParamSpec("controller", "", "Controller name written into the score"),
+    ParamSpec("strategy", "", "Torque-synthesis strategy written into the score"),
+    ParamSpec("seed", 0, "Seed written into the score", low=0, high=2**31 - 1),
+    ParamSpec("publish_period", 1.0, "Period of the live score [s]", 0.01, 3600.0),
+)
+
+_NAN = float("nan")
+
+
+class EvaluatorNode(Node):
+    def __init__(self, name: str = "evaluator", **kwargs):
+        super().__init__(name, **kwargs)
+        p = declare_params(self, EVAL_PARAMS)
+        self.p = p
+        self.names = list(p["joint_names"])
+        self.n = len(self.names)
+        self.score = TrackingScore(self.names)
+        self.positions: dict[int, object] = {}
+        self.impedance: dict[int, object] = {}
+        self.grid: SampleGrid | None = None
+        self.expected = 0
+        self.final_sent = False
+        self.rejected = 0
+        self.pub = publisher(self, Score, "/eval/score", LATCHED_QOS)
+        subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
+        subscription(self, ControllerState, "/master/controller_state", self.on_ctrl, SAMPLE_QOS)
+        subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
+        self.create_timer(p["publish_period"], self.publish_live)
+
+    def on_start(self, msg: Header) -> None:
+        if self.grid is None:
+            self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
+            self.expected = self.grid.steps(self.p["duration"])
+
+    def _take(self, table: dict, other: dict, ns: int, value) -> None:
+        if ns in other:
+            mine, theirs = (value, other.pop(ns))
+            q, q_imp = (mine, theirs) if table is self.positions else (theirs, mine)
+            self.score.update(q, q_imp)
+            self.maybe_final()
+        else:
+            table[ns] = value
+
+    def on_state(self, msg: JointState) -> None:
+        try:
+            q = finite_vector(msg.position, self.n, "/master/joint_states position")
+        except InputError as exc:
+            self.rejected += 1
+            self.get_logger().error(f"rejected {exc}", throttle_duration_sec=1.0)
+            return
+        self._take(self.positions, self.impedance, stamp_ns(msg.header.stamp), q)
+
+    def on_ctrl(self, msg: ControllerState) -> None:
+        try:
+            q_imp = finite_vector(msg.position_impedance, self.n,
+                                  "/master/controller_state position_impedance")
+        except InputError as exc:
+            self.rejected += 1
+            self.get_logger().error(f"rejected {exc}", throttle_duration_sec=1.0)
+            return
+        self._take(self.impedance, self.positions, stamp_ns(msg.header.stamp), q_imp)
+
+    def make_score(self, final: bool) -> Score:
+        msg = Score(scenario=self.p["scenario"], controller=self.p["controller"],
+                    strategy=self.p["strategy"], mode=self.p["mode"], seed=self.p["seed"],
+                    final=final)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.duration_s = self.score.count * self.p["period"]
+        for m in self.score.result():
+            msg.joints.append(JointScore(
+                name=m.name, xi_max_deg=m.xi_max_deg, xi_rmse_deg=m.xi_rmse_deg,
+                q_imp_max_deg=m.q_imp_max_deg, q_imp_min_deg=m.q_imp_min_deg,
+                tp_max_nm=_NAN, tp_rmse_nm=_NAN, region_e_start_s=_NAN, region_f_start_s=_NAN,
+                samples=m.samples))
+        return msg
+
+    def publish_live(self) -> None:
+        if self.grid is not None and not self.final_sent and self.score.count:
+            self.pub.publish(self.make_score(final=False))
+
+    def maybe_final(self) -> None:
+        if not self.final_sent and self.expected and self.score.count >= self.expected:
+            self.final_sent = True
+            self.pub.publish(self.make_score(final=True))
+            self.get_logger().info(f"final score published ({self.score.count} samples)")
+
+
+def main(args=None) -> int:
+    return run_node(EvaluatorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,275 @@
+"""Master plant node: the simulated exoskeleton (or QUBE) with its patient.
+
+Topics (docs/topics.md): publishes /master/joint_states (sensor_msgs/JointState: q, q',
+applied motor torque as effort), /master/human_torque (measured tau_p), /telerehab/start
+(the run's epoch), /clock in lockstep and loop statistics on /diagnostics; subscribes
+/master/command.
+
+lockstep: the plant owns time. It publishes sample k, waits for the command stamped with
+sample k, integrates one period and publishes sample k+1 - no timer, no sleep; /clock is
+published every ``clock_period``. A missing command for ``lockstep_timeout`` wall seconds
+ends the node with an error naming the topic.
+realtime: a wall-clock timer integrates with the latest command (zero-order hold); if no
+command arrives for ``command_timeout`` the plant applies zero torque (watchdog).
+"""
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+import numpy as np
+
+from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.node_main import NodeExit, run_node
+from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS
+from telerehab_common.ros_params import declare_params
+from telerehab_common.spec import ParamSpec
+from telerehab_common.timing import LoopTimer, SampleGrid
+from telerehab_msgs.msg import JointTorque
+
+from .config import PLANT_PARAMS, build_master_plant
+
+NODE_PARAMS = PLANT_PARAMS + (
+    ParamSpec("command_timeout", 0.05, "Realtime watchdog: zero torque when no command arrived "
+              "for this long [s]", 1e-3, 60.0),
+    ParamSpec("lockstep_timeout", 10.0, "Lockstep: give up when the command of a sample has "
+              "not arrived after this many wall seconds [s]", 0.1, 3600.0),
+    ParamSpec("start_timeout", 60.0, "Give up when the peers are not up after this many wall "
+              "seconds [s]", 0.1, 3600.0),
+    ParamSpec("start_lead", 0.5, "Realtime: the epoch is this far after the start signal, so "
+              "the reference is in place [s]", 0.0, 10.0),
+    ParamSpec("clock_period", 0.01, "Lockstep: /clock is published every this many simulated "
+              "seconds [s]", 1e-4, 1.0),
+    ParamSpec("expected_nodes", [""], "Node names that must be in the graph before time starts "
+              "(empty: only the controller connection is awaited)"),
+    ParamSpec("diagnostics_period", 1.0, "Period of the loop statistics on /diagnostics [s]",
+              0.01, 60.0),
+)
+
+
+class MasterPlantNode(Node):
+    def __init__(self, name: str = "master_plant", **kwargs):
+        super().__init__(name, **kwargs)
+        p = declare_params(self, NODE_PARAMS)
+        self.p = p
+        self.plant = build_master_plant(p)
+        self.names = list(p["joint_names"])
+        self.n = len(self.names)
+        self.lockstep = p["mode"] == "lockstep"
+        self.expected = [x for x in p["expected_nodes"] if x]
+        self.pub_state = publisher(self, JointState, "/master/joint_states", SAMPLE_QOS)
+        self.pub_tau = publisher(self, JointTorque, "/master/human_torque", SAMPLE_QOS)
+        self.pub_start = publisher(self, Header, "/telerehab/start", LATCHED_QOS)
+        self.pub_diag = publisher(self, DiagnosticArray, "/diagnostics", STATUS_QOS)
+        self.pub_clock = (publisher(self, ClockMsg, "/clock", CLOCK_QOS)
+                          if self.lockstep else None)
+        subscription(self, JointTorque, "/master/command", self.on_command, SAMPLE_QOS)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.grid: SampleGrid | None = None
+        self.k = 0
+        self.n_steps = 0
+        self.finished = False
+        self.latest_u = np.zeros(self.n)
+        self.last_command_wall = None
+        self.watchdog_tripped = False
+        self.watchdog_trips = 0
+        self.rejected = 0
+        self.created_wall = time.monotonic()
+        self.progress_wall = time.monotonic()
+        self.run_wall_start = None
+        self.loop = LoopTimer(p["period"])
+        self.clock_every = max(1, int(round(p["clock_period"] / p["period"])))
+        self.monitor = self.create_timer(0.05, self.on_monitor, clock=self.steady)
+        self.rt_timer = None
+        self.last_diag_wall = time.monotonic()
+        self.get_logger().info(
+            f"{p['testbed']} plant, {self.n} joint(s), period {p['period'] * 1e3:g} ms, "
+            f"{p['mode']}, waiting for peers")
+
+    # -- start-up -------------------------------------------------------------
+    def _peers_ready(self) -> bool:
+        if self.pub_state.get_subscription_count() < 1 or self.count_publishers("/master/command") < 1:
+            return False
+        present = {n for n, _ in self.get_node_names_and_namespaces()}
+        return all(name in present for name in self.expected)
+
+    def _start(self) -> None:
+        p = self.p
+        if self.lockstep:
+            epoch = 0
+        else:
+            epoch = self.get_clock().now().nanoseconds + int(p["start_lead"] * 1e9)
+            self.wall_epoch = time.monotonic() + p["start_lead"]   # the epoch on the steady clock
+        self.grid = SampleGrid.of(epoch, p["period"])
+        self.n_steps = self.grid.steps(p["duration"])
+        msg = Header()
+        msg.stamp.sec, msg.stamp.nanosec = divmod(epoch, 1_000_000_000)
+        msg.frame_id = p["mode"]
+        self.pub_start.publish(msg)
+        self.run_wall_start = time.monotonic() + (0.0 if self.lockstep else p["start_lead"])
+        self.progress_wall = self.run_wall_start
+        self.get_logger().info(f"start: {self.n_steps} samples of {p['period'] * 1e3:g} ms")
+        if self.lockstep:
+            self._publish_clock(0)
+            self._publish_sample(0)
+        else:
+            self.last_command_wall = None
+            self.rt_timer = self.create_timer(p["period"], self.on_realtime_tick)
+
+    # -- samples --------------------------------------------------------------
+    def _stamp(self, k: int, header) -> None:
+        header.stamp.sec, header.stamp.nanosec = divmod(self.grid.stamp(k), 1_000_000_000)
+
+    def _publish_sample(self, k: int) -> None:
+        m = self.plant.measure()
+        js = JointState()
+        self._stamp(k, js.header)
+        js.name = self.names
+        js.position = m.position.tolist()
+        js.velocity = m.velocity.tolist()
+        js.effort = m.applied_torque.tolist()
+        tau = JointTorque()
+        tau.header = js.header
+        tau.role = "patient"
+        tau.name = self.names
+        tau.torque = m.human_torque.tolist()
+        self.pub_state.publish(js)
+        self.pub_tau.publish(tau)
+
+    def _publish_clock(self, k: int) -> None:
+        msg = ClockMsg()
+        msg.clock.sec, msg.clock.nanosec = divmod(self.grid.stamp(k), 1_000_000_000)
+        self.pub_clock.publish(msg)
+
+    def _command_vector(self, msg: JointTorque) -> np.ndarray:
+        try:
+            return finite_vector(msg.torque, self.n, "/master/command torque")
+        except InputError as exc:
+            self.rejected += 1
+            self.get_logger().error(f"{exc}; applying zero torque",
+                                    throttle_duration_sec=1.0)
+            return np.zeros(self.n)
+
+    def on_command(self, msg: JointTorque) -> None:
+        if self.grid is None or self.finished:
+            return
+        u = self._command_vector(msg)
+        if not self.lockstep:
+            self.latest_u = u
+            self.last_command_wall = time.monotonic()
+            return
+        k = self.grid.tick(stamp_ns(msg.header.stamp))
+        if k != self.k:
+            self.get_logger().warning(f"ignoring command for sample {k} (expecting {self.k})",
+                                      throttle_duration_sec=1.0)
+            return
+        self.plant.step(u, self.grid.period)
+        self.k += 1
+        self.progress_wall = time.monotonic()
+        if self.k % self.clock_every == 0 or self.k >= self.n_steps:
+            self._publish_clock(self.k)
+        if self.k >= self.n_steps:
+            self._finish()
+            return
+        self._publish_sample(self.k)
+
+    def on_realtime_tick(self) -> None:
+        if self.finished:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        due = self.grid.tick(now_ns) if now_ns >= self.grid.epoch_ns else -1
+        if due < self.k:
+            return
+        if due > self.k:
+            self.loop.late += due - self.k
+        wall = time.monotonic()
+        stale = (self.last_command_wall is None
+                 or wall - self.last_command_wall > self.p["command_timeout"])
+        if self.k > 0 and stale and not self.watchdog_tripped:
+            self.watchdog_tripped = True
+            self.watchdog_trips += 1
+            self.get_logger().warning(
+                f"command watchdog: no /master/command for {self.p['command_timeout'] * 1e3:g} ms, "
+                "holding zero torque")
+        elif not stale and self.watchdog_tripped:
+            self.watchdog_tripped = False
+            self.get_logger().info("command watchdog: commands are back")
+        u = np.zeros(self.n) if stale else self.latest_u
+        while self.k <= due and self.k < self.n_steps:
+            if self.k > 0:
+                self.plant.step(u, self.grid.period)
+            self._publish_sample(self.k)
+            self.loop.tick(time.monotonic(), self.wall_epoch + self.grid.time(self.k))
+            self.k += 1
+        if self.k >= self.n_steps:
+            self._finish()
+
+    # -- monitoring -----------------------------------------------------------
+    def on_monitor(self) -> None:
+        wall = time.monotonic()
+        if self.grid is None:
+            if self._peers_ready():
+                self._start()
+            elif wall - self.created_wall > self.p["start_timeout"]:
+                present = {n for n, _ in self.get_node_names_and_namespaces()}
+                missing = [x for x in self.expected if x not in present]
+                what = (f"nodes {', '.join(missing)} not up" if missing
+                        else "no controller connected to /master/joint_states and /master/command")
+                raise NodeExit(1, f"start timeout after {self.p['start_timeout']:g} s: {what}")
+            return
+        if self.finished:
+            return
+        if self.lockstep and wall - self.progress_wall > self.p["lockstep_timeout"]:
+            raise NodeExit(1, f"no /master/command for sample {self.k} "
+                              f"(t = {self.grid.time(self.k):.3f} s) within "
+                              f"{self.p['lockstep_timeout']:g} s; is the controller running?")
+        if not self.lockstep and wall - self.last_diag_wall >= self.p["diagnostics_period"]:
+            self.last_diag_wall = wall
+            self._publish_diagnostics(final=False)
+
+    def _stats(self) -> dict:
+        wall = time.monotonic() - (self.run_wall_start or time.monotonic())
+        sim = self.grid.time(self.k) if self.grid else 0.0
+        stats = {"samples": self.k, "sim_time_s": sim, "wall_time_s": wall,
+                 "real_time_factor": sim / wall if wall > 0 else 0.0,
+                 "steps_per_s": self.k / wall if wall > 0 else 0.0,
+                 "rejected_commands": self.rejected, "watchdog_trips": self.watchdog_trips}
+        if not self.lockstep:
+            stats.update(self.loop.summary())
+        return stats
+
+    def _publish_diagnostics(self, final: bool) -> None:
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_name(),
+                                  hardware_id=self.p["testbed"],
+                                  message="run finished" if final else "running")
+        stats = self._stats()
+        stats["final"] = final
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in stats.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+    def _finish(self) -> None:
+        self.finished = True
+        if self.rt_timer is not None:
+            self.rt_timer.cancel()
+        stats = self._stats()
+        self._publish_diagnostics(final=True)
+        self.get_logger().info(
+            f"run finished: {self.k} samples, {stats['wall_time_s']:.2f} s wall, "
+            f"RTF {stats['real_time_factor']:.2f}; holding zero torque")
+
+
+def main(args=None) -> int:
+    return run_node(MasterPlantNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
