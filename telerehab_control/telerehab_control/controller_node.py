@@ -114,6 +114,14 @@ class ControllerNode(Node):
     def try_step(self) -> None:
         if self.grid is None:
             return
+        if not self.lockstep:
+            # realtime: only the newest complete sample matters; older ones are stale
+            ready = [ns for ns in self.states if ns in self.torques and ns in self.refs]
+            if ready:
+                newest = max(ready)
+                for ns in [x for x in self.states if x < newest]:
+                    self.states.pop(ns)
+                    self.torques.pop(ns, None)
         for ns in sorted(self.states):
             if ns not in self.torques:
                 break

@@ -48,6 +48,7 @@ class EvaluatorNode(Node):
         self.expected = 0
         self.final_sent = False
         self.rejected = 0
+        self.final_timer = None
         self.pub = publisher(self, Score, "/eval/score", LATCHED_QOS)
         subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
         subscription(self, ControllerState, "/master/controller_state", self.on_ctrl, SAMPLE_QOS)
@@ -69,6 +70,11 @@ class EvaluatorNode(Node):
             table[ns] = value
 
     def on_state(self, msg: JointState) -> None:
+        if (self.grid is not None and self.p["mode"] == "realtime" and self.final_timer is None
+                and self.grid.tick(stamp_ns(msg.header.stamp)) >= self.expected - 1):
+            # realtime: the controller may skip late samples, so the run ends with the
+            # plant's last sample (plus a grace for the last controller states)
+            self.final_timer = self.create_timer(0.5, self.finish_realtime)
         try:
             q = finite_vector(msg.position, self.n, "/master/joint_states position")
         except InputError as exc:
@@ -104,6 +110,14 @@ class EvaluatorNode(Node):
     def publish_live(self) -> None:
         if self.grid is not None and not self.final_sent and self.score.count:
             self.pub.publish(self.make_score(final=False))
+
+    def finish_realtime(self) -> None:
+        self.final_timer.cancel()
+        if not self.final_sent:
+            self.final_sent = True
+            self.pub.publish(self.make_score(final=True))
+            self.get_logger().info(f"final score published ({self.score.count} of "
+                                   f"{self.expected} samples scored)")
 
     def maybe_final(self) -> None:
         if not self.final_sent and self.expected and self.score.count >= self.expected:

@@ -197,19 +197,20 @@ class _Monitor:
     def _on_score(self, msg) -> None:
         if msg.final:
             self.score = msg
-        self.last_progress = time.monotonic()
+            self.last_progress = time.monotonic()
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
             if st.name != "master_plant":
                 continue
             values = {kv.key: kv.value for kv in st.values}
-            if self.mode == "realtime":
-                try:
-                    self.sim_time = float(values.get("sim_time_s", self.sim_time))
-                except ValueError:
-                    pass
-            self.last_progress = time.monotonic()
+            try:
+                sim = float(values.get("sim_time_s", self.sim_time))
+            except ValueError:
+                sim = self.sim_time
+            if sim > self.sim_time or values.get("final") == "True":
+                self.sim_time = max(sim, self.sim_time)
+                self.last_progress = time.monotonic()
             if values.get("final") == "True":
                 self.plant_stats = {k: _parse(v) for k, v in values.items() if k != "final"}
 
@@ -364,10 +365,11 @@ def run_scenario(opts: RunOptions) -> dict:
                "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
                "joints": joints,
                "run": {"compose": opts.compose, "domain_id": domain,
+                       "samples_expected": int(round(duration / values["master_plant"]["period"])),
                        "plant": monitor.plant_stats or {}},
                "thesis": sc.launcher.get("thesis", "")}
     expected = int(round(duration / values["master_plant"]["period"]))
-    if joints and joints[0]["samples"] != expected:
+    if mode == "lockstep" and joints and joints[0]["samples"] != expected:
         raise RunError(f"evaluator scored {joints[0]['samples']} samples, expected {expected}")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     metrics["out"] = str(out)

@@ -1,0 +1,157 @@
+#!/usr/bin/env python3
+"""Lockstep graph speed next to the middleware's ceiling, measured side by side in one run.
+
+    scripts/benchmark.py [--duration 10] [--round-trips 5000] [--json FILE]
+
+Reports, in one run on this machine:
+  * DDS ping-pong: round trips/s of two bare rclpy processes exchanging a 2-joint
+    sensor_msgs/JointState (SingleThreadedExecutor, reliable, same QoS as the graph);
+  * lockstep steps/s of `telerehab run qube-single` and `exo-single` (separate processes
+    and --compose), read from the plant's own loop statistics;
+  * the same loop in-process without middleware (telerehab_launch.simulate);
+and the graph rates as fractions of the ping-pong rate. Run it with the venv's Python
+(scripts/bootstrap.sh first) or via `scripts/telerehab`'s environment.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def _pingpong_child(role: str, count: int) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from telerehab_common.endpoints import publisher, subscription
+    from telerehab_common.qos import SAMPLE_QOS
+
+    rclpy.init()
+    node = rclpy.create_node(f"bench_{role}")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    out_topic, in_topic = ("/bench/ping", "/bench/pong") if role == "ping" else ("/bench/pong", "/bench/ping")
+    pub = publisher(node, JointState, out_topic, SAMPLE_QOS)
+    state = {"n": 0, "t": [], "sent": 0.0}
+    msg = JointState(name=["elbow", "wrist"], position=[0.1, 0.2], velocity=[0.3, 0.4], effort=[0.0, 0.0])
+
+    def on_msg(m):
+        if role == "pong":
+            pub.publish(m)
+            return
+        now = time.perf_counter()
+        state["t"].append(now - state["sent"])
+        state["n"] += 1
+        if state["n"] < count:
+            state["sent"] = time.perf_counter()
+            pub.publish(msg)
+
+    subscription(node, JointState, in_topic, on_msg, SAMPLE_QOS)
+    try:
+        if role == "ping":
+            while pub.get_subscription_count() < 1 or node.count_publishers(in_topic) < 1:
+                ex.spin_once(timeout_sec=0.05)
+            ex.spin_once(timeout_sec=0.5)   # let the pong side match our subscription
+            t0 = time.perf_counter()
+            state["sent"] = t0
+            pub.publish(msg)
+            while state["n"] < count:
+                ex.spin_once(timeout_sec=1.0)
+            wall = time.perf_counter() - t0
+            rtt = sorted(state["t"])
+            print(json.dumps({"round_trips_per_s": count / wall,
+                              "rtt_p50_ms": rtt[len(rtt) // 2] * 1e3,
+                              "rtt_p99_ms": rtt[int(len(rtt) * 0.99)] * 1e3}), flush=True)
+        else:
+            while rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def pingpong(count: int, domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    me = [sys.executable, str(Path(__file__).resolve())]
+    pong = subprocess.Popen(me + ["--child", "pong"], env=env)
+    try:
+        res = subprocess.run(me + ["--child", "ping", "--round-trips", str(count)], env=env,
+                             capture_output=True, text=True, timeout=600, check=True)
+    finally:
+        pong.terminate()
+        pong.wait(timeout=10)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def graph(scenario: str, duration: float, domain: int, compose: bool) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [str(Path(sys.prefix) / "bin" / "telerehab"), "run", scenario, "--duration", str(duration),
+               "--out", tmp, "--domain-id", str(domain), "--quiet", "--no-progress"]
+        if compose:
+            cmd.append("--compose")
+        subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=3600)
+        plant = json.loads((Path(tmp) / "metrics.json").read_text())["run"]["plant"]
+    return {"steps_per_s": plant["steps_per_s"], "wall_time_s": plant["wall_time_s"]}
+
+
+def in_process(scenario: str, duration: float) -> dict:
+    from telerehab_launch.scenario import load
+    from telerehab_launch.simulate import simulate_single
+
+    sc = load(scenario)
+    sc.set("/**", "duration", duration)
+    t0 = time.perf_counter()
+    simulate_single(sc)
+    wall = time.perf_counter() - t0
+    steps = duration / float(sc.shared.get("period", 0.001))
+    return {"steps_per_s": steps / wall, "wall_time_s": wall}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per graph run")
+    ap.add_argument("--round-trips", type=int, default=5000, help="ping-pong round trips")
+    ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--child", choices=("ping", "pong"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        return _pingpong_child(args.child, args.round_trips)
+    base = 231 + os.getpid() % 10
+    results = {"machine": {"cpus": os.cpu_count()}, "duration_s": args.duration}
+    results["pingpong"] = pingpong(args.round_trips, base)
+    rows = []
+    for scenario in ("qube-single", "exo-single"):
+        for compose in (False, True):
+            r = graph(scenario, args.duration, base, compose)
+            rows.append((scenario, "1 process (--compose)" if compose else "4 processes", r))
+        rows.append((scenario, "in-process, no DDS", in_process(scenario, args.duration)))
+    results["pingpong_after"] = pingpong(args.round_trips, base)
+    ceiling = 0.5 * (results["pingpong"]["round_trips_per_s"] + results["pingpong_after"]["round_trips_per_s"])
+    results["runs"] = [{"scenario": s, "layout": l, **r, "fraction_of_pingpong": r["steps_per_s"] / ceiling}
+                       for s, l, r in rows]
+    print(f"DDS ping-pong (2 rclpy processes, JointState): {results['pingpong']['round_trips_per_s']:.0f} "
+          f"round trips/s before, {results['pingpong_after']['round_trips_per_s']:.0f} after "
+          f"(rtt p50 {results['pingpong']['rtt_p50_ms']:.2f} ms, p99 {results['pingpong']['rtt_p99_ms']:.2f} ms)")
+    print(f"| scenario | layout | lockstep steps/s | fraction of ping-pong |")
+    print(f"|---|---|---|---|")
+    for r in results["runs"]:
+        print(f"| {r['scenario']} | {r['layout']} | {r['steps_per_s']:.0f} | {r['fraction_of_pingpong']:.2f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(HERE))
+    raise SystemExit(main())

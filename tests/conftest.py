@@ -1,0 +1,21 @@
+"""Shared pytest setup: every integration test gets its own ROS_DOMAIN_ID."""
+from __future__ import annotations
+
+import itertools
+import os
+
+import pytest
+
+_ids = itertools.count()
+
+
+@pytest.fixture
+def domain_id() -> int:
+    # 101-230, away from the launcher's default range (1-100); one per test in this process
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or "0"
+    return 101 + (int(worker) * 40 + next(_ids) + os.getpid()) % 130
+
+
+@pytest.fixture(autouse=True)
+def _localhost_discovery(monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -1,0 +1,83 @@
+"""Helpers of the integration tests: node processes and a test-side ROS node."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def executable(package: str, name: str) -> str:
+    return str(Path(sys.prefix) / "lib" / package / name)
+
+
+def telerehab(*args, timeout: float = 600.0, env_extra: dict | None = None):
+    """Run the telerehab CLI of this venv; returns CompletedProcess (text)."""
+    env = dict(os.environ, **(env_extra or {}))
+    return subprocess.run([str(Path(sys.prefix) / "bin" / "telerehab"), *args], capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+class NodeProcess:
+    """A node started as its own process, output collected."""
+
+    def __init__(self, package: str, exe: str, domain_id: int, args: list[str]):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
+                   RCUTILS_COLORIZED_OUTPUT="0")
+        self.proc = subprocess.Popen([executable(package, exe), "--ros-args", *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True, env=env)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._pump, daemon=True)
+        self._t.start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._t.join(timeout=2)
+        return self.proc.returncode
+
+
+class PeerNode:
+    """A node in the test process on its own context/domain; spin until a condition holds."""
+
+    def __init__(self, domain_id: int, name: str = "test_harness"):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout: float, what: str = "condition"):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.executor.spin_once(timeout_sec=0.05)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)

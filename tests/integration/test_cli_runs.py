@@ -1,0 +1,158 @@
+"""End-to-end runs of the telerehab CLI: real node processes on DDS."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from harness import telerehab
+from telerehab_launch.scenario import load
+from telerehab_launch.simulate import simulate_single
+
+KEYS = ("name", "xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "q_imp_min_deg", "samples")
+
+
+def _run(tmp_path, name, *args, domain_id):
+    out = tmp_path / name
+    res = telerehab("run", *args, "--out", str(out), "--domain-id", str(domain_id), "--quiet",
+                    "--no-progress")
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads((out / "metrics.json").read_text()), res
+
+
+def _joints(metrics):
+    return [{k: j[k] for k in KEYS} for j in metrics["joints"]]
+
+
+def test_scenarios_lists_both():
+    res = telerehab("scenarios")
+    assert res.returncode == 0
+    names = [line.split()[0] for line in res.stdout.splitlines() if line.strip()]
+    assert {"qube-single", "exo-single"} <= set(names)
+
+
+def test_lockstep_is_deterministic_and_equals_in_process(tmp_path, domain_id):
+    args = ("qube-single", "--controller", "arii", "--duration", "2", "--seed", "7")
+    a, res = _run(tmp_path, "a", *args, domain_id=domain_id)
+    b, _ = _run(tmp_path, "b", *args, domain_id=domain_id)
+    assert _joints(a) == _joints(b)
+    assert a["joints"][0]["samples"] == 2000
+    assert set(a) >= {"scenario", "controller", "strategy", "mode", "seed", "duration_s", "joints"}
+    assert (a["scenario"], a["controller"], a["mode"], a["seed"]) == ("qube-single", "arii", "lockstep", 7)
+    assert "xi_max [deg]" in res.stdout
+    sc = load("qube-single")
+    sc.set("/**", "duration", 2.0)
+    sc.set("master_plant", "seed", 7)
+    ref = simulate_single(sc)["joints"]
+    # the DDS graph and the in-process loop feed the law the same numbers: bit-identical
+    assert _joints(a) == [{k: j[k] for k in KEYS} for j in ref]
+
+
+def test_other_seed_changes_the_noise(tmp_path, domain_id):
+    a, _ = _run(tmp_path, "a", "qube-single", "--duration", "1", "--seed", "1", domain_id=domain_id)
+    b, _ = _run(tmp_path, "b", "qube-single", "--duration", "1", "--seed", "2", domain_id=domain_id)
+    assert _joints(a) != _joints(b)
+
+
+def test_exo_rbfnn_compose_equals_processes(tmp_path, domain_id):
+    args = ("exo-single", "--controller", "rbfnn", "--duration", "1.5")
+    a, _ = _run(tmp_path, "procs", *args, domain_id=domain_id)
+    b, _ = _run(tmp_path, "compose", *args, "--compose", domain_id=domain_id)
+    assert _joints(a) == _joints(b)
+    assert [j["name"] for j in a["joints"]] == ["elbow", "wrist"]
+    assert a["controller"] == "rbfnn"
+
+
+def test_realtime_reports_rtf_and_jitter(tmp_path, domain_id):
+    m, res = _run(tmp_path, "rt", "exo-single", "--mode", "realtime", "--duration", "3",
+                  domain_id=domain_id)
+    plant = m["run"]["plant"]
+    assert m["mode"] == "realtime"
+    # the simulated plant advances with the wall clock (it catches up late ticks)
+    assert 0.8 < plant["real_time_factor"] < 1.1, plant
+    for key in ("period_mean_ms", "jitter_p99_ms", "jitter_max_ms", "late_ticks"):
+        assert key in plant
+    assert m["joints"][0]["samples"] == 3000
+    assert "jitter p99" in res.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (("run", "no-such-scenario"), "unknown scenario 'no-such-scenario'"),
+    (("run", "qube-single", "--set", "master_plant.period:=-1"), "master_plant.period"),
+    (("run", "qube-single", "--set", "master_plant.no_such:=1"), "unknown parameter 'no_such'"),
+    (("run", "qube-single", "--set", "master_controller.arii.lam:=[1.0, 2.0]"), "1 values"),
+    (("run", "qube-single", "--set", "nobody.x:=1"), "node 'nobody'"),
+    (("run", "qube-single", "--set", "master_plant.seed"), "NODE.PARAM:=VALUE"),
+    (("run", "exo-single", "--set", "master_controller.safety.velocity_max:=[.nan, 1.0]"), "not finite"),
+])
+def test_bad_cli_input_is_one_clear_line(args, message, tmp_path, domain_id):
+    res = telerehab(*args, "--out", str(tmp_path / "x"), "--domain-id", str(domain_id))
+    assert res.returncode != 0
+    assert message in res.stderr
+    assert "Traceback" not in res.stderr
+    assert len([l for l in res.stderr.splitlines() if l.strip()]) == 1, res.stderr
+
+
+def test_unknown_controller_is_refused(tmp_path):
+    res = telerehab("run", "qube-single", "--controller", "pid")
+    assert res.returncode != 0 and "invalid choice: 'pid'" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_malformed_scenario_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("telerehab: [unclosed\n")
+    res = telerehab("run", str(bad))
+    assert res.returncode != 0 and "cannot read scenario" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def _children_of(out: Path) -> list[int]:
+    res = subprocess.run(["pgrep", "-f", str(out / "params.yaml")], capture_output=True, text=True)
+    return [int(x) for x in res.stdout.split()]
+
+
+def _start_launcher(out: Path, domain_id: int):
+    exe = str(Path(sys.prefix) / "bin" / "telerehab")
+    proc = subprocess.Popen([exe, "run", "exo-single", "--duration", "600", "--out", str(out),
+                             "--domain-id", str(domain_id), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # wait until the plant reports that time started (its log line, echoed with a prefix)
+    lines = []
+    deadline = time.monotonic() + 60
+    for line in proc.stderr:
+        lines.append(line)
+        if "[master_plant]" in line and "start:" in line:
+            break
+        assert time.monotonic() < deadline, "".join(lines)
+    return proc, lines
+
+
+def test_dead_node_fails_fast_and_nothing_is_left(tmp_path, domain_id):
+    out = tmp_path / "kill"
+    proc, _ = _start_launcher(out, domain_id)
+    pids = _children_of(out)
+    assert len(pids) == 4
+    ctrl = [p for p in pids if "controller" in Path(f"/proc/{p}/cmdline").read_text()]
+    assert len(ctrl) == 1
+    os.kill(ctrl[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert "node master_controller exited with code -9" in err
+    assert _children_of(out) == []
+
+
+def test_ctrl_c_stops_everything(tmp_path, domain_id):
+    out = tmp_path / "int"
+    proc, _ = _start_launcher(out, domain_id)
+    assert len(_children_of(out)) == 4
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "interrupted" in err
+    assert _children_of(out) == []

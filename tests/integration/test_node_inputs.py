@@ -1,0 +1,155 @@
+"""Bad input and faults at the node level: each node started alone, the test plays its peers."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from harness import NodeProcess, REPO, PeerNode
+from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
+from telerehab_msgs.msg import ControllerState, JointTorque
+
+SCENARIO = REPO / "scripts" / "telerehab_launch" / "config"
+
+
+def _plant(domain_id, *extra):
+    return NodeProcess("telerehab_plant", "master_plant", domain_id,
+                       ["-r", "__node:=master_plant", "--params-file", str(SCENARIO / "exo-single.yaml"),
+                        "-p", "noise.enabled:=false", *extra])
+
+
+def test_plant_turns_bad_commands_into_zero_torque(domain_id):
+    plant = _plant(domain_id)
+    t = PeerNode(domain_id)
+    try:
+        states = []
+        t.node.create_subscription(JointState, "/master/joint_states", states.append, SAMPLE_QOS)
+        cmd = t.node.create_publisher(JointTorque, "/master/command", SAMPLE_QOS)
+        t.spin_until(lambda: states, 30, "the plant's first sample")
+
+        def send(torque):
+            n = len(states)
+            msg = JointTorque(header=states[-1].header, role="command", name=["elbow", "wrist"],
+                              torque=torque)
+            cmd.publish(msg)
+            t.spin_until(lambda: len(states) > n, 10, "the next sample")
+            return list(states[-1].effort)
+
+        assert send([1.0, -0.5]) == [1.0, -0.5]
+        assert send([math.nan, 1.0]) == [0.0, 0.0]
+        assert send([1.0]) == [0.0, 0.0]
+        assert send([math.inf, -math.inf]) == [0.0, 0.0]
+        assert send([1e9, -1e9]) == [10.0, -5.0]          # saturated at torque_max
+        assert all(math.isfinite(x) for x in states[-1].position)
+        assert plant.proc.poll() is None                     # still running
+    finally:
+        t.close()
+        plant.stop()
+    assert "non-finite value" in plant.output and "expected 2 values" in plant.output
+    assert "Traceback" not in plant.output
+
+
+def test_realtime_watchdog_zeroes_torque_and_recovers(domain_id):
+    plant = _plant(domain_id, "-p", "mode:=realtime", "-p", "command_timeout:=0.05",
+                   "-p", "start_lead:=0.0")
+    t = PeerNode(domain_id)
+    try:
+        states = []
+        t.node.create_subscription(JointState, "/master/joint_states", states.append, SAMPLE_QOS)
+        cmd = t.node.create_publisher(JointTorque, "/master/command", SAMPLE_QOS)
+        t.spin_until(lambda: states, 30, "the plant's first sample")
+        push = JointTorque(role="command", name=["elbow", "wrist"], torque=[0.5, 0.0])
+        timer = t.node.create_timer(0.005, lambda: cmd.publish(push))
+        t.spin_until(lambda: states[-1].effort[0] == 0.5, 10, "the command to be applied")
+        timer.cancel()
+        n = len(states)
+        t.spin_until(lambda: len(states) > n and states[-1].effort[0] == 0.0, 10,
+                     "the watchdog to zero the torque")
+        n = len(states)
+        t.spin_until(lambda: len(states) > n + 200, 10, "the plant to keep running")
+        assert all(s.effort[0] == 0.0 for s in states[-100:])
+        timer.reset()
+        t.spin_until(lambda: states[-1].effort[0] == 0.5, 10, "commands to be used again")
+        timer.cancel()
+    finally:
+        t.close()
+        plant.stop()
+    assert "command watchdog" in plant.output and "commands are back" in plant.output
+
+
+def _controller(domain_id, *extra):
+    return NodeProcess("telerehab_control", "controller", domain_id,
+                       ["-r", "__node:=master_controller", "--params-file",
+                        str(SCENARIO / "exo-single.yaml"), *extra])
+
+
+def test_controller_never_turns_bad_input_into_torque(domain_id):
+    ctrl = _controller(domain_id)
+    t = PeerNode(domain_id)
+    try:
+        node = t.node
+        commands, ctrl_states = [], []
+        node.create_subscription(JointTorque, "/master/command", commands.append, SAMPLE_QOS)
+        node.create_subscription(ControllerState, "/master/controller_state", ctrl_states.append, SAMPLE_QOS)
+        start = node.create_publisher(Header, "/telerehab/start", LATCHED_QOS)
+        ref = node.create_publisher(JointTrajectory, "/master/reference", REFERENCE_QOS)
+        js = node.create_publisher(JointState, "/master/joint_states", SAMPLE_QOS)
+        tau = node.create_publisher(JointTorque, "/master/human_torque", SAMPLE_QOS)
+        t.spin_until(lambda: js.get_subscription_count() and ref.get_subscription_count()
+                     and start.get_subscription_count(), 30, "the controller's subscriptions")
+        start.publish(Header())                                  # epoch 0
+        chunk = JointTrajectory(joint_names=["elbow", "wrist"])
+        for i in range(20):
+            pt = JointTrajectoryPoint(positions=[0.0, -0.785], velocities=[0.0, 0.0],
+                                      accelerations=[0.0, 0.0])
+            pt.time_from_start.nanosec = i * 1_000_000
+            chunk.points.append(pt)
+        ref.publish(chunk)
+
+        def sample(k, position, torque=(0.0, 0.0), velocity=(0.0, 0.0)):
+            n = len(commands)
+            h = Header()
+            h.stamp.nanosec = k * 1_000_000
+            js.publish(JointState(header=h, name=["elbow", "wrist"], position=list(position),
+                                  velocity=list(velocity), effort=[0.0, 0.0]))
+            tau.publish(JointTorque(header=h, role="patient", name=["elbow", "wrist"],
+                                    torque=list(torque)))
+            t.spin_until(lambda: len(commands) > n, 10, f"the command of sample {k}")
+            return list(commands[-1].torque)
+
+        u = sample(0, [0.01, -0.785])
+        assert all(math.isfinite(x) for x in u) and u != [0.0, 0.0]
+        assert sample(1, [math.nan, -0.785]) == [0.0, 0.0]
+        assert sample(2, [0.0]) == [0.0, 0.0]
+        assert sample(3, [0.0, -0.785], torque=[math.inf, 0.0]) == [0.0, 0.0]
+        u = sample(4, [0.02, -0.785], torque=[500.0, -500.0])
+        assert abs(u[0]) <= 10.0 and abs(u[1]) <= 5.0           # saturated, never beyond
+        u = sample(5, [2.5, -0.785])                            # far outside the software range
+        assert u == [0.0, 0.0]
+        t.spin_until(lambda: ctrl_states and ctrl_states[-1].fault, 10, "the fault state")
+        assert "joint 1" in ctrl_states[-1].fault_reason
+        assert sample(6, [0.0, -0.785]) == [0.0, 0.0]           # the fault is latched
+        assert ctrl.proc.poll() is None
+    finally:
+        t.close()
+        ctrl.stop()
+    assert "rejected" in ctrl.output and "fault latched" in ctrl.output
+    assert "Traceback" not in ctrl.output
+
+
+@pytest.mark.parametrize("override, message", [
+    ("period:=-1.0", "period"),
+    ("testbed:=moon", "testbed"),
+    ("controller:=pid", "controller"),
+    ("no_such_param:=1", "unknown parameter 'no_such_param'"),
+])
+def test_node_refuses_bad_parameters(domain_id, override, message):
+    ctrl = _controller(domain_id, "-p", override)
+    rc = ctrl.proc.wait(timeout=60)
+    ctrl.stop()
+    assert rc == 2
+    assert message in ctrl.output
+    assert "Traceback" not in ctrl.output

@@ -1,0 +1,96 @@
+"""Parameter tables, scenario files and metrics: pure Python, no DDS."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from telerehab_common.spec import ParamError, ParamSpec, check_value, flatten, resolve
+from telerehab_common.timing import SampleGrid
+from telerehab_eval.metrics import TrackingScore
+from telerehab_launch.launcher import RunOptions, prepare
+from telerehab_launch.scenario import ScenarioError, available, load, parse_set
+
+
+def test_check_value_kinds_and_ranges():
+    f = ParamSpec("x", 1.0, "", low=0.0, high=2.0)
+    assert check_value(f, 2) == 2.0
+    for bad in (-0.1, 2.5, math.nan, "1", True):
+        with pytest.raises(ParamError):
+            check_value(f, bad)
+    arr = ParamSpec("v", [1.0, 2.0], "", low=0.0, length=2)
+    assert check_value(arr, [0, 3]) == [0.0, 3.0]
+    with pytest.raises(ParamError, match="expected 2 values"):
+        check_value(arr, [1.0])
+    with pytest.raises(ParamError, match=r"v\[1\]"):
+        check_value(arr, [1.0, -1.0])
+    s = ParamSpec("s", "a", "", choices=("a", "b"))
+    with pytest.raises(ParamError, match="not one of a, b"):
+        check_value(s, "c")
+    with pytest.raises(ParamError, match="unknown parameter 'y'"):
+        resolve([f], {"y": 1})
+
+
+def test_flatten_matches_ros_naming():
+    assert flatten({"a": {"b": 1, "c": {"d": [1, 2]}}, "e": "x"}) == {"a.b": 1, "a.c.d": [1, 2], "e": "x"}
+
+
+def test_parse_set():
+    assert parse_set("master_plant.noise.std:=0.1") == ("master_plant", "noise.std", 0.1)
+    assert parse_set("/**.duration:=5") == ("/**", "duration", 5)
+    assert parse_set("n.v:=[1, 2]") == ("n", "v", [1, 2])
+    for bad in ("n.v=1", "v:=1", ".v:=1"):
+        with pytest.raises(ScenarioError):
+            parse_set(bad)
+
+
+@pytest.mark.parametrize("name", sorted(available()))
+def test_every_scenario_validates_and_round_trips(name):
+    sc, values = prepare(RunOptions(scenario=name))
+    assert values["master_plant"]["testbed"] in ("qube", "exo")
+    for method in ("arii", "rbfnn"):
+        prepare(RunOptions(scenario=name, controller=method))
+    doc = yaml.safe_load(sc.to_yaml())
+    assert all("ros__parameters" in body for body in doc.values())
+    assert set(doc) == {"telerehab", "/**", *sc.nodes}
+    assert doc["master_plant"]["ros__parameters"]["expected_nodes"][-1] == "telerehab_launcher"
+
+
+def test_overrides_reach_the_right_node():
+    sc, values = prepare(RunOptions(scenario="exo-single", controller="rbfnn", seed=9, duration=3.0,
+                                    sets=["master_controller.rbfnn.kp:=[1.0, 2.0]"]))
+    assert values["master_controller"]["rbfnn.kp"] == [1.0, 2.0]
+    assert values["master_plant"]["seed"] == 9 and values["evaluator"]["seed"] == 9
+    assert all(values[n]["duration"] == 3.0 for n in sc.nodes)
+    assert values["evaluator"]["controller"] == "rbfnn"
+
+
+def test_unknown_scenario_names_the_available_ones():
+    with pytest.raises(ScenarioError, match="available: .*qube-single"):
+        load("nope")
+
+
+def test_sample_grid_is_exact():
+    g = SampleGrid.of(1_700_000_000_123_000_000, 0.001)
+    for k in (0, 1, 999, 150_000):
+        assert g.tick(g.stamp(k)) == k
+        assert g.tick(g.stamp(k) + 400_000) == k      # nearest sample
+    assert g.steps(150.0) == 150_000
+
+
+def test_tracking_score_against_numpy():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(500, 2))
+    q_imp = rng.normal(size=(500, 2))
+    s = TrackingScore(["a", "b"])
+    for a, b in zip(q, q_imp):
+        s.update(a, b)
+    res = s.result()
+    xi = q - q_imp
+    for i, m in enumerate(res):
+        assert m.xi_max_deg == pytest.approx(np.degrees(np.abs(xi[:, i]).max()), rel=1e-12)
+        assert m.xi_rmse_deg == pytest.approx(np.degrees(np.sqrt((xi[:, i] ** 2).mean())), rel=1e-12)
+        assert m.q_imp_max_deg == pytest.approx(np.degrees(q_imp[:, i].max()), rel=1e-12)
+        assert m.samples == 500
