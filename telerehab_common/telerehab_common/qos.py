@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS"]
+__all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS",
+           "LOOP_QOS_REALTIME", "loop_qos"]
 
 # Per-sample loop data (states, torques, commands, controller states). Reliable with a
 # deep history: in lockstep no sample may be lost, and the evaluator may lag a little.
@@ -26,3 +27,13 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+# Realtime loop inputs: only the freshest samples matter. A shallow reader cache lets a
+# reader that fell behind skip to the newest sample instead of working off a backlog.
+LOOP_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_qos(mode: str) -> QoSProfile:
+    """QoS of a subscription inside the plant-controller loop for a time mode."""
+    return SAMPLE_QOS if mode == "lockstep" else LOOP_QOS_REALTIME

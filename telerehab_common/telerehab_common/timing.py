@@ -44,22 +44,21 @@ class SampleGrid:
 
 
 class LoopTimer:
-    """Collects wall-clock tick instants of a periodic loop; reports period and jitter."""
+    """Collects wall-clock tick instants of a periodic loop; reports period and jitter.
+
+    A tick is *late* when it comes more than 1.5 periods after the previous one (a missed
+    deadline); jitter is |measured period - nominal period|.
+    """
 
     def __init__(self, nominal_period: float):
         self.nominal = nominal_period
         self.instants: list[float] = []
-        self.lateness: list[float] = []
-        self.late = 0
 
-    def tick(self, wall_s: float, scheduled_s: float | None = None) -> None:
-        """Record one tick at ``wall_s``; ``scheduled_s`` is when it was due."""
+    def tick(self, wall_s: float) -> None:
         self.instants.append(wall_s)
-        if scheduled_s is not None:
-            self.lateness.append(wall_s - scheduled_s)
 
     def summary(self) -> dict:
-        """Mean/std/p99/max of the measured periods and of |period - nominal| (jitter)."""
+        """Mean/std/max of the measured periods, jitter statistics and late ticks."""
         t = np.asarray(self.instants)
         if t.size < 3:
             return {"ticks": int(t.size)}
@@ -73,7 +72,5 @@ class LoopTimer:
             "jitter_mean_ms": float(jitter.mean() * 1e3),
             "jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
             "jitter_max_ms": float(jitter.max() * 1e3),
-            "late_ticks": int(self.late),
-        } | ({"lateness_p50_ms": float(np.percentile(self.lateness, 50) * 1e3),
-              "lateness_p99_ms": float(np.percentile(self.lateness, 99) * 1e3),
-              "lateness_max_ms": float(np.max(self.lateness) * 1e3)} if self.lateness else {})
+            "late_ticks": int(np.count_nonzero(dt > 1.5 * self.nominal)),
+        }

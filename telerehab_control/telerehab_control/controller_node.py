@@ -17,7 +17,7 @@ from trajectory_msgs.msg import JointTrajectory
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
 from telerehab_common.node_main import run_node
-from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
+from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
 from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import ControllerState, JointTorque
@@ -40,12 +40,13 @@ class ControllerNode(Node):
         self.use_tau_topic = p["tau_net_source"] == "topic"
         self.pub_cmd = publisher(self, JointTorque, "/master/command", SAMPLE_QOS)
         self.pub_state = publisher(self, ControllerState, "/master/controller_state", SAMPLE_QOS)
-        subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
-        subscription(self, JointTorque, "/master/human_torque", self.on_human_torque, SAMPLE_QOS)
+        loop = loop_qos(p["mode"])
+        subscription(self, JointState, "/master/joint_states", self.on_state, loop)
+        subscription(self, JointTorque, "/master/human_torque", self.on_human_torque, loop)
         subscription(self, JointTrajectory, "/master/reference", self.on_reference, REFERENCE_QOS)
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
         if self.use_tau_topic:
-            subscription(self, JointTorque, "/master/tau_net", self.on_tau_net, SAMPLE_QOS)
+            subscription(self, JointTorque, "/master/tau_net", self.on_tau_net, loop)
         self.grid: SampleGrid | None = None
         self.states: dict[int, tuple] = {}
         self.torques: dict[int, np.ndarray] = {}
@@ -79,6 +80,10 @@ class ControllerNode(Node):
         except InputError as exc:
             self._bad("/master/reference chunk", exc)
             return
+        if self.last_k >= 0:       # drop reference samples already passed (10 Hz, cheap)
+            cut = self.grid.stamp(self.last_k)
+            for ns in [x for x in self.refs if x <= cut]:
+                self.refs.pop(ns)
         for ns, s in samples:
             self.refs[ns] = s
         self.try_step()
@@ -144,11 +149,10 @@ class ControllerNode(Node):
         if len(self.states) > _MAX_PENDING:
             for ns in sorted(self.states)[:-_MAX_PENDING]:
                 self.states.pop(ns)
-        for table in (self.torques, self.refs):
-            if self.last_k >= 0:
-                cut = self.grid.stamp(self.last_k)
-                for ns in [x for x in table if x <= cut]:
-                    table.pop(ns)
+        if self.last_k >= 0 and len(self.torques) > 2:
+            cut = self.grid.stamp(self.last_k)
+            for ns in [x for x in self.torques if x <= cut]:
+                self.torques.pop(ns)
 
     def _step(self, ns: int) -> None:
         q, qd, header = self.states.pop(ns)

@@ -28,7 +28,7 @@ import numpy as np
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
 from telerehab_common.node_main import NodeExit, run_node
-from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS
+from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
 from telerehab_common.spec import ParamSpec
 from telerehab_common.timing import LoopTimer, SampleGrid
@@ -70,14 +70,15 @@ class MasterPlantNode(Node):
         self.pub_diag = publisher(self, DiagnosticArray, "/diagnostics", STATUS_QOS)
         self.pub_clock = (publisher(self, ClockMsg, "/clock", CLOCK_QOS)
                           if self.lockstep else None)
-        subscription(self, JointTorque, "/master/command", self.on_command, SAMPLE_QOS)
+        subscription(self, JointTorque, "/master/command", self.on_command, loop_qos(p["mode"]))
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.grid: SampleGrid | None = None
         self.k = 0
         self.n_steps = 0
         self.finished = False
         self.latest_u = np.zeros(self.n)
-        self.last_command_wall = None
+        self.answered = -1                     # newest sample a command was received for
+        self.publish_wall: dict[int, float] = {}
         self.watchdog_tripped = False
         self.watchdog_trips = 0
         self.rejected = 0
@@ -120,7 +121,6 @@ class MasterPlantNode(Node):
             self._publish_clock(0)
             self._publish_sample(0)
         else:
-            self.last_command_wall = None
             self.rt_timer = self.create_timer(p["period"], self.on_realtime_tick)
 
     # -- samples --------------------------------------------------------------
@@ -162,8 +162,10 @@ class MasterPlantNode(Node):
             return
         u = self._command_vector(msg)
         if not self.lockstep:
-            self.latest_u = u
-            self.last_command_wall = time.monotonic()
+            k = self.grid.tick(stamp_ns(msg.header.stamp))
+            if k > self.answered:
+                self.answered = k
+                self.latest_u = u
             return
         k = self.grid.tick(stamp_ns(msg.header.stamp))
         if k != self.k:
@@ -181,18 +183,23 @@ class MasterPlantNode(Node):
         self._publish_sample(self.k)
 
     def on_realtime_tick(self) -> None:
+        """One sample per timer tick, integrated with the latest command (zero-order hold).
+
+        A late tick is not caught up: the simulated plant then runs slower than the wall
+        clock (real-time factor < 1, counted as late ticks) instead of integrating many
+        periods open-loop with a stale command.
+        """
         if self.finished:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        due = self.grid.tick(now_ns) if now_ns >= self.grid.epoch_ns else -1
-        if due < self.k:
-            return
-        if due > self.k:
-            self.loop.late += due - self.k
         wall = time.monotonic()
-        stale = (self.last_command_wall is None
-                 or wall - self.last_command_wall > self.p["command_timeout"])
-        if self.k > 0 and stale and not self.watchdog_tripped:
+        if wall < self.wall_epoch:
+            return
+        # The watchdog measures from the first sample the controller has not answered:
+        # a stall of the plant itself is not a missing command.
+        unanswered = self.publish_wall.get(self.answered + 1)
+        stale = (self.k > 0 and unanswered is not None
+                 and wall - unanswered > self.p["command_timeout"])
+        if stale and not self.watchdog_tripped:
             self.watchdog_tripped = True
             self.watchdog_trips += 1
             self.get_logger().warning(
@@ -201,13 +208,13 @@ class MasterPlantNode(Node):
         elif not stale and self.watchdog_tripped:
             self.watchdog_tripped = False
             self.get_logger().info("command watchdog: commands are back")
-        u = np.zeros(self.n) if stale else self.latest_u
-        while self.k <= due and self.k < self.n_steps:
-            if self.k > 0:
-                self.plant.step(u, self.grid.period)
-            self._publish_sample(self.k)
-            self.loop.tick(time.monotonic(), self.wall_epoch + self.grid.time(self.k))
-            self.k += 1
+        if self.k > 0:
+            self.plant.step(np.zeros(self.n) if stale else self.latest_u, self.grid.period)
+        self._publish_sample(self.k)
+        self.publish_wall[self.k] = wall
+        self.publish_wall.pop(self.k - 10_000, None)
+        self.loop.tick(wall)
+        self.k += 1
         if self.k >= self.n_steps:
             self._finish()
 

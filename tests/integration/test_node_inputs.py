@@ -58,22 +58,34 @@ def test_realtime_watchdog_zeroes_torque_and_recovers(domain_id):
     t = PeerNode(domain_id)
     try:
         states = []
-        t.node.create_subscription(JointState, "/master/joint_states", states.append, SAMPLE_QOS)
+        answering = {"on": True}
         cmd = t.node.create_publisher(JointTorque, "/master/command", SAMPLE_QOS)
-        t.spin_until(lambda: states, 30, "the plant's first sample")
-        push = JointTorque(role="command", name=["elbow", "wrist"], torque=[0.5, 0.0])
-        timer = t.node.create_timer(0.005, lambda: cmd.publish(push))
-        t.spin_until(lambda: states[-1].effort[0] == 0.5, 10, "the command to be applied")
-        timer.cancel()
+
+        def on_state(msg):
+            states.append(msg)
+            if answering["on"]:       # a controller that answers every sample with 0.5 Nm
+                cmd.publish(JointTorque(header=msg.header, role="command",
+                                        name=["elbow", "wrist"], torque=[0.5, 0.0]))
+
+        t.node.create_subscription(JointState, "/master/joint_states", on_state, SAMPLE_QOS)
+        t.spin_until(lambda: len(states) > 5 and states[-1].effort[0] == 0.5, 30,
+                     "the command to be applied")
+        answering["on"] = False
         n = len(states)
         t.spin_until(lambda: len(states) > n and states[-1].effort[0] == 0.0, 10,
                      "the watchdog to zero the torque")
         n = len(states)
         t.spin_until(lambda: len(states) > n + 200, 10, "the plant to keep running")
         assert all(s.effort[0] == 0.0 for s in states[-100:])
-        timer.reset()
+        answering["on"] = True
         t.spin_until(lambda: states[-1].effort[0] == 0.5, 10, "commands to be used again")
-        timer.cancel()
+        # a command for an old sample is stale and is not applied
+        answering["on"] = False
+        old = states[-50].header
+        cmd.publish(JointTorque(header=old, role="command", name=["elbow", "wrist"], torque=[2.0, 0.0]))
+        n = len(states)
+        t.spin_until(lambda: len(states) > n + 100, 10, "more samples")
+        assert all(s.effort[0] != 2.0 for s in states[n:])
     finally:
         t.close()
         plant.stop()

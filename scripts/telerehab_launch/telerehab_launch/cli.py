@@ -26,7 +26,7 @@ def _cmd_run(args) -> int:
     opts = RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
                       seed=args.seed, duration=args.duration, out=args.out, sets=args.set or [],
                       compose=args.compose, domain_id=args.domain_id, quiet=args.quiet,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, rt_priority=args.rt_priority)
     try:
         metrics = run_scenario(opts)
     except RunError as exc:
@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
     p.add_argument("--compose", action="store_true", help="run all nodes in this one process")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the run (default: from the pid)")
+    p.add_argument("--rt-priority", type=int, choices=range(1, 100), metavar="1-99",
+                   help="run the plant and controller processes SCHED_FIFO at this priority")
     p.add_argument("--quiet", action="store_true", help="do not echo node output")
     p.add_argument("--no-progress", action="store_true", help="no progress bar/lines")
     p.set_defaults(func=_cmd_run)

@@ -47,6 +47,7 @@ class RunOptions:
     domain_id: int | None = None
     quiet: bool = False
     progress: bool = True
+    rt_priority: int | None = None
     stall_timeout: float = 60.0
 
 
@@ -310,6 +311,13 @@ def run_scenario(opts: RunOptions) -> dict:
             else:
                 children.append(_Child(name, [_executable(kind)] + ros_args, env,
                                        out / "logs" / f"{name}.log", echo=not opts.quiet))
+                if opts.rt_priority and name in ("master_plant", "master_controller"):
+                    try:
+                        os.sched_setscheduler(children[-1].proc.pid, os.SCHED_FIFO,
+                                              os.sched_param(opts.rt_priority))
+                    except OSError as exc:
+                        raise RunError(f"--rt-priority: cannot make {name} SCHED_FIFO "
+                                       f"({exc.strerror}; needs root or CAP_SYS_NICE)") from None
         if not opts.quiet:
             print(f"telerehab: {sc.name} ({controller}, {mode}, seed {seed}, {duration:g} s) "
                   f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose else f'{len(children)} processes'}"

@@ -6,6 +6,8 @@ feed the law the same numbers in the same order) and for quick parameter studies
 """
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 from telerehab_common.timing import SampleGrid
@@ -17,8 +19,12 @@ from telerehab_common.spec import resolve
 __all__ = ["simulate_single"]
 
 
-def simulate_single(scenario, record: bool = False) -> dict:
-    """Run a loaded scenario's plant/controller/reference loop; returns metrics (and traces)."""
+def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> dict:
+    """Run a loaded scenario's plant/controller/reference loop; returns metrics (and traces).
+
+    ``command_delay`` holds each command back by that many samples (0 = the lockstep
+    graph's loop), to study how much loop delay a scenario tolerates.
+    """
     known = lambda specs: {s.name for s in specs}  # noqa: E731
     pv = resolve(PLANT_PARAMS, {k: v for k, v in scenario.values_for("master_plant").items()
                                 if k in known(PLANT_PARAMS)}, "master_plant")
@@ -29,6 +35,7 @@ def simulate_single(scenario, record: bool = False) -> dict:
     dt = grid.period
     score = TrackingScore(pv["joint_names"])
     trace = []
+    pending = deque(np.zeros(len(pv["joint_names"])) for _ in range(command_delay))
     for k in range(grid.steps(pv["duration"])):
         t = grid.time(k)
         m = plant.measure()
@@ -39,8 +46,9 @@ def simulate_single(scenario, record: bool = False) -> dict:
         if record:
             trace.append(np.concatenate([[t], m.position, step.position_impedance, ref.position,
                                          m.human_torque, step.command]))
-        plant.step(step.command, dt)
-    out = {"joints": [j.as_dict() for j in score.result()]}
+        pending.append(step.command)
+        plant.step(pending.popleft(), dt)
+    out = {"joints": [j.as_dict() for j in score.result()], "fault": law.fault}
     if record:
         out["trace"] = np.array(trace)
     return out
