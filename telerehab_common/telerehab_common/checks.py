@@ -10,16 +10,20 @@ __all__ = ["InputError", "finite_vector", "stamp_ns", "tick_of"]
 
 
 class InputError(ValueError):
-    """An incoming message that cannot be used (message is one line)."""
+    """An incoming message that cannot be used (message is one line, ``kind`` a short key)."""
+
+    def __init__(self, message: str, kind: str = "invalid"):
+        super().__init__(message)
+        self.kind = kind
 
 
 def finite_vector(values: Sequence[float], n: int, what: str) -> np.ndarray:
     """``values`` as a float array of length ``n`` with finite entries, or InputError."""
     if len(values) != n:
-        raise InputError(f"{what}: expected {n} values, got {len(values)}")
+        raise InputError(f"{what}: expected {n} values, got {len(values)}", "length")
     arr = np.asarray(values, dtype=float)
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{what}: non-finite value {arr.tolist()}")
+        raise InputError(f"{what}: non-finite value {arr.tolist()}", "non-finite")
     return arr
 
 

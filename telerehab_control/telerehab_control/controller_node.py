@@ -17,6 +17,7 @@ from trajectory_msgs.msg import JointTrajectory
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
 from telerehab_common.node_main import run_node
+from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
 from telerehab_common.timing import SampleGrid
@@ -54,12 +55,13 @@ class ControllerNode(Node):
         self.tau_net = np.zeros(self.n)      # latest tau_net from the topic (one sample old)
         self.last_k = -1
         self.fault_logged = False
+        self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.estimate_names = list(getattr(self.law.estimator, "names", ()))
         self.get_logger().info(f"{p['controller']} controller for {self.n} joint(s)")
 
     # -- inputs -----------------------------------------------------------------
     def _bad(self, what: str, exc: Exception) -> None:
-        self.get_logger().error(f"rejected {what}: {exc}", throttle_duration_sec=1.0)
+        self.log_rejected(f"{what}:{getattr(exc, 'kind', '')}", f"rejected {what}: {exc}")
 
     def on_start(self, msg: Header) -> None:
         if self.grid is None:

@@ -14,6 +14,7 @@ from std_msgs.msg import Header
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
 from telerehab_common.node_main import run_node
+from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.ros_params import declare_params
 from telerehab_common.run_params import COMMON_PARAMS
@@ -49,6 +50,7 @@ class EvaluatorNode(Node):
         self.final_sent = False
         self.rejected = 0
         self.final_timer = None
+        self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.pub = publisher(self, Score, "/eval/score", LATCHED_QOS)
         subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
         subscription(self, ControllerState, "/master/controller_state", self.on_ctrl, SAMPLE_QOS)
@@ -79,7 +81,7 @@ class EvaluatorNode(Node):
             q = finite_vector(msg.position, self.n, "/master/joint_states position")
         except InputError as exc:
             self.rejected += 1
-            self.get_logger().error(f"rejected {exc}", throttle_duration_sec=1.0)
+            self.log_rejected(exc.kind, f"rejected {exc}")
             return
         self._take(self.positions, self.impedance, stamp_ns(msg.header.stamp), q)
 
@@ -89,7 +91,7 @@ class EvaluatorNode(Node):
                                   "/master/controller_state position_impedance")
         except InputError as exc:
             self.rejected += 1
-            self.get_logger().error(f"rejected {exc}", throttle_duration_sec=1.0)
+            self.log_rejected(exc.kind, f"rejected {exc}")
             return
         self._take(self.impedance, self.positions, stamp_ns(msg.header.stamp), q_imp)
 

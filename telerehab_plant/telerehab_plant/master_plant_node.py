@@ -28,6 +28,7 @@ import numpy as np
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
 from telerehab_common.node_main import NodeExit, run_node
+from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
 from telerehab_common.spec import ParamSpec
@@ -82,6 +83,7 @@ class MasterPlantNode(Node):
         self.watchdog_tripped = False
         self.watchdog_trips = 0
         self.rejected = 0
+        self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.created_wall = time.monotonic()
         self.progress_wall = time.monotonic()
         self.run_wall_start = None
@@ -153,8 +155,7 @@ class MasterPlantNode(Node):
             return finite_vector(msg.torque, self.n, "/master/command torque")
         except InputError as exc:
             self.rejected += 1
-            self.get_logger().error(f"{exc}; applying zero torque",
-                                    throttle_duration_sec=1.0)
+            self.log_rejected(exc.kind, f"{exc}; applying zero torque")
             return np.zeros(self.n)
 
     def on_command(self, msg: JointTorque) -> None:

@@ -74,11 +74,14 @@ def test_realtime_reports_rtf_and_jitter(tmp_path, domain_id):
                   domain_id=domain_id)
     plant = m["run"]["plant"]
     assert m["mode"] == "realtime"
-    # the simulated plant advances with the wall clock (it catches up late ticks)
-    assert 0.8 < plant["real_time_factor"] < 1.1, plant
+    # one sample per wall tick; a loaded machine makes late ticks and an RTF below 1
+    assert 0.5 < plant["real_time_factor"] < 1.05, plant
+    assert plant["samples"] == 3000 and plant["ticks"] == 3000
     for key in ("period_mean_ms", "jitter_p99_ms", "jitter_max_ms", "late_ticks"):
         assert key in plant
-    assert m["joints"][0]["samples"] == 3000
+    # the controller skips samples it is too late for; the evaluator scores the others
+    assert m["run"]["samples_expected"] == 3000
+    assert 1500 <= m["joints"][0]["samples"] <= 3000
     assert "jitter p99" in res.stdout
 
 

@@ -155,7 +155,7 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
 @pytest.mark.parametrize("override, message", [
     ("period:=-1.0", "period"),
     ("testbed:=moon", "testbed"),
-    ("controller:=pid", "controller"),
+    ("input_timeout:=-1.0", "input_timeout"),
     ("no_such_param:=1", "unknown parameter 'no_such_param'"),
 ])
 def test_node_refuses_bad_parameters(domain_id, override, message):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from telerehab_common.spec import ParamError
 
-from .registry import NODES, node_class, specs_of
+from .registry import NODES, check_buildable, node_class, specs_of
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
 __all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
@@ -78,6 +78,13 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     others = [n for n in sc.nodes if n != "master_plant"] + [LAUNCHER_NODE]
     sc.set("master_plant", "expected_nodes", others)
     values = sc.validate({n: specs_of(n) for n in sc.nodes})
+    for name in sc.nodes:
+        try:
+            check_buildable(name, values[name])
+        except ParamError as exc:
+            raise ParamError(f"{name}.{exc}") from None
+        except ValueError as exc:
+            raise ParamError(f"{name}: {exc}") from None
     return sc, values
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import import_module
 
-__all__ = ["NodeKind", "NODES", "specs_of", "node_class"]
+__all__ = ["NodeKind", "NODES", "specs_of", "node_class", "check_buildable"]
 
 
 @dataclass(frozen=True)
@@ -15,16 +15,20 @@ class NodeKind:
     cls: str
     params: str          # attribute of ``module`` holding the ParamSpec tuple
     sim_time: bool = True  # takes /clock in lockstep (the plant publishes it)
+    builder: str = ""      # "module:function" that builds the node's law from its values
 
 
 NODES = {
     "master_plant": NodeKind("telerehab_plant", "master_plant", "telerehab_plant.master_plant_node",
-                             "MasterPlantNode", "NODE_PARAMS", sim_time=False),
+                             "MasterPlantNode", "NODE_PARAMS", sim_time=False,
+                             builder="telerehab_plant.config:build_master_plant"),
     "master_controller": NodeKind("telerehab_control", "controller",
                                   "telerehab_control.controller_node", "ControllerNode",
-                                  "CONTROLLER_PARAMS"),
+                                  "CONTROLLER_PARAMS",
+                                  builder="telerehab_control.config:build_controller"),
     "reference": NodeKind("telerehab_control", "reference", "telerehab_control.reference_node",
-                          "ReferenceNode", "REFERENCE_PARAMS"),
+                          "ReferenceNode", "REFERENCE_PARAMS",
+                          builder="telerehab_control.config:build_trajectory"),
     "evaluator": NodeKind("telerehab_eval", "evaluator", "telerehab_eval.evaluator_node",
                           "EvaluatorNode", "EVAL_PARAMS"),
 }
@@ -33,6 +37,15 @@ NODES = {
 def specs_of(name: str):
     kind = NODES[name]
     return getattr(import_module(kind.module), kind.params)
+
+
+def check_buildable(name: str, values: dict) -> None:
+    """Build the node's plant/law/trajectory once, so that joint-count mismatches and
+    other cross-parameter errors are reported before any process starts."""
+    kind = NODES[name]
+    if kind.builder:
+        module, func = kind.builder.split(":")
+        getattr(import_module(module), func)(values)
 
 
 def node_class(name: str):
