@@ -28,7 +28,7 @@ HERE = Path(__file__).resolve().parent
 
 def _pingpong_child(role: str, count: int) -> int:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     from telerehab_common.endpoints import publisher, subscription
@@ -73,7 +73,7 @@ def _pingpong_child(role: str, count: int) -> int:
         else:
             while rclpy.ok():
                 ex.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         node.destroy_node()
@@ -127,7 +127,7 @@ def main() -> int:
     args = ap.parse_args()
     if args.child:
         return _pingpong_child(args.child, args.round_trips)
-    base = 231 + os.getpid() % 10
+    base = 220 + os.getpid() % 10   # DDS domain ids end at 232
     results = {"machine": {"cpus": os.cpu_count()}, "duration_s": args.duration}
     results["pingpong"] = pingpong(args.round_trips, base)
     rows = []

@@ -50,6 +50,7 @@ class EvaluatorNode(Node):
         self.final_sent = False
         self.rejected = 0
         self.final_timer = None
+        self.last_ns = None                  # stamp of the newest scored sample
         self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.pub = publisher(self, Score, "/eval/score", LATCHED_QOS)
         subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
@@ -64,6 +65,7 @@ class EvaluatorNode(Node):
 
     def _take(self, table: dict, other: dict, ns: int, value) -> None:
         if ns in other:
+            self.last_ns = ns if self.last_ns is None else max(self.last_ns, ns)
             mine, theirs = (value, other.pop(ns))
             q, q_imp = (mine, theirs) if table is self.positions else (theirs, mine)
             self.score.update(q, q_imp)
@@ -100,7 +102,10 @@ class EvaluatorNode(Node):
                     strategy=self.p["strategy"], mode=self.p["mode"], seed=self.p["seed"],
                     final=final)
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.duration_s = self.score.count * self.p["period"]
+        # simulated time covered: up to the end of the newest scored sample (in realtime
+        # the controller may skip samples, so this is not count * period)
+        msg.duration_s = (self.grid.time(self.grid.tick(self.last_ns) + 1)
+                          if self.last_ns is not None else 0.0)
         for m in self.score.result():
             msg.joints.append(JointScore(
                 name=m.name, xi_max_deg=m.xi_max_deg, xi_rmse_deg=m.xi_rmse_deg,

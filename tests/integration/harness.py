@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 
 import rclpy
+
+from telerehab_common.process import die_with_parent
 from rclpy.executors import SingleThreadedExecutor
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,7 +36,7 @@ class NodeProcess:
                    RCUTILS_COLORIZED_OUTPUT="0")
         self.proc = subprocess.Popen([executable(package, exe), "--ros-args", *args],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     start_new_session=True, env=env)
+                                     start_new_session=True, env=env, preexec_fn=die_with_parent())
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()

@@ -159,3 +159,25 @@ def test_ctrl_c_stops_everything(tmp_path, domain_id):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "interrupted" in err
     assert _children_of(out) == []
+
+
+def test_realtime_qube_tracks(tmp_path, domain_id):
+    """The QUBE loop tolerates tens of samples of loop delay (scripts/loop_delay_study.py),
+    so in realtime it tracks like in lockstep even on a loaded machine."""
+    m, _ = _run(tmp_path, "rtq", "qube-single", "--mode", "realtime", "--duration", "4",
+                domain_id=domain_id)
+    lock, _ = _run(tmp_path, "lsq", "qube-single", "--duration", "4", domain_id=domain_id)
+    assert m["joints"][0]["xi_max_deg"] < 2.0 * lock["joints"][0]["xi_max_deg"], (m, lock)
+    assert abs(m["joints"][0]["q_imp_max_deg"] - lock["joints"][0]["q_imp_max_deg"]) < 2.0
+
+
+def test_killed_launcher_leaves_no_nodes(tmp_path, domain_id):
+    out = tmp_path / "sigkill"
+    proc, _ = _start_launcher(out, domain_id)
+    assert len(_children_of(out)) == 4
+    proc.kill()
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 30
+    while _children_of(out) and time.monotonic() < deadline:
+        time.sleep(0.2)   # polling the process table: nothing to synchronise with
+    assert _children_of(out) == []

@@ -160,8 +160,10 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
 ])
 def test_node_refuses_bad_parameters(domain_id, override, message):
     ctrl = _controller(domain_id, "-p", override)
-    rc = ctrl.proc.wait(timeout=60)
-    ctrl.stop()
+    try:
+        rc = ctrl.proc.wait(timeout=60)
+    finally:
+        ctrl.stop()
     assert rc == 2
     assert message in ctrl.output
     assert "Traceback" not in ctrl.output

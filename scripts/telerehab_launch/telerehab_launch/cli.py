@@ -54,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE",
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
     p.add_argument("--compose", action="store_true", help="run all nodes in this one process")
-    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the run (default: from the pid)")
+    p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
+                   help="ROS_DOMAIN_ID of the run (default: from the pid)")
     p.add_argument("--rt-priority", type=int, choices=range(1, 100), metavar="1-99",
                    help="run the plant and controller processes SCHED_FIFO at this priority")
     p.add_argument("--quiet", action="store_true", help="do not echo node output")

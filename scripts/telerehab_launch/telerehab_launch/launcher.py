@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from telerehab_common.process import die_with_parent
 from telerehab_common.spec import ParamError
 
 from .registry import NODES, check_buildable, node_class, specs_of
@@ -108,7 +109,7 @@ class _Child:
         self.tail: list[str] = []
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=env, text=True, bufsize=1,
-                                     start_new_session=True)
+                                     start_new_session=True, preexec_fn=die_with_parent())
         self.thread = threading.Thread(target=self._pump, args=(echo,), daemon=True)
         self.thread.start()
 
