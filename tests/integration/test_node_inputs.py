@@ -144,6 +144,15 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
         t.spin_until(lambda: ctrl_states and ctrl_states[-1].fault, 10, "the fault state")
         assert "joint 1" in ctrl_states[-1].fault_reason
         assert sample(6, [0.0, -0.785]) == [0.0, 0.0]           # the fault is latched
+        # a stale (repeated) stamp gets no command at all; the next fresh sample does
+        h = Header()
+        h.stamp.nanosec = 2 * 1_000_000
+        js.publish(JointState(header=h, name=["elbow", "wrist"], position=[0.0, -0.785],
+                              velocity=[0.0, 0.0], effort=[0.0, 0.0]))
+        tau.publish(JointTorque(header=h, role="patient", name=["elbow", "wrist"], torque=[0.0, 0.0]))
+        sample(7, [0.0, -0.785])
+        assert commands[-1].header.stamp.nanosec == 7 * 1_000_000
+        assert [c.header.stamp.nanosec for c in commands].count(2 * 1_000_000) == 1
         assert ctrl.proc.poll() is None
     finally:
         t.close()
@@ -167,3 +176,40 @@ def test_node_refuses_bad_parameters(domain_id, override, message):
     assert rc == 2
     assert message in ctrl.output
     assert "Traceback" not in ctrl.output
+
+
+def test_evaluator_rejects_bad_samples_and_scores_the_rest(domain_id):
+    ev = NodeProcess("telerehab_eval", "evaluator", domain_id,
+                     ["-r", "__node:=evaluator", "--params-file", str(SCENARIO / "exo-single.yaml"),
+                      "-p", "duration:=0.003"])
+    t = PeerNode(domain_id)
+    try:
+        from telerehab_msgs.msg import Score
+        scores = []
+        t.node.create_subscription(Score, "/eval/score", scores.append, LATCHED_QOS)
+        start = t.node.create_publisher(Header, "/telerehab/start", LATCHED_QOS)
+        js = t.node.create_publisher(JointState, "/master/joint_states", SAMPLE_QOS)
+        cs = t.node.create_publisher(ControllerState, "/master/controller_state", SAMPLE_QOS)
+        t.spin_until(lambda: js.get_subscription_count() and cs.get_subscription_count()
+                     and start.get_subscription_count(), 30, "the evaluator's subscriptions")
+        start.publish(Header())
+        samples = [([0.1, -0.5], [0.1, -0.5]), ([math.nan, 0.0], [0.0, 0.0]),
+                   ([0.2, -0.4], [0.0]), ([0.3, -0.3], [0.2, -0.3]),
+                   ([0.0, 0.0], [0.0, 0.0]), ([0.4, -0.2], [0.4, -0.1])]
+        for k, (q, q_imp) in enumerate(samples):
+            h = Header()
+            h.stamp.nanosec = k * 1_000_000
+            js.publish(JointState(header=h, name=["elbow", "wrist"], position=q,
+                                  velocity=[0.0, 0.0], effort=[0.0, 0.0]))
+            cs.publish(ControllerState(header=h, name=["elbow", "wrist"], position_impedance=q_imp))
+        t.spin_until(lambda: scores and scores[-1].final, 30, "the final score")
+        final = scores[-1]
+        # samples 1 (NaN q) and 2 (short q_imp) are rejected; 0, 3, 4 complete 3 samples
+        assert [j.samples for j in final.joints] == [3, 3]
+        assert final.joints[0].xi_max_deg == pytest.approx(math.degrees(0.1))
+        assert ev.proc.poll() is None
+    finally:
+        t.close()
+        ev.stop()
+    assert "non-finite value" in ev.output and "expected 2 values" in ev.output
+    assert "Traceback" not in ev.output
