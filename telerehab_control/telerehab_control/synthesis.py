@@ -79,7 +79,7 @@ class TorqueSynthesis:
         """(5.54) per joint, with the entry/exit rule and the per-second psi above."""
         c = self.config
         mag_p, mag_r = np.abs(tau_p), np.abs(refl)
-        enter = mag_r >= mag_p
+        enter = (mag_r >= mag_p) & (mag_r > 0.0)   # a silent channel never enters
         stay = mag_r >= mag_p - c.hysteresis
         was_linear = self.linear
         self.linear = np.where(was_linear, stay, enter)

@@ -15,7 +15,7 @@ from .humans import KelvinVoigtPatient, PhmiCoupling
 from .integrators import rk4_step
 from .sensor import NoisySensor, SensorNoise
 
-__all__ = ["JointLimits", "Measurement", "QubeMasterPlant", "ExoMasterPlant"]
+__all__ = ["JointLimits", "Measurement", "QubeMasterPlant", "ExoMasterPlant", "SlavePlant"]
 
 
 @dataclass(frozen=True)
@@ -169,3 +169,49 @@ class ExoMasterPlant(_Plant):
         tau_true = self.phmi.joint_torque(forces, qe, self.exo.params.l1)
         tau_meas = self.phmi.joint_torque(self.sensor.measure(forces), qe, self.exo.params.l1)
         return Measurement(qe, x[2:4].copy(), self.applied.copy(), tau_true, tau_meas, x[4:6].copy())
+
+
+class SlavePlant(_Plant):
+    """Therapist-side exoskeleton (or QUBE) driven by u_s and the therapist torque, (4.2).
+
+    M_s q'' + C_s q' + tau_d = u_s - tau_t, with tau_t signed like tau_p (positive resists
+    positive motion; a therapist pushing the joint up gives a negative tau_t). The
+    therapist's torque is set with :meth:`set_therapist_torque` and held over a step; the
+    slave's force sensor reads it with the noise of section 4.4.1.
+    """
+
+    def __init__(self, limits: JointLimits, noise: SensorNoise, seed: int = 0, substeps: int = 1,
+                 exo: TwoLinkParams | None = None, qube: QubeParams | None = None,
+                 viscous_friction: np.ndarray | None = None, rest: np.ndarray | None = None):
+        if (exo is None) == (qube is None):
+            raise ValueError("a slave plant is either an exoskeleton or a QUBE")
+        self.exo = PlanarTwoLink(exo) if exo is not None else None
+        self.qube = QubeModel(qube) if qube is not None else None
+        self.n_joints = 2 if exo is not None else 1
+        self.joint_names = ("elbow", "wrist") if exo is not None else ("joint1",)
+        self.viscous_friction = (np.zeros(self.n_joints) if viscous_friction is None
+                                 else np.asarray(viscous_friction, dtype=float))
+        self.rest = np.zeros(self.n_joints) if rest is None else np.asarray(rest, dtype=float)
+        self.tau_t = np.zeros(self.n_joints)
+        super().__init__(limits, noise, seed, substeps)
+
+    def initial_state(self) -> np.ndarray:
+        return np.concatenate([self.rest, np.zeros(self.n_joints)])
+
+    def set_therapist_torque(self, tau_t) -> None:
+        t = np.asarray(tau_t, dtype=float)
+        self.tau_t = t if np.all(np.isfinite(t)) else np.zeros(self.n_joints)
+
+    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        n = self.n_joints
+        q, qd = x[:n], x[n:]
+        torque = u - self.tau_t - self.viscous_friction * qd + self.limits.stop_torque(q, qd)  # (4.2)
+        if self.exo is not None:
+            return np.concatenate([qd, self.exo.acceleration(q, qd, torque)])
+        return np.array([qd[0], self.qube.acceleration(qd[0], torque[0])])
+
+    def measure(self) -> Measurement:
+        n = self.n_joints
+        q, qd = self.x[:n].copy(), self.x[n:].copy()
+        return Measurement(q, qd, self.applied.copy(), self.tau_t.copy(),
+                           self.sensor.measure(self.tau_t))
