@@ -8,9 +8,12 @@ __all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QO
 
 # Per-sample loop data (states, torques, commands, controller states). Reliable with a
 # deep history: in lockstep no sample may be lost, and the evaluator may lag a little.
+# Transient-local, so that a subscription matched a moment after the first samples (the
+# plant starts when the nodes are in the graph, not when every endpoint has matched)
+# still receives them.
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Reference chunks are published ahead of time; late joiners get what is still pending.
 REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.RELIABLE,

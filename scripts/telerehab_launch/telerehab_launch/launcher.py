@@ -348,6 +348,10 @@ def run_scenario(opts: RunOptions) -> dict:
             if monitor.score is not None and (monitor.plant_stats is not None or
                                               time.monotonic() - monitor.last_progress > 5.0):
                 break
+            if (monitor.score is None and monitor.plant_stats is not None
+                    and time.monotonic() - monitor.last_progress > 15.0):
+                raise RunError("the plant finished but the evaluator published no final score "
+                               "(it did not receive every sample)")
             if monitor.started_wall is None:
                 if time.monotonic() - wall0 > opts.stall_timeout + 60.0:
                     raise RunError("the run did not start (plant never published /telerehab/start)")
