@@ -143,8 +143,8 @@ def main() -> int:
     print(f"DDS ping-pong (2 rclpy processes, JointState): {results['pingpong']['round_trips_per_s']:.0f} "
           f"round trips/s before, {results['pingpong_after']['round_trips_per_s']:.0f} after "
           f"(rtt p50 {results['pingpong']['rtt_p50_ms']:.2f} ms, p99 {results['pingpong']['rtt_p99_ms']:.2f} ms)")
-    print(f"| scenario | layout | lockstep steps/s | fraction of ping-pong |")
-    print(f"|---|---|---|---|")
+    print("| scenario | layout | lockstep steps/s | fraction of ping-pong |")
+    print("|---|---|---|---|")
     for r in results["runs"]:
         print(f"| {r['scenario']} | {r['layout']} | {r['steps_per_s']:.0f} | {r['fraction_of_pingpong']:.2f} |")
     if args.json:

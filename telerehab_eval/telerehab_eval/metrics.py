@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["JointMetrics", "TrackingScore"]
+__all__ = ["JointMetrics", "TrackingScore", "TelepresenceScore"]
 
 
 @dataclass
@@ -74,4 +74,53 @@ class TrackingScore:
             else:
                 nan = float("nan")
                 out.append(JointMetrics(name, nan, nan, nan, nan, 0))
+        return out
+
+
+class TelepresenceScore:
+    """TP_max (4.26) and TP_RMSE (4.25) of tau_p + tau_refl per joint, from region F.
+
+    Region E (bilateral operation possible) starts at a given time per joint; region F
+    starts at the first sample of E where q_d,imp has moved more than ``threshold`` from
+    its value at the start of E, i.e. when the master begins to move in response to the
+    therapist (Table 5.9). The metrics cover F to the end of the run.
+    """
+
+    def __init__(self, names: list[str], region_e_start, threshold_rad: float = math.radians(0.5)):
+        self.names = list(names)
+        n = len(self.names)
+        self.e_start = np.asarray(region_e_start, dtype=float)
+        if self.e_start.shape != (n,):
+            raise ValueError(f"region_e_start: expected {n} values")
+        self.threshold = threshold_rad
+        self.q_imp_at_e = np.full(n, np.nan)
+        self.f_start = np.full(n, np.nan)
+        self.count = np.zeros(n, dtype=int)
+        self.sum_sq = np.zeros(n)
+        self.abs_max = np.zeros(n)
+
+    def update(self, t: float, q_imp, tau_p, tau_refl) -> None:
+        for i in range(len(self.names)):
+            if t < self.e_start[i]:
+                continue
+            if math.isnan(self.q_imp_at_e[i]):
+                self.q_imp_at_e[i] = q_imp[i]
+            if math.isnan(self.f_start[i]) and abs(q_imp[i] - self.q_imp_at_e[i]) > self.threshold:
+                self.f_start[i] = t
+            if not math.isnan(self.f_start[i]):
+                tp = tau_p[i] + tau_refl[i]
+                self.count[i] += 1
+                self.sum_sq[i] += tp * tp
+                self.abs_max[i] = max(self.abs_max[i], abs(tp))
+
+    def result(self) -> list[dict]:
+        out = []
+        for i, name in enumerate(self.names):
+            c = int(self.count[i])
+            out.append({"name": name,
+                        "tp_max_nm": float(self.abs_max[i]) if c else None,
+                        "tp_rmse_nm": math.sqrt(self.sum_sq[i] / c) if c else None,
+                        "region_e_start_s": float(self.e_start[i]),
+                        "region_f_start_s": None if math.isnan(self.f_start[i]) else float(self.f_start[i]),
+                        "tp_samples": c})
         return out

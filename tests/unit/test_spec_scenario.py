@@ -94,3 +94,18 @@ def test_tracking_score_against_numpy():
         assert m.xi_rmse_deg == pytest.approx(np.degrees(np.sqrt((xi[:, i] ** 2).mean())), rel=1e-12)
         assert m.q_imp_max_deg == pytest.approx(np.degrees(q_imp[:, i].max()), rel=1e-12)
         assert m.samples == 500
+
+
+def test_telepresence_score_regions_and_metrics():
+    from telerehab_eval.metrics import TelepresenceScore
+    s = TelepresenceScore(["j"], [1.0], threshold_rad=0.01)
+    # before E nothing counts; F starts when q_imp has moved more than 0.01 rad from its E value
+    data = [(0.5, 0.0, 1.0, 0.0), (1.0, 0.5, 1.0, -0.2), (1.1, 0.505, 1.0, -0.5),
+            (1.2, 0.52, 1.0, -0.9), (1.3, 0.6, 1.2, -1.0)]
+    for t, q_imp, p, r in data:
+        s.update(t, [q_imp], [p], [r])
+    res = s.result()[0]
+    assert res["region_e_start_s"] == 1.0 and res["region_f_start_s"] == 1.2
+    assert res["tp_samples"] == 2
+    assert res["tp_max_nm"] == pytest.approx(0.2)
+    assert res["tp_rmse_nm"] == pytest.approx(math.sqrt((0.1**2 + 0.2**2) / 2))

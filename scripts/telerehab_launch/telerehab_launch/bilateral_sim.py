@@ -26,7 +26,7 @@ from telerehab_common.timing import SampleGrid
 from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
 from telerehab_control.reference import Sample
 from telerehab_control.synthesis import SynthesisConfig, TorqueSynthesis
-from telerehab_eval.metrics import TrackingScore
+from telerehab_eval.metrics import TelepresenceScore, TrackingScore
 from telerehab_plant.config import PLANT_PARAMS, build_master_plant
 from telerehab_plant.dynamics import EXO_TABLE_4_1, QubeParams
 from telerehab_plant.humans import IntegralTherapist
@@ -90,11 +90,7 @@ def simulate_bilateral(scenario, cfg: BilateralConfig, record: bool = False) -> 
     m2s = deque()            # (q_m, q_m', q_d) sent to the slave side, arriving d1 later
     s2m = deque()            # measured tau_t, arriving d2 later
     score = TrackingScore(pv["joint_names"])
-    tp_sq = np.zeros(n)
-    tp_max = np.zeros(n)
-    tp_count = np.zeros(n, dtype=int)
-    q_imp_at_e = np.full(n, np.nan)
-    f_start = np.full(n, np.nan)
+    telepresence = TelepresenceScore(pv["joint_names"], start, math.radians(cfg.f_threshold_deg))
     trace = []
     zero = np.zeros(n)
     for k in range(grid.steps(pv["duration"])):
@@ -110,17 +106,7 @@ def simulate_bilateral(scenario, cfg: BilateralConfig, record: bool = False) -> 
         st_m = law_m.update(mm.position, mm.velocity, ref, mm.human_torque, tau_net, dt,
                             adapt=t < cv["adaptation_end"])
         score.update(mm.position, st_m.position_impedance)
-        for i in range(n):
-            if t >= start[i]:
-                if math.isnan(q_imp_at_e[i]):
-                    q_imp_at_e[i] = st_m.position_impedance[i]
-                if math.isnan(f_start[i]) and abs(st_m.position_impedance[i] - q_imp_at_e[i]) > math.radians(cfg.f_threshold_deg):
-                    f_start[i] = t
-                if not math.isnan(f_start[i]):
-                    tp = mm.human_torque[i] + tau_refl[i]                  # (4.25)-(4.26)
-                    tp_sq[i] += tp * tp
-                    tp_max[i] = max(tp_max[i], abs(tp))
-                    tp_count[i] += 1
+        telepresence.update(t, st_m.position_impedance, mm.human_torque, tau_refl)
         m2s.append((mm.position, mm.velocity, ref.position))
         # --- slave side (what arrives now was sent d1 samples ago)
         if len(m2s) > d1:
@@ -140,14 +126,8 @@ def simulate_bilateral(scenario, cfg: BilateralConfig, record: bool = False) -> 
                                          mm.human_torque, tau_refl, tau_net, ms.position, tau_t]))
         master.step(st_m.command, dt)
         slave.step(st_s.command, dt)
-    joints = []
-    for i, m in enumerate(score.result()):
-        d = m.as_dict()
-        d.update(tp_max_nm=float(tp_max[i]) if tp_count[i] else None,
-                 tp_rmse_nm=float(math.sqrt(tp_sq[i] / tp_count[i])) if tp_count[i] else None,
-                 region_e_start_s=float(start[i]),
-                 region_f_start_s=None if math.isnan(f_start[i]) else float(f_start[i]))
-        joints.append(d)
+    joints = [{**m.as_dict(), **{k: v for k, v in tp.items() if k != "name"}}
+              for m, tp in zip(score.result(), telepresence.result())]
     out = {"joints": joints, "fault_master": law_m.fault, "fault_slave": law_s.fault}
     if record:
         out["trace"] = np.array(trace)

@@ -8,13 +8,12 @@ are applied on top and the merged file is what the nodes load.
 from __future__ import annotations
 
 import copy
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
-from telerehab_common.spec import ParamError, flatten, resolve
+from telerehab_common.spec import flatten, resolve
 
 __all__ = ["Scenario", "ScenarioError", "scenario_dir", "available", "load", "parse_set"]
 
