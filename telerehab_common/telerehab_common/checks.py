@@ -1,12 +1,11 @@
 """Validation of incoming message contents. No ROS."""
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["InputError", "finite_vector", "stamp_ns", "tick_of"]
+__all__ = ["InputError", "finite_vector", "stamp_ns", "set_stamp"]
 
 
 class InputError(ValueError):
@@ -32,6 +31,6 @@ def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def tick_of(ns: int, epoch_ns: int, period_ns: int) -> int:
-    """Sample index of a stamp on the run's grid (nearest)."""
-    return int(math.floor((ns - epoch_ns) / period_ns + 0.5))
+def set_stamp(time_msg, ns: int) -> None:
+    """Integer nanoseconds -> builtin_interfaces/Time (or Duration), in place."""
+    time_msg.sec, time_msg.nanosec = divmod(int(ns), 1_000_000_000)

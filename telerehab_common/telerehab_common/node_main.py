@@ -21,15 +21,15 @@ class NodeExit(Exception):
         self.reason = reason
 
 
-def spin_until_exit(executor, nodes) -> int:
-    """Spin until a callback raises NodeExit; returns its code (0 on Ctrl-C)."""
+def spin_until_exit(executor, logger) -> int:
+    """Spin until a callback raises NodeExit (its reason goes to ``logger``); returns its
+    code (0 on Ctrl-C)."""
     try:
         while rclpy.ok(context=executor.context):
             executor.spin_once(timeout_sec=0.2)
     except NodeExit as done:
         if done.reason:
-            for node in nodes[:1]:
-                (node.get_logger().error if done.code else node.get_logger().info)(done.reason)
+            (logger.error if done.code else logger.info)(done.reason)
         return done.code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
@@ -52,7 +52,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        code = spin_until_exit(executor, [node])
+        code = spin_until_exit(executor, node.get_logger())
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:

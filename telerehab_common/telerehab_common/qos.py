@@ -3,6 +3,12 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+
+def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
 __all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS",
            "LOOP_QOS_REALTIME", "loop_qos"]
 
@@ -11,30 +17,18 @@ __all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QO
 # Transient-local, so that a subscription matched a moment after the first samples (the
 # plant starts when the nodes are in the graph, not when every endpoint has matched)
 # still receives them.
-SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SAMPLE_QOS = _reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
 # Reference chunks are published ahead of time; late joiners get what is still pending.
-REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                           reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+REFERENCE_QOS = _reliable(100, DurabilityPolicy.TRANSIENT_LOCAL)
 # Start signal and final score: the last value is kept for late subscribers.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 # /clock: reliable writer, compatible with rclpy's best-effort clock subscription.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = _reliable(1, DurabilityPolicy.VOLATILE)
 # Live scores, diagnostics.
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+STATUS_QOS = _reliable(10, DurabilityPolicy.VOLATILE)
 # Realtime loop inputs: only the freshest samples matter. A shallow reader cache lets a
 # reader that fell behind skip to the newest sample instead of working off a backlog.
-LOOP_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+LOOP_QOS_REALTIME = _reliable(2, DurabilityPolicy.VOLATILE)
 
 
 def loop_qos(mode: str) -> QoSProfile:

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
-__all__ = ["ParamSpec", "ParamError", "check_value", "resolve", "flatten"]
+__all__ = ["ParamSpec", "ParamError", "check_value", "resolve", "flatten", "joint_vector"]
 
 
 class ParamError(ValueError):
@@ -138,3 +138,13 @@ def resolve(specs: Iterable[ParamSpec], values: dict, owner: str = "",
         raw = values.get(name, spec.default)
         out[name] = check_value(spec, raw, owner)
     return out
+
+
+def joint_vector(values: dict, name: str, n: int):
+    """``values[name]`` as a float array of exactly ``n`` entries, or :class:`ParamError`."""
+    import numpy as np
+
+    v = np.asarray(values[name], dtype=float)
+    if v.shape != (n,):
+        raise ParamError(f"{name}: expected {n} values (one per joint), got {v.size}")
+    return v

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
-from telerehab_common.spec import ParamError, ParamSpec
+from telerehab_common.spec import ParamError, ParamSpec, joint_vector as _vec
 
 from .controller import CONTROLLERS, AdaptiveImpedanceController, Gains, SafetyLimits, make_estimator
 from .impedance import ImpedanceModel
@@ -83,13 +83,6 @@ REFERENCE_PARAMS = COMMON_PARAMS + (
     ParamSpec("horizon", 1.0, "How far ahead of the clock the reference is published [s]",
               1e-3, 60.0),
 )
-
-
-def _vec(values: dict, name: str, n: int) -> np.ndarray:
-    v = np.asarray(values[name], dtype=float)
-    if v.shape != (n,):
-        raise ParamError(f"{name}: expected {n} values (one per joint), got {v.size}")
-    return v
 
 
 def build_controller(values: dict) -> AdaptiveImpedanceController:

@@ -133,19 +133,15 @@ class ControllerNode(Node):
             if ns not in self.torques:
                 break
             if ns not in self.refs:
-                if self.refs and max(self.refs) > ns and min(self.refs) > ns:
+                if self.refs and min(self.refs) > ns:     # its reference will never come
                     self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
-                    self._drop(ns, zero=True)
+                    _, _, header = self.states.pop(ns)
+                    self.torques.pop(ns, None)
+                    self._publish_zero(header)
                     continue
                 break
             self._step(ns)
         self._prune()
-
-    def _drop(self, ns: int, zero: bool) -> None:
-        q, qd, header = self.states.pop(ns)
-        self.torques.pop(ns, None)
-        if zero:
-            self._publish_zero(header)
 
     def _prune(self) -> None:
         if len(self.states) > _MAX_PENDING:

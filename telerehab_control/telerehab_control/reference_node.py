@@ -11,7 +11,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from telerehab_common.endpoints import publisher, subscription
-from telerehab_common.checks import stamp_ns
+from telerehab_common.checks import set_stamp, stamp_ns
 from telerehab_common.node_main import run_node
 from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS
 from telerehab_common.ros_params import declare_params
@@ -58,7 +58,7 @@ class ReferenceNode(Node):
 
     def make_chunk(self, k0: int, count: int) -> JointTrajectory:
         msg = JointTrajectory()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.grid.stamp(k0), 1_000_000_000)
+        set_stamp(msg.header.stamp, self.grid.stamp(k0))
         msg.joint_names = self.names
         period_ns = self.grid.period_ns
         for i in range(count):
@@ -67,7 +67,7 @@ class ReferenceNode(Node):
             pt.positions = s.position.tolist()
             pt.velocities = s.velocity.tolist()
             pt.accelerations = s.acceleration.tolist()
-            pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(i * period_ns, 1_000_000_000)
+            set_stamp(pt.time_from_start, i * period_ns)
             msg.points.append(pt)
         return msg
 

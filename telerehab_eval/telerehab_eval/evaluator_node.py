@@ -63,39 +63,42 @@ class EvaluatorNode(Node):
             self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
             self.expected = self.grid.steps(self.p["duration"])
 
-    def _take(self, table: dict, other: dict, ns: int, value) -> None:
-        if ns in other:
-            self.last_ns = ns if self.last_ns is None else max(self.last_ns, ns)
-            mine, theirs = (value, other.pop(ns))
-            q, q_imp = (mine, theirs) if table is self.positions else (theirs, mine)
-            self.score.update(q, q_imp)
-            self.maybe_final()
-        else:
+    def _vector(self, values, what: str):
+        """Checked array of one joint vector, or None (logged, counted) when unusable."""
+        try:
+            return finite_vector(values, self.n, what)
+        except InputError as exc:
+            self.rejected += 1
+            self.log_rejected(exc.kind, f"rejected {exc}")
+            return None
+
+    def _join(self, ns: int, table: dict, value, other: dict) -> None:
+        """Keep ``value`` until the other half of sample ``ns`` arrives, then score it."""
+        if value is None:
+            return
+        partner = other.pop(ns, None)
+        if partner is None:
             table[ns] = value
+            return
+        self.last_ns = ns if self.last_ns is None else max(self.last_ns, ns)
+        q, q_imp = (value, partner) if table is self.positions else (partner, value)
+        self.score.update(q, q_imp)
+        if self.expected and self.score.count >= self.expected:
+            self.publish_final()
 
     def on_state(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
         if (self.grid is not None and self.p["mode"] == "realtime" and self.final_timer is None
-                and self.grid.tick(stamp_ns(msg.header.stamp)) >= self.expected - 1):
+                and self.grid.tick(ns) >= self.expected - 1):
             # realtime: the controller may skip late samples, so the run ends with the
             # plant's last sample (plus a grace for the last controller states)
-            self.final_timer = self.create_timer(0.5, self.finish_realtime)
-        try:
-            q = finite_vector(msg.position, self.n, "/master/joint_states position")
-        except InputError as exc:
-            self.rejected += 1
-            self.log_rejected(exc.kind, f"rejected {exc}")
-            return
-        self._take(self.positions, self.impedance, stamp_ns(msg.header.stamp), q)
+            self.final_timer = self.create_timer(0.5, self.publish_final)
+        q = self._vector(msg.position, "/master/joint_states position")
+        self._join(ns, self.positions, q, self.impedance)
 
     def on_ctrl(self, msg: ControllerState) -> None:
-        try:
-            q_imp = finite_vector(msg.position_impedance, self.n,
-                                  "/master/controller_state position_impedance")
-        except InputError as exc:
-            self.rejected += 1
-            self.log_rejected(exc.kind, f"rejected {exc}")
-            return
-        self._take(self.impedance, self.positions, stamp_ns(msg.header.stamp), q_imp)
+        q_imp = self._vector(msg.position_impedance, "/master/controller_state position_impedance")
+        self._join(stamp_ns(msg.header.stamp), self.impedance, q_imp, self.positions)
 
     def make_score(self, final: bool) -> Score:
         msg = Score(scenario=self.p["scenario"], controller=self.p["controller"],
@@ -118,19 +121,14 @@ class EvaluatorNode(Node):
         if self.grid is not None and not self.final_sent and self.score.count:
             self.pub.publish(self.make_score(final=False))
 
-    def finish_realtime(self) -> None:
-        self.final_timer.cancel()
+    def publish_final(self) -> None:
+        if self.final_timer is not None:
+            self.final_timer.cancel()
         if not self.final_sent:
             self.final_sent = True
             self.pub.publish(self.make_score(final=True))
             self.get_logger().info(f"final score published ({self.score.count} of "
                                    f"{self.expected} samples scored)")
-
-    def maybe_final(self) -> None:
-        if not self.final_sent and self.expected and self.score.count >= self.expected:
-            self.final_sent = True
-            self.pub.publish(self.make_score(final=True))
-            self.get_logger().info(f"final score published ({self.score.count} samples)")
 
 
 def main(args=None) -> int:

@@ -10,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
-from telerehab_common.spec import ParamError, ParamSpec
+from telerehab_common.spec import ParamError, ParamSpec, joint_vector as _vec
 
 from .dynamics import EXO_TABLE_4_1, PATIENT_TABLE_4_1, QubeParams, TwoLinkParams
 from .humans import KelvinVoigtPatient, PhmiCoupling
-from .plants import ExoMasterPlant, JointLimits, QubeMasterPlant
+from .plants import ExoMasterPlant, JointLimits, QubeMasterPlant, SlavePlant
 from .sensor import SensorNoise
 
-__all__ = ["PLANT_PARAMS", "build_master_plant"]
+__all__ = ["PLANT_PARAMS", "build_master_plant", "build_slave_plant"]
 
 _E, _P = EXO_TABLE_4_1, PATIENT_TABLE_4_1
 _BIG = 1e6
@@ -71,39 +71,60 @@ PLANT_PARAMS = COMMON_PARAMS + (
 )
 
 
-def _vec(values: dict, name: str, n: int) -> np.ndarray:
-    v = np.asarray(values[name], dtype=float)
-    if v.shape != (n,):
-        raise ParamError(f"{name}: expected {n} values (one per joint), got {v.size}")
-    return v
-
-
 def _two_link(values: dict, prefix: str) -> TwoLinkParams:
     l, c, m, i = (values[f"{prefix}.{k}"] for k in ("length", "com", "mass", "inertia"))
     return TwoLinkParams(l1=l[0], l2=l[1], lc1=c[0], lc2=c[1], m1=m[0], m2=m[1], i1=i[0], i2=i[1])
 
 
-def build_master_plant(values: dict):
-    """Master plant (QUBE or exoskeleton + patient) from resolved PLANT_PARAMS values."""
+def _joints(values: dict) -> int:
     n = n_joints_of(values["testbed"])
     if len(values["joint_names"]) != n:
         raise ParamError(f"joint_names: testbed '{values['testbed']}' has {n} joint(s), "
                          f"got {len(values['joint_names'])} names")
+    return n
+
+
+def _limits(values: dict, n: int) -> JointLimits:
     low, high = _vec(values, "limits.position_min", n), _vec(values, "limits.position_max", n)
     if np.any(low >= high):
         raise ParamError("limits.position_min must be below limits.position_max")
-    limits = JointLimits(_vec(values, "limits.torque_max", n), low, high)
+    return JointLimits(_vec(values, "limits.torque_max", n), low, high)
+
+
+def _noise(values: dict) -> SensorNoise:
+    return SensorNoise(values["noise.mean"], values["noise.std"], values["noise.quantization"],
+                       values["noise.variance_scale"], values["noise.enabled"])
+
+
+def _qube(values: dict) -> QubeParams:
+    return QubeParams(values["qube.c1"], values["qube.c2"], values["qube.c3_ccw"],
+                      values["qube.c3_cw"], values["qube.coulomb_velocity"])
+
+
+def build_master_plant(values: dict):
+    """Master plant (QUBE or exoskeleton + patient) from resolved PLANT_PARAMS values."""
+    n = _joints(values)
+    limits, noise = _limits(values, n), _noise(values)
     patient = KelvinVoigtPatient(_vec(values, "patient.stiffness", n),
                                  _vec(values, "patient.damping", n),
                                  _vec(values, "patient.rest", n))
-    noise = SensorNoise(values["noise.mean"], values["noise.std"], values["noise.quantization"],
-                        values["noise.variance_scale"], values["noise.enabled"])
     if values["testbed"] == "qube":
-        qube = QubeParams(values["qube.c1"], values["qube.c2"], values["qube.c3_ccw"],
-                          values["qube.c3_cw"], values["qube.coulomb_velocity"])
-        return QubeMasterPlant(qube, patient, limits, noise, values["seed"], values["substeps"])
+        return QubeMasterPlant(_qube(values), patient, limits, noise, values["seed"],
+                               values["substeps"])
     phmi = PhmiCoupling(_vec(values, "phmi.stiffness", 2), _vec(values, "phmi.damping", 2),
                         _vec(values, "phmi.sensor_position", 2))
     return ExoMasterPlant(_two_link(values, "exo"), _two_link(values, "arm"), patient, phmi,
                           limits, noise, values["seed"], values["substeps"],
                           _vec(values, "exo.viscous_friction", 2))
+
+
+def build_slave_plant(values: dict, seed: int) -> SlavePlant:
+    """Therapist-side plant (4.2) of the same testbed, limits and sensor, starting at the
+    patient's rest position; ``seed`` is its own sensor-noise seed."""
+    n = _joints(values)
+    common = dict(limits=_limits(values, n), noise=_noise(values), seed=seed,
+                  substeps=values["substeps"], rest=_vec(values, "patient.rest", n))
+    if values["testbed"] == "qube":
+        return SlavePlant(qube=_qube(values), **common)
+    return SlavePlant(exo=_two_link(values, "exo"),
+                      viscous_friction=_vec(values, "exo.viscous_friction", 2), **common)

@@ -26,7 +26,7 @@ from std_msgs.msg import Header
 import numpy as np
 
 from telerehab_common.endpoints import publisher, subscription
-from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
 from telerehab_common.node_main import NodeExit, run_node
 from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
@@ -113,7 +113,7 @@ class MasterPlantNode(Node):
         self.grid = SampleGrid.of(epoch, p["period"])
         self.n_steps = self.grid.steps(p["duration"])
         msg = Header()
-        msg.stamp.sec, msg.stamp.nanosec = divmod(epoch, 1_000_000_000)
+        set_stamp(msg.stamp, epoch)
         msg.frame_id = p["mode"]
         self.pub_start.publish(msg)
         self.run_wall_start = time.monotonic() + (0.0 if self.lockstep else p["start_lead"])
@@ -126,13 +126,10 @@ class MasterPlantNode(Node):
             self.rt_timer = self.create_timer(p["period"], self.on_realtime_tick)
 
     # -- samples --------------------------------------------------------------
-    def _stamp(self, k: int, header) -> None:
-        header.stamp.sec, header.stamp.nanosec = divmod(self.grid.stamp(k), 1_000_000_000)
-
     def _publish_sample(self, k: int) -> None:
         m = self.plant.measure()
         js = JointState()
-        self._stamp(k, js.header)
+        set_stamp(js.header.stamp, self.grid.stamp(k))
         js.name = self.names
         js.position = m.position.tolist()
         js.velocity = m.velocity.tolist()
@@ -147,7 +144,7 @@ class MasterPlantNode(Node):
 
     def _publish_clock(self, k: int) -> None:
         msg = ClockMsg()
-        msg.clock.sec, msg.clock.nanosec = divmod(self.grid.stamp(k), 1_000_000_000)
+        set_stamp(msg.clock, self.grid.stamp(k))
         self.pub_clock.publish(msg)
 
     def _command_vector(self, msg: JointTorque) -> np.ndarray:

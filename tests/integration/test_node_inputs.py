@@ -121,7 +121,7 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
             chunk.points.append(pt)
         ref.publish(chunk)
 
-        def sample(k, position, torque=(0.0, 0.0), velocity=(0.0, 0.0)):
+        def sample(k, position, torque=(0.0, 0.0), velocity=(0.0, 0.0), wait=True):
             n = len(commands)
             h = Header()
             h.stamp.nanosec = k * 1_000_000
@@ -129,8 +129,9 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
                                   velocity=list(velocity), effort=[0.0, 0.0]))
             tau.publish(JointTorque(header=h, role="patient", name=["elbow", "wrist"],
                                     torque=list(torque)))
-            t.spin_until(lambda: len(commands) > n, 10, f"the command of sample {k}")
-            return list(commands[-1].torque)
+            if wait:
+                t.spin_until(lambda: len(commands) > n, 10, f"the command of sample {k}")
+                return list(commands[-1].torque)
 
         u = sample(0, [0.01, -0.785])
         assert all(math.isfinite(x) for x in u) and u != [0.0, 0.0]
@@ -145,11 +146,7 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
         assert "joint 1" in ctrl_states[-1].fault_reason
         assert sample(6, [0.0, -0.785]) == [0.0, 0.0]           # the fault is latched
         # a stale (repeated) stamp gets no command at all; the next fresh sample does
-        h = Header()
-        h.stamp.nanosec = 2 * 1_000_000
-        js.publish(JointState(header=h, name=["elbow", "wrist"], position=[0.0, -0.785],
-                              velocity=[0.0, 0.0], effort=[0.0, 0.0]))
-        tau.publish(JointTorque(header=h, role="patient", name=["elbow", "wrist"], torque=[0.0, 0.0]))
+        sample(2, [0.0, -0.785], wait=False)
         sample(7, [0.0, -0.785])
         assert commands[-1].header.stamp.nanosec == 7 * 1_000_000
         assert [c.header.stamp.nanosec for c in commands].count(2 * 1_000_000) == 1

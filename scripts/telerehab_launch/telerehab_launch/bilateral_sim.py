@@ -21,17 +21,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from telerehab_common.spec import resolve
 from telerehab_common.timing import SampleGrid
-from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
+from telerehab_control.config import build_controller, build_trajectory
 from telerehab_control.reference import Sample
 from telerehab_control.synthesis import SynthesisConfig, TorqueSynthesis
 from telerehab_eval.metrics import TelepresenceScore, TrackingScore
-from telerehab_plant.config import PLANT_PARAMS, build_master_plant
-from telerehab_plant.dynamics import EXO_TABLE_4_1, QubeParams
+from telerehab_plant.config import build_master_plant, build_slave_plant
 from telerehab_plant.humans import IntegralTherapist
-from telerehab_plant.plants import JointLimits, SlavePlant
-from telerehab_plant.sensor import SensorNoise
+
+from .simulate import resolve_single
 
 __all__ = ["BilateralConfig", "simulate_bilateral"]
 
@@ -51,32 +49,13 @@ class BilateralConfig:
     net_max: float = 3.0
 
 
-def _resolved(scenario):
-    known = {s.name for s in PLANT_PARAMS}
-    pv = resolve(PLANT_PARAMS, {k: v for k, v in scenario.values_for("master_plant").items()
-                                if k in known}, "master_plant")
-    cv = resolve(CONTROLLER_PARAMS, scenario.values_for("master_controller"), "master_controller")
-    rv = resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference")
-    return pv, cv, rv
-
-
 def simulate_bilateral(scenario, cfg: BilateralConfig, record: bool = False) -> dict:
-    pv, cv, rv = _resolved(scenario)
+    pv, cv, rv = resolve_single(scenario)
     n = len(pv["joint_names"])
     master, law_m, traj = build_master_plant(pv), build_controller(cv), build_trajectory(rv)
     law_s = build_controller(cv)
-    limits = JointLimits(np.asarray(pv["limits.torque_max"]), np.asarray(pv["limits.position_min"]),
-                         np.asarray(pv["limits.position_max"]))
-    noise = SensorNoise(pv["noise.mean"], pv["noise.std"], pv["noise.quantization"],
-                        pv["noise.variance_scale"], pv["noise.enabled"])
+    slave = build_slave_plant(pv, seed=pv["seed"] + 1)
     rest = np.asarray(pv["patient.rest"])
-    if pv["testbed"] == "exo":
-        slave = SlavePlant(limits, noise, pv["seed"] + 1, pv["substeps"], exo=EXO_TABLE_4_1,
-                           viscous_friction=np.asarray(pv["exo.viscous_friction"]), rest=rest)
-    else:
-        slave = SlavePlant(limits, noise, pv["seed"] + 1, pv["substeps"],
-                           qube=QubeParams(pv["qube.c1"], pv["qube.c2"], pv["qube.c3_ccw"],
-                                           pv["qube.c3_cw"], pv["qube.coulomb_velocity"]), rest=rest)
     grid = SampleGrid.of(0, pv["period"])
     dt = grid.period
     d1 = int(round(cfg.delay_m2s / dt))

@@ -10,6 +10,7 @@ and stops every process on Ctrl-C or at the end.
 from __future__ import annotations
 
 import json
+from collections import deque
 import math
 import os
 import signal
@@ -106,7 +107,7 @@ class _Child:
     def __init__(self, name: str, argv: list[str], env: dict, log_path: Path, echo: bool):
         self.name = name
         self.log = open(log_path, "w", buffering=1)
-        self.tail: list[str] = []
+        self.tail: deque[str] = deque(maxlen=10)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=env, text=True, bufsize=1,
                                      start_new_session=True, preexec_fn=die_with_parent())
@@ -117,7 +118,7 @@ class _Child:
         for line in self.proc.stdout:
             line = line.rstrip("\n")
             self.log.write(line + "\n")
-            self.tail = (self.tail + [line])[-10:]
+            self.tail.append(line)
             if echo:
                 print(f"[{self.name}] {line}", file=sys.stderr, flush=True)
 

@@ -16,7 +16,20 @@ from telerehab_eval.metrics import TrackingScore
 from telerehab_plant.config import PLANT_PARAMS, build_master_plant
 from telerehab_common.spec import resolve
 
-__all__ = ["simulate_single"]
+__all__ = ["simulate_single", "resolve_single"]
+
+
+def resolve_single(scenario) -> tuple[dict, dict, dict]:
+    """Checked values of the plant, controller and reference sections of a scenario.
+
+    The plant's section may also hold parameters of its node (timeouts, start-up); only
+    the model's are taken here.
+    """
+    model = {s.name for s in PLANT_PARAMS}
+    plant = {k: v for k, v in scenario.values_for("master_plant").items() if k in model}
+    return (resolve(PLANT_PARAMS, plant, "master_plant"),
+            resolve(CONTROLLER_PARAMS, scenario.values_for("master_controller"), "master_controller"),
+            resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference"))
 
 
 def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> dict:
@@ -25,11 +38,7 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
     ``command_delay`` holds each command back by that many samples (0 = the lockstep
     graph's loop), to study how much loop delay a scenario tolerates.
     """
-    known = lambda specs: {s.name for s in specs}  # noqa: E731
-    pv = resolve(PLANT_PARAMS, {k: v for k, v in scenario.values_for("master_plant").items()
-                                if k in known(PLANT_PARAMS)}, "master_plant")
-    cv = resolve(CONTROLLER_PARAMS, scenario.values_for("master_controller"), "master_controller")
-    rv = resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference")
+    pv, cv, rv = resolve_single(scenario)
     plant, law, traj = build_master_plant(pv), build_controller(cv), build_trajectory(rv)
     grid = SampleGrid.of(0, pv["period"])
     dt = grid.period
