@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
 """Lockstep graph speed next to the middleware's ceiling, measured side by side in one run.
 
-    scripts/benchmark.py [--duration 10] [--round-trips 5000] [--json FILE]
+    scripts/benchmark.py [--duration 10] [--round-trips 5000] [--rt-duration 5] [--json FILE]
 
 Reports, in one run on this machine:
   * DDS ping-pong: round trips/s of two bare rclpy processes exchanging a 2-joint
     sensor_msgs/JointState (SingleThreadedExecutor, reliable, same QoS as the graph);
-  * lockstep steps/s of `telerehab run qube-single` and `exo-single` (separate processes
-    and --compose), read from the plant's own loop statistics;
-  * the same loop in-process without middleware (telerehab_launch.simulate);
+  * lockstep steps/s of `telerehab run` for the single-system scenarios (4 nodes) and the
+    bilateral ones (qube-tele, exo-tele: 9 nodes), as separate processes and --compose,
+    read from the master plant's own loop statistics;
+  * the same loops in-process without middleware (telerehab_launch.simulate, bilateral_sim);
+  * the realtime loop at the default 1 ms period, single system vs bilateral graph: the
+    plant's tick jitter and real-time factor;
 and the graph rates as fractions of the ping-pong rate. Run it with the venv's Python
 (scripts/bootstrap.sh first) or via `scripts/telerehab`'s environment.
 """
@@ -94,25 +97,28 @@ def pingpong(count: int, domain: int) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def graph(scenario: str, duration: float, domain: int, compose: bool) -> dict:
+def graph(scenario: str, duration: float, domain: int, compose: bool, mode: str = "lockstep") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(Path(sys.prefix) / "bin" / "telerehab"), "run", scenario, "--duration", str(duration),
-               "--out", tmp, "--domain-id", str(domain), "--quiet", "--no-progress"]
+               "--out", tmp, "--domain-id", str(domain), "--quiet", "--no-progress", "--mode", mode]
         if compose:
             cmd.append("--compose")
         subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=3600)
         plant = json.loads((Path(tmp) / "metrics.json").read_text())["run"]["plant"]
-    return {"steps_per_s": plant["steps_per_s"], "wall_time_s": plant["wall_time_s"]}
+    keys = ("steps_per_s", "wall_time_s", "real_time_factor", "period_mean_ms", "jitter_p99_ms",
+            "jitter_max_ms", "late_ticks")
+    return {k: plant[k] for k in keys if k in plant}
 
 
 def in_process(scenario: str, duration: float) -> dict:
+    from telerehab_launch.bilateral_sim import simulate_bilateral
     from telerehab_launch.scenario import load
     from telerehab_launch.simulate import simulate_single
 
     sc = load(scenario)
     sc.set("/**", "duration", duration)
     t0 = time.perf_counter()
-    simulate_single(sc)
+    (simulate_bilateral if "synthesis" in sc.nodes else simulate_single)(sc)
     wall = time.perf_counter() - t0
     steps = duration / float(sc.shared.get("period", 0.001))
     return {"steps_per_s": steps / wall, "wall_time_s": wall}
@@ -122,6 +128,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per graph run")
     ap.add_argument("--round-trips", type=int, default=5000, help="ping-pong round trips")
+    ap.add_argument("--rt-duration", type=float, default=5.0, help="seconds per realtime run")
     ap.add_argument("--json", help="also write the results to this file")
     ap.add_argument("--child", choices=("ping", "pong"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -131,11 +138,14 @@ def main() -> int:
     results = {"machine": {"cpus": os.cpu_count()}, "duration_s": args.duration}
     results["pingpong"] = pingpong(args.round_trips, base)
     rows = []
-    for scenario in ("qube-single", "exo-single"):
+    for scenario in ("qube-single", "exo-single", "qube-tele", "exo-tele"):
+        nodes = 9 if scenario.endswith("tele") else 4
         for compose in (False, True):
             r = graph(scenario, args.duration, base, compose)
-            rows.append((scenario, "1 process (--compose)" if compose else "4 processes", r))
+            rows.append((scenario, "1 process (--compose)" if compose else f"{nodes} processes", r))
         rows.append((scenario, "in-process, no DDS", in_process(scenario, args.duration)))
+    results["realtime"] = [{"scenario": s, **graph(s, args.rt_duration, base, False, "realtime")}
+                           for s in ("qube-single", "qube-tele")]
     results["pingpong_after"] = pingpong(args.round_trips, base)
     ceiling = 0.5 * (results["pingpong"]["round_trips_per_s"] + results["pingpong_after"]["round_trips_per_s"])
     results["runs"] = [{"scenario": s, "layout": l, **r, "fraction_of_pingpong": r["steps_per_s"] / ceiling}
@@ -147,6 +157,12 @@ def main() -> int:
     print("|---|---|---|---|")
     for r in results["runs"]:
         print(f"| {r['scenario']} | {r['layout']} | {r['steps_per_s']:.0f} | {r['fraction_of_pingpong']:.2f} |")
+    print(f"realtime, {args.rt_duration:g} s at the default 1 ms period (master plant's timer):")
+    print("| scenario | real-time factor | period mean [ms] | jitter p99 [ms] | jitter max [ms] | late ticks |")
+    print("|---|---|---|---|---|---|")
+    for r in results["realtime"]:
+        print(f"| {r['scenario']} | {r.get('real_time_factor', 0):.2f} | {r.get('period_mean_ms', 0):.3f} | "
+              f"{r.get('jitter_p99_ms', 0):.3f} | {r.get('jitter_max_ms', 0):.2f} | {r.get('late_ticks', 0)} |")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0

@@ -33,6 +33,8 @@ setup(
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'channel = telerehab_channel.channel_node:main',
+        ],
     },
 )

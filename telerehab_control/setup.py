@@ -36,6 +36,7 @@ setup(
         'console_scripts': [
             'controller = telerehab_control.controller_node:main',
             'reference = telerehab_control.reference_node:main',
+            'synthesis = telerehab_control.synthesis_node:main',
         ],
     },
 )

@@ -14,6 +14,8 @@
   <exec_depend>telerehab_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags and mcap (bag writer/reader) have no rosdep keys: pip, pinned in requirements.lock -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -35,6 +35,7 @@ setup(
     entry_points={
         'console_scripts': [
             'evaluator = telerehab_eval.evaluator_node:main',
+            'recorder = telerehab_eval.recorder_node:main',
         ],
     },
 )

@@ -16,6 +16,7 @@
   <exec_depend>telerehab_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <exec_depend>python3-evdev</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -35,6 +35,8 @@ setup(
     entry_points={
         'console_scripts': [
             'master_plant = telerehab_plant.master_plant_node:main',
+            'slave_plant = telerehab_plant.master_plant_node:slave_main',
+            'therapist = telerehab_plant.therapist_node:main',
         ],
     },
 )

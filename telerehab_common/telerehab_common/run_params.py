@@ -16,6 +16,9 @@ COMMON_PARAMS = (
     ParamSpec("period", 0.001, "Control/plant sample period [s]", low=1e-4, high=0.1),
     ParamSpec("duration", 150.0, "Length of the run in simulated time [s]", low=0.0, high=86400.0),
     ParamSpec("joint_names", ["elbow", "wrist"], "Joint names, in joint order (JointState.name)"),
+    ParamSpec("bilateral_start", [100.0, 126.0], "Start of region E per joint, when bilateral "
+              "operation becomes possible (therapist, torque synthesis, telepresence metrics) [s]",
+              0.0, 1e9),
 )
 
 

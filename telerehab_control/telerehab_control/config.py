@@ -15,8 +15,10 @@ from telerehab_common.spec import ParamError, ParamSpec, joint_vector as _vec
 from .controller import CONTROLLERS, AdaptiveImpedanceController, Gains, SafetyLimits, make_estimator
 from .impedance import ImpedanceModel
 from .reference import JointProfile, Trajectory
+from .synthesis import STRATEGIES, SynthesisConfig, TorqueSynthesis
 
-__all__ = ["CONTROLLER_PARAMS", "REFERENCE_PARAMS", "build_controller", "build_trajectory"]
+__all__ = ["CONTROLLER_PARAMS", "REFERENCE_PARAMS", "SYNTHESIS_PARAMS", "build_controller",
+           "build_trajectory", "build_synthesis"]
 
 _BIG = 1e6
 
@@ -37,9 +39,13 @@ CONTROLLER_PARAMS = COMMON_PARAMS + (
               choices=CONTROLLERS),
     ParamSpec("adaptation_end", 48.0, "Estimates are held after this time (end of region A) [s]",
               0.0, 1e9),
+    ParamSpec("site", "master", "Which exoskeleton this controller drives: 'master' (tracks "
+              "/master/reference) or 'slave' (tracks the delayed master motion, /slave/reference)",
+              choices=("master", "slave")),
     ParamSpec("tau_net_source", "patient", "tau_net of the impedance model: 'patient' (measured "
-              "tau_p of the same sample, single system) or 'topic' (/master/tau_net)",
-              choices=("patient", "topic")),
+              "tau_p of the same sample, single system), 'topic' (/master/tau_net of the same "
+              "sample, bilateral master) or 'zero' (no impedance, the slave)",
+              choices=("patient", "topic", "zero")),
     ParamSpec("input_timeout", 0.5, "Realtime: a state older than this is stale [s]", 1e-3, 60.0),
     ParamSpec("impedance.inertia", [0.013, 0.013], "Impedance inertia J [kg m^2]", 1e-6, _BIG),
     ParamSpec("impedance.damping", [0.667, 0.667], "Impedance damping B [Nm s/rad]", 0.0, _BIG),
@@ -135,3 +141,36 @@ def build_trajectory(values: dict) -> Trajectory:
                              step_ramp=cols["step_ramp"][i])
                 for i in range(n)]
     return Trajectory(profiles)
+
+
+SYNTHESIS_PARAMS = COMMON_PARAMS + (
+    ParamSpec("strategy", "htr", "Human torque synthesis: 'direct' (5.52), 'scaled' (5.53) or "
+              "'htr' (Human Torque Regulator, 5.54)", choices=STRATEGIES),
+    ParamSpec("alpha", 3.0, "Scaling factor alpha of the 'scaled' strategy (5.53)", 0.0, 100.0),
+    ParamSpec("psi", [0.01, 0.01], "HTR gain psi of (5.54), per joint, per sample of "
+              "psi_period", 0.0, 1.0),
+    ParamSpec("psi_period", 0.001, "Sample period psi refers to (the thesis' 1 ms loop) [s]",
+              1e-5, 1.0),
+    ParamSpec("hysteresis", 0.2, "HTR: the linear region is left only when |tau_refl| < "
+              "|tau_p| - hysteresis [Nm] (0: the literal switch of 5.54; docs/design.md)",
+              0.0, 10.0),
+    ParamSpec("passthrough_hz", 0.0, "HTR: in the linear region the part of tau_p above this "
+              "frequency is added to tau_net [Hz] (0: the literal law; beyond the thesis, "
+              "docs/design.md)", 0.0, 1000.0),
+    ParamSpec("refl_max", [3.0, 3.0], "Limit of the reflected therapist torque [Nm]", 0.0, 100.0),
+    ParamSpec("net_max", [3.0, 3.0], "Limit of tau_net [Nm]", 0.0, 100.0),
+    ParamSpec("refl_timeout", 0.25, "Realtime: a reflected torque older than this is taken as "
+              "zero, so tau_net falls back to tau_p when the channel stops [s]", 1e-3, 60.0),
+)
+
+
+def build_synthesis(values: dict) -> TorqueSynthesis:
+    """Torque-synthesis law (5.52-5.54) from resolved SYNTHESIS_PARAMS."""
+    n = n_joints_of(values["testbed"])
+    _vec(values, "bilateral_start", n)
+    cfg = SynthesisConfig(strategy=values["strategy"], alpha=values["alpha"],
+                          psi=_vec(values, "psi", n), psi_period=values["psi_period"],
+                          hysteresis=values["hysteresis"], passthrough_hz=values["passthrough_hz"],
+                          refl_max=_vec(values, "refl_max", n),
+                          net_max=_vec(values, "net_max", n))
+    return TorqueSynthesis(cfg, n)

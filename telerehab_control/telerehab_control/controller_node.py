@@ -1,8 +1,13 @@
-"""Master controller node: ARII or RBFNN-I adaptive impedance control (chapters 5-6).
+"""Controller node: ARII or RBFNN-I adaptive impedance control (chapters 5-6) of the master
+or the slave exoskeleton (``site``; topics /SITE/...).
 
 Event driven: when the joint state, the measured human torque (and tau_net when it comes
 from a topic) and the reference of one sample are all in, it calls the control law once
-and publishes the command and the ControllerState stamped with that sample. No timer sits
+and publishes the command and the ControllerState stamped with that sample. The master's
+reference is the trajectory (/master/reference chunks); the slave's is the master motion
+that came over the channel (/slave/reference, telerehab_msgs/SiteMotion: q_sd, q_sd'),
+one message per sample in lockstep, the latest one in realtime; until the first one has
+arrived the slave holds its first measured position. No timer sits
 in the loop, so in lockstep the plant->controller->plant round trip is the only hop.
 Bad input never becomes torque: the command of that sample is zero and the log says why.
 """
@@ -21,7 +26,7 @@ from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
 from telerehab_common.timing import SampleGrid
-from telerehab_msgs.msg import ControllerState, JointTorque
+from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
 
 from .config import CONTROLLER_PARAMS, build_controller
 from .reference import Sample
@@ -38,21 +43,32 @@ class ControllerNode(Node):
         self.names = list(p["joint_names"])
         self.n = len(self.names)
         self.lockstep = p["mode"] == "lockstep"
-        self.use_tau_topic = p["tau_net_source"] == "topic"
-        self.pub_cmd = publisher(self, JointTorque, "/master/command", SAMPLE_QOS)
-        self.pub_state = publisher(self, ControllerState, "/master/controller_state", SAMPLE_QOS)
+        self.source = p["tau_net_source"]
+        self.slave = p["site"] == "slave"
+        site = f"/{p['site']}"
+        self.pub_cmd = publisher(self, JointTorque, f"{site}/command", SAMPLE_QOS)
+        self.pub_state = publisher(self, ControllerState, f"{site}/controller_state", SAMPLE_QOS)
         loop = loop_qos(p["mode"])
-        subscription(self, JointState, "/master/joint_states", self.on_state, loop)
-        subscription(self, JointTorque, "/master/human_torque", self.on_human_torque, loop)
-        subscription(self, JointTrajectory, "/master/reference", self.on_reference, REFERENCE_QOS)
+        self.topics = {k: f"{site}/{k}" for k in ("joint_states", "human_torque", "tau_net", "reference")}
+        subscription(self, JointState, self.topics["joint_states"], self.on_state, loop)
+        subscription(self, JointTorque, self.topics["human_torque"], self.on_human_torque, loop)
+        if self.slave:
+            subscription(self, SiteMotion, self.topics["reference"], self.on_site_motion, loop)
+        else:
+            subscription(self, JointTrajectory, self.topics["reference"], self.on_reference,
+                         REFERENCE_QOS)
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
-        if self.use_tau_topic:
-            subscription(self, JointTorque, "/master/tau_net", self.on_tau_net, loop)
+        if self.source == "topic":
+            subscription(self, JointTorque, self.topics["tau_net"], self.on_tau_net, loop)
         self.grid: SampleGrid | None = None
         self.states: dict[int, tuple] = {}
         self.torques: dict[int, np.ndarray] = {}
-        self.refs: dict[int, Sample] = {}
-        self.tau_net = np.zeros(self.n)      # latest tau_net from the topic (one sample old)
+        self.refs: dict[int, Sample | None] = {}     # None: nothing has come over the channel
+        self.tau_nets: dict[int, np.ndarray | None] = {}
+        self.latest_ref: Sample | None = None        # slave, realtime
+        self.latest_tau_net = np.zeros(self.n)       # realtime
+        self.hold: np.ndarray | None = None          # slave: first measured position
+        self.zero = np.zeros(self.n)
         self.last_k = -1
         self.fault_logged = False
         self.log_rejected = KeyedThrottle(self.get_logger().error)
@@ -111,32 +127,64 @@ class ControllerNode(Node):
             self.torques[ns] = None
         self.try_step()
 
+    def on_site_motion(self, msg: SiteMotion) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        ref = None
+        if len(msg.position) or len(msg.velocity):
+            try:
+                ref = Sample(finite_vector(msg.position, self.n, "/slave/reference position"),
+                             finite_vector(msg.velocity, self.n, "/slave/reference velocity"),
+                             self.zero)
+            except InputError as exc:
+                self._bad("/slave/reference", exc)
+                ref = self.latest_ref        # hold the last good master motion
+        if ref is not None:
+            self.latest_ref = ref
+        if self.lockstep:
+            self.refs[ns] = ref
+        self.try_step()
+
     def on_tau_net(self, msg: JointTorque) -> None:
+        ns = stamp_ns(msg.header.stamp)
         try:
-            self.tau_net = finite_vector(msg.torque, self.n, "/master/tau_net torque")
+            tau = finite_vector(msg.torque, self.n, "/master/tau_net torque")
         except InputError as exc:
             self._bad("tau_net", exc)
+            tau = None
+        if self.lockstep:
+            self.tau_nets[ns] = tau
+        elif tau is not None:
+            self.latest_tau_net = tau
+        self.try_step()
 
     # -- the control step -------------------------------------------------------
+    def _has_ref(self, ns: int) -> bool:
+        return ns in self.refs or (self.slave and not self.lockstep)
+
+    def _has_inputs(self, ns: int) -> bool:
+        return ns in self.torques and (self.source != "topic" or not self.lockstep
+                                       or ns in self.tau_nets)
+
     def try_step(self) -> None:
         if self.grid is None:
             return
         if not self.lockstep:
             # realtime: only the newest complete sample matters; older ones are stale
-            ready = [ns for ns in self.states if ns in self.torques and ns in self.refs]
+            ready = [ns for ns in self.states if self._has_inputs(ns) and self._has_ref(ns)]
             if ready:
                 newest = max(ready)
                 for ns in [x for x in self.states if x < newest]:
                     self.states.pop(ns)
                     self.torques.pop(ns, None)
         for ns in sorted(self.states):
-            if ns not in self.torques:
+            if not self._has_inputs(ns):
                 break
-            if ns not in self.refs:
+            if not self._has_ref(ns):
                 if self.refs and min(self.refs) > ns:     # its reference will never come
                     self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
                     _, _, header = self.states.pop(ns)
                     self.torques.pop(ns, None)
+                    self.tau_nets.pop(ns, None)
                     self._publish_zero(header)
                     continue
                 break
@@ -147,26 +195,34 @@ class ControllerNode(Node):
         if len(self.states) > _MAX_PENDING:
             for ns in sorted(self.states)[:-_MAX_PENDING]:
                 self.states.pop(ns)
-        if self.last_k >= 0 and len(self.torques) > 2:
+        if self.last_k >= 0 and (len(self.torques) > 2 or len(self.tau_nets) > 2):
             cut = self.grid.stamp(self.last_k)
-            for ns in [x for x in self.torques if x <= cut]:
-                self.torques.pop(ns)
+            for pending in (self.torques, self.tau_nets):
+                for ns in [x for x in pending if x <= cut]:
+                    pending.pop(ns)
 
     def _step(self, ns: int) -> None:
         q, qd, header = self.states.pop(ns)
         tau_p = self.torques.pop(ns)
-        ref = self.refs.pop(ns)
+        ref = self.refs.pop(ns) if self.lockstep or not self.slave else self.latest_ref
         k = self.grid.tick(ns)
         if k <= self.last_k:
             self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
             return
-        if tau_p is None:
+        if self.source == "topic":
+            tau_net = self.tau_nets.pop(ns, None) if self.lockstep else self.latest_tau_net
+        else:
+            tau_net = tau_p if self.source == "patient" else self.zero
+        if tau_p is None or tau_net is None:
             self._publish_zero(header)
             return
+        if self.hold is None:
+            self.hold = q.copy()
+        if ref is None:                  # slave before the first master motion arrived
+            ref = Sample(self.hold, self.zero, self.zero)
         dt = self.grid.period * (1 if self.last_k < 0 else k - self.last_k)
         self.last_k = k
         t = self.grid.time(k)
-        tau_net = self.tau_net if self.use_tau_topic else tau_p
         step = self.law.update(q, qd, ref, tau_p, tau_net, dt, adapt=t < self.p["adaptation_end"])
         if step.fault and not self.fault_logged:
             self.fault_logged = True

@@ -18,6 +18,14 @@ Two choices the printed law leaves open (docs/design.md):
   and the regulator drives the system onto exactly that boundary. ``hysteresis`` [Nm]
   keeps the linear region until |tau_refl| < |tau_p| - hysteresis; 0 is the literal law.
 
+* Fast pass-through (beyond the thesis). In the linear region tau_net is an integral, so
+  the master no longer yields to quick changes of the cuff torque. On the exoskeleton the
+  pHMI cuff resonance (about 6 Hz, cuff stiffness against the patient arm's inertia) then
+  loses the damping that the admittance path gave it, and it can grow (docs/design.md).
+  With ``passthrough_hz`` > 0, the part of tau_p above that corner frequency (tau_p minus
+  its first-order low-pass, which starts at tau_p on entry) is added to tau_net in the
+  linear region; the slow behaviour is (5.54). 0 is the literal law.
+
 Limits apply to the reflected torque (clipped to +-refl_max) and to tau_net (+-net_max).
 """
 from __future__ import annotations
@@ -37,15 +45,18 @@ class SynthesisConfig:
     alpha: float = 3.0
     psi: np.ndarray | float = 0.01
     psi_period: float = 0.001
-    hysteresis: float = 0.05
+    hysteresis: float = 0.2
+    passthrough_hz: float = 0.0
     refl_max: np.ndarray | float = 2.0
     net_max: np.ndarray | float = 2.0
 
     def __post_init__(self):
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy '{self.strategy}' (choose from {', '.join(STRATEGIES)})")
-        if self.psi_period <= 0 or np.any(np.asarray(self.psi) < 0) or self.hysteresis < 0:
-            raise ValueError("psi >= 0, psi_period > 0 and hysteresis >= 0 are required")
+        if (self.psi_period <= 0 or np.any(np.asarray(self.psi) < 0) or self.hysteresis < 0
+                or self.passthrough_hz < 0):
+            raise ValueError("psi >= 0, psi_period > 0, hysteresis >= 0 and passthrough_hz >= 0 "
+                             "are required")
 
 
 class TorqueSynthesis:
@@ -54,12 +65,13 @@ class TorqueSynthesis:
     def __init__(self, config: SynthesisConfig, n_joints: int):
         self.config = config
         self.n = n_joints
-        self.tau_net = np.zeros(n_joints)
-        self.linear = np.zeros(n_joints, dtype=bool)   # HTR: joint is in the linear region
+        self.reset()
 
     def reset(self) -> None:
         self.tau_net = np.zeros(self.n)
-        self.linear = np.zeros(self.n, dtype=bool)
+        self.linear = np.zeros(self.n, dtype=bool)     # HTR: joint is in the linear region
+        self.integral = np.zeros(self.n)               # HTR: the (5.54) part of tau_net
+        self.slow_p = np.zeros(self.n)                 # low-pass of tau_p (pass-through)
 
     def update(self, tau_p, tau_refl, dt: float) -> np.ndarray:
         """tau_net for the measured patient torque and the reflected therapist torque."""
@@ -84,7 +96,12 @@ class TorqueSynthesis:
         was_linear = self.linear
         self.linear = np.where(was_linear, stay, enter)
         # entering the linear region, the integration starts from what the master felt
-        base = np.where(was_linear, self.tau_net, tau_p)
+        base = np.where(was_linear, self.integral, tau_p)
         rate = np.asarray(c.psi, dtype=float) / c.psi_period
-        integrated = base + rate * dt * (refl + tau_p)                    # linear region
-        return np.where(self.linear, integrated, tau_p)                  # switching region
+        self.integral = np.where(self.linear, base + rate * dt * (refl + tau_p), tau_p)
+        fast = np.zeros(self.n)
+        if c.passthrough_hz > 0.0:
+            a = 1.0 - np.exp(-2.0 * np.pi * c.passthrough_hz * dt)
+            self.slow_p = np.where(was_linear, self.slow_p + a * (tau_p - self.slow_p), tau_p)
+            fast = tau_p - self.slow_p
+        return np.where(self.linear, self.integral + fast, tau_p)        # linear | switching

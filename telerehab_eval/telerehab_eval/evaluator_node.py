@@ -1,11 +1,15 @@
 """Evaluation node: scores a run live from the recorded raw signals.
 
-Joins /master/joint_states (q) with /master/controller_state (q_d,imp) by stamp, feeds
-the metric accumulators and publishes telerehab_msgs/Score on /eval/score (latched):
+Joins /master/joint_states (q) with /master/controller_state (q_d,imp) by stamp - and in
+a bilateral run (``telepresence``) also /master/human_torque (tau_p) and
+/master/tau_refl - feeds the metric accumulators (4.23-4.26) and publishes
+telerehab_msgs/Score on /eval/score (latched):
 every ``publish_period`` while running, and once with ``final`` set when the run's last
 sample is in. It is not part of the control loop.
 """
 from __future__ import annotations
+
+import math
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -18,11 +22,11 @@ from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.ros_params import declare_params
 from telerehab_common.run_params import COMMON_PARAMS
-from telerehab_common.spec import ParamSpec
+from telerehab_common.spec import ParamSpec, joint_vector
 from telerehab_common.timing import SampleGrid
-from telerehab_msgs.msg import ControllerState, JointScore, Score
+from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, Score
 
-from .metrics import TrackingScore
+from .metrics import TelepresenceScore, TrackingScore
 
 EVAL_PARAMS = COMMON_PARAMS + (
     ParamSpec("scenario", "", "Scenario name written into the score"),
@@ -30,9 +34,17 @@ EVAL_PARAMS = COMMON_PARAMS + (
     ParamSpec("strategy", "", "Torque-synthesis strategy written into the score"),
     ParamSpec("seed", 0, "Seed written into the score", low=0, high=2**31 - 1),
     ParamSpec("publish_period", 1.0, "Period of the live score [s]", 0.01, 3600.0),
+    ParamSpec("telepresence", False, "Bilateral run: also score TP_max/TP_RMSE (4.25-4.26) "
+              "of tau_p + tau_refl from region F (needs /master/tau_refl)"),
+    ParamSpec("region_f_threshold", math.radians(0.5), "Region F starts when q_d,imp has moved "
+              "this far from its value at the start of E [rad]", 1e-6, 1.0),
 )
 
 _NAN = float("nan")
+
+
+def _num(x) -> float:
+    return _NAN if x is None else float(x)
 
 
 class EvaluatorNode(Node):
@@ -43,8 +55,13 @@ class EvaluatorNode(Node):
         self.names = list(p["joint_names"])
         self.n = len(self.names)
         self.score = TrackingScore(self.names)
-        self.positions: dict[int, object] = {}
-        self.impedance: dict[int, object] = {}
+        self.bilateral = p["telepresence"]
+        self.telepresence = (TelepresenceScore(self.names, joint_vector(p, "bilateral_start", self.n),
+                                               p["region_f_threshold"])
+                             if self.bilateral else None)
+        # parts of one sample, joined by stamp: q, q_d,imp (+ tau_p, tau_refl)
+        self.parts = ("q", "q_imp") + (("tau_p", "tau_refl") if self.bilateral else ())
+        self.pending: dict[int, dict] = {}
         self.grid: SampleGrid | None = None
         self.expected = 0
         self.final_sent = False
@@ -55,6 +72,11 @@ class EvaluatorNode(Node):
         self.pub = publisher(self, Score, "/eval/score", LATCHED_QOS)
         subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
         subscription(self, ControllerState, "/master/controller_state", self.on_ctrl, SAMPLE_QOS)
+        if self.bilateral:
+            subscription(self, JointTorque, "/master/human_torque",
+                         lambda m: self._torque(m, "tau_p", "/master/human_torque"), SAMPLE_QOS)
+            subscription(self, JointTorque, "/master/tau_refl",
+                         lambda m: self._torque(m, "tau_refl", "/master/tau_refl"), SAMPLE_QOS)
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
         self.create_timer(p["publish_period"], self.publish_live)
 
@@ -62,6 +84,8 @@ class EvaluatorNode(Node):
         if self.grid is None:
             self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
             self.expected = self.grid.steps(self.p["duration"])
+            for ns in sorted(self.pending):
+                self._score_if_complete(ns)
 
     def _vector(self, values, what: str):
         """Checked array of one joint vector, or None (logged, counted) when unusable."""
@@ -72,17 +96,23 @@ class EvaluatorNode(Node):
             self.log_rejected(exc.kind, f"rejected {exc}")
             return None
 
-    def _join(self, ns: int, table: dict, value, other: dict) -> None:
-        """Keep ``value`` until the other half of sample ``ns`` arrives, then score it."""
+    def _join(self, ns: int, part: str, value) -> None:
+        """Keep ``value`` until every part of sample ``ns`` is in, then score it."""
         if value is None:
             return
-        partner = other.pop(ns, None)
-        if partner is None:
-            table[ns] = value
+        self.pending.setdefault(ns, {})[part] = value
+        self._score_if_complete(ns)
+
+    def _score_if_complete(self, ns: int) -> None:
+        got = self.pending.get(ns, {})
+        if len(got) < len(self.parts) or self.grid is None:
             return
+        self.pending.pop(ns)
         self.last_ns = ns if self.last_ns is None else max(self.last_ns, ns)
-        q, q_imp = (value, partner) if table is self.positions else (partner, value)
-        self.score.update(q, q_imp)
+        self.score.update(got["q"], got["q_imp"])
+        if self.telepresence is not None:
+            self.telepresence.update(self.grid.time(self.grid.tick(ns)), got["q_imp"],
+                                     got["tau_p"], got["tau_refl"])
         if self.expected and self.score.count >= self.expected:
             self.publish_final()
 
@@ -93,12 +123,14 @@ class EvaluatorNode(Node):
             # realtime: the controller may skip late samples, so the run ends with the
             # plant's last sample (plus a grace for the last controller states)
             self.final_timer = self.create_timer(0.5, self.publish_final)
-        q = self._vector(msg.position, "/master/joint_states position")
-        self._join(ns, self.positions, q, self.impedance)
+        self._join(ns, "q", self._vector(msg.position, "/master/joint_states position"))
 
     def on_ctrl(self, msg: ControllerState) -> None:
         q_imp = self._vector(msg.position_impedance, "/master/controller_state position_impedance")
-        self._join(stamp_ns(msg.header.stamp), self.impedance, q_imp, self.positions)
+        self._join(stamp_ns(msg.header.stamp), "q_imp", q_imp)
+
+    def _torque(self, msg: JointTorque, part: str, topic: str) -> None:
+        self._join(stamp_ns(msg.header.stamp), part, self._vector(msg.torque, f"{topic} torque"))
 
     def make_score(self, final: bool) -> Score:
         msg = Score(scenario=self.p["scenario"], controller=self.p["controller"],
@@ -109,12 +141,15 @@ class EvaluatorNode(Node):
         # the controller may skip samples, so this is not count * period)
         msg.duration_s = (self.grid.time(self.grid.tick(self.last_ns) + 1)
                           if self.last_ns is not None else 0.0)
-        for m in self.score.result():
+        tp = (self.telepresence.result() if self.telepresence is not None
+              else [{}] * self.n)
+        for m, t in zip(self.score.result(), tp):
             msg.joints.append(JointScore(
                 name=m.name, xi_max_deg=m.xi_max_deg, xi_rmse_deg=m.xi_rmse_deg,
                 q_imp_max_deg=m.q_imp_max_deg, q_imp_min_deg=m.q_imp_min_deg,
-                tp_max_nm=_NAN, tp_rmse_nm=_NAN, region_e_start_s=_NAN, region_f_start_s=_NAN,
-                samples=m.samples))
+                tp_max_nm=_num(t.get("tp_max_nm")), tp_rmse_nm=_num(t.get("tp_rmse_nm")),
+                region_e_start_s=_num(t.get("region_e_start_s")),
+                region_f_start_s=_num(t.get("region_f_start_s")), samples=m.samples))
         return msg
 
     def publish_live(self) -> None:

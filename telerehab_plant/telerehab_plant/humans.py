@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["KelvinVoigtPatient", "PhmiCoupling", "IntegralTherapist"]
+__all__ = ["KelvinVoigtPatient", "PhmiCoupling", "IntegralTherapist", "GatedIntegralTherapist"]
 
 
 @dataclass(frozen=True)
@@ -65,3 +65,24 @@ class IntegralTherapist:
         """Advance the integral by one sample and return tau_t (4.19)."""
         self.integral = self.integral + (q_desired - q_slave) * dt
         return self.gain * self.integral
+
+
+@dataclass
+class GatedIntegralTherapist:
+    """(4.19) signed like tau_p and integrating from each joint's start of region E.
+
+    tau_t = -K_t int_{t_E}^t (q_desL - q_s) dt (docs/design.md, "Therapist torque sign"):
+    before ``start`` the integrand is zero. ``law`` is the plain (4.19) integrator.
+    """
+
+    law: IntegralTherapist
+    start: np.ndarray
+
+    @classmethod
+    def of(cls, gain, start) -> "GatedIntegralTherapist":
+        gain = np.asarray(gain, dtype=float)
+        return cls(IntegralTherapist(gain, np.zeros(gain.shape[0])), np.asarray(start, dtype=float))
+
+    def update(self, t: float, q_desired: np.ndarray, q_slave: np.ndarray, dt: float) -> np.ndarray:
+        """tau_t of the sample at time ``t`` [s since the epoch], one step of ``dt``."""
+        return -self.law.update(np.where(t >= self.start, q_desired, q_slave), q_slave, dt)

@@ -1,19 +1,24 @@
-"""Master plant node: the simulated exoskeleton (or QUBE) with its patient.
+"""Plant nodes: the simulated master (exoskeleton or QUBE with its patient) and slave
+(the therapist's exoskeleton or QUBE, eq. 4.2).
 
-Topics (docs/topics.md): publishes /master/joint_states (sensor_msgs/JointState: q, q',
-applied motor torque as effort), /master/human_torque (measured tau_p), /telerehab/start
-(the run's epoch), /clock in lockstep and loop statistics on /diagnostics; subscribes
-/master/command.
+Topics (docs/topics.md), SITE = master | slave: publishes /SITE/joint_states
+(sensor_msgs/JointState: q, q', applied motor torque as effort), /SITE/human_torque
+(measured tau_p on the master, tau_t on the slave) and loop statistics on /diagnostics;
+subscribes /SITE/command, and on the slave the therapist torque (/slave/therapist_torque).
+The master plant owns the run: it publishes /telerehab/start (the epoch) and, in
+lockstep, /clock. The slave plant takes the epoch from /telerehab/start.
 
-lockstep: the plant owns time. It publishes sample k, waits for the command stamped with
-sample k, integrates one period and publishes sample k+1 - no timer, no sleep; /clock is
-published every ``clock_period``. A missing command for ``lockstep_timeout`` wall seconds
+lockstep: the plant owns time. It publishes sample k, waits for the command (and on the
+slave the therapist torque) stamped with sample k, integrates one period and publishes
+sample k+1 - no timer, no sleep; /clock is published every ``clock_period``. A missing command for ``lockstep_timeout`` wall seconds
 ends the node with an error naming the topic.
 realtime: a wall-clock timer integrates with the latest command (zero-order hold); if no
-command arrives for ``command_timeout`` the plant applies zero torque (watchdog).
+command arrives for ``command_timeout`` the plant applies zero torque (watchdog); a
+therapist torque older than ``command_timeout`` is taken as zero.
 """
 from __future__ import annotations
 
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -35,7 +40,7 @@ from telerehab_common.spec import ParamSpec
 from telerehab_common.timing import LoopTimer, SampleGrid
 from telerehab_msgs.msg import JointTorque
 
-from .config import PLANT_PARAMS, build_master_plant
+from .config import PLANT_PARAMS, build_master_plant, build_slave_plant
 
 NODE_PARAMS = PLANT_PARAMS + (
     ParamSpec("command_timeout", 0.05, "Realtime watchdog: zero torque when no command arrived "
@@ -52,26 +57,46 @@ NODE_PARAMS = PLANT_PARAMS + (
               "(empty: only the controller connection is awaited)"),
     ParamSpec("diagnostics_period", 1.0, "Period of the loop statistics on /diagnostics [s]",
               0.01, 60.0),
+    ParamSpec("therapist_topic", "/slave/therapist_torque", "Slave plant: topic of the "
+              "therapist torque tau_t (empty: no therapist, tau_t = 0)"),
 )
 
 
 class MasterPlantNode(Node):
+    SITE = "master"
+
     def __init__(self, name: str = "master_plant", **kwargs):
         super().__init__(name, **kwargs)
         p = declare_params(self, NODE_PARAMS)
         self.p = p
-        self.plant = build_master_plant(p)
+        self.owner = self.SITE == "master"           # owns the epoch and /clock
+        self.plant = build_master_plant(p) if self.owner else build_slave_plant(p, p["seed"])
         self.names = list(p["joint_names"])
         self.n = len(self.names)
         self.lockstep = p["mode"] == "lockstep"
         self.expected = [x for x in p["expected_nodes"] if x]
-        self.pub_state = publisher(self, JointState, "/master/joint_states", SAMPLE_QOS)
-        self.pub_tau = publisher(self, JointTorque, "/master/human_torque", SAMPLE_QOS)
-        self.pub_start = publisher(self, Header, "/telerehab/start", LATCHED_QOS)
+        site = f"/{self.SITE}"
+        self.command_topic = f"{site}/command"
+        self.role = "patient" if self.owner else "therapist"
+        self.pub_state = publisher(self, JointState, f"{site}/joint_states", SAMPLE_QOS)
+        self.pub_tau = publisher(self, JointTorque, f"{site}/human_torque", SAMPLE_QOS)
         self.pub_diag = publisher(self, DiagnosticArray, "/diagnostics", STATUS_QOS)
-        self.pub_clock = (publisher(self, ClockMsg, "/clock", CLOCK_QOS)
-                          if self.lockstep else None)
-        subscription(self, JointTorque, "/master/command", self.on_command, loop_qos(p["mode"]))
+        if self.owner:
+            self.pub_start = publisher(self, Header, "/telerehab/start", LATCHED_QOS)
+            self.pub_clock = (publisher(self, ClockMsg, "/clock", CLOCK_QOS)
+                              if self.lockstep else None)
+        else:
+            self.pub_start = self.pub_clock = None
+            subscription(self, Header, "/telerehab/start", self.on_start_signal, LATCHED_QOS)
+        loop = loop_qos(p["mode"])
+        subscription(self, JointTorque, self.command_topic, self.on_command, loop)
+        # therapist torque of the slave, by sample (lockstep) or the latest (realtime)
+        self.therapist_topic = "" if self.owner else p["therapist_topic"]
+        self.therapist: dict[int, np.ndarray] = {}
+        self.latest_tt = (np.zeros(self.n), -math.inf)
+        self.pending_u: dict[int, np.ndarray] = {}
+        if self.therapist_topic:
+            subscription(self, JointTorque, self.therapist_topic, self.on_therapist, loop)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.grid: SampleGrid | None = None
         self.k = 0
@@ -91,6 +116,7 @@ class MasterPlantNode(Node):
         self.clock_every = max(1, int(round(p["clock_period"] / p["period"])))
         self.monitor = self.create_timer(0.05, self.on_monitor, clock=self.steady)
         self.rt_timer = None
+        self.wall_epoch = 0.0
         self.last_diag_wall = time.monotonic()
         self.get_logger().info(
             f"{p['testbed']} plant, {self.n} joint(s), period {p['period'] * 1e3:g} ms, "
@@ -98,25 +124,33 @@ class MasterPlantNode(Node):
 
     # -- start-up -------------------------------------------------------------
     def _peers_ready(self) -> bool:
-        if self.pub_state.get_subscription_count() < 1 or self.count_publishers("/master/command") < 1:
+        if self.pub_state.get_subscription_count() < 1 or self.count_publishers(self.command_topic) < 1:
             return False
         present = {n for n, _ in self.get_node_names_and_namespaces()}
         return all(name in present for name in self.expected)
 
     def _start(self) -> None:
+        """Master: choose the epoch, announce it and publish sample 0."""
         p = self.p
-        if self.lockstep:
-            epoch = 0
-        else:
-            epoch = self.get_clock().now().nanoseconds + int(p["start_lead"] * 1e9)
-            self.wall_epoch = time.monotonic() + p["start_lead"]   # the epoch on the steady clock
-        self.grid = SampleGrid.of(epoch, p["period"])
-        self.n_steps = self.grid.steps(p["duration"])
+        epoch = 0 if self.lockstep else self.get_clock().now().nanoseconds + int(p["start_lead"] * 1e9)
         msg = Header()
         set_stamp(msg.stamp, epoch)
         msg.frame_id = p["mode"]
         self.pub_start.publish(msg)
-        self.run_wall_start = time.monotonic() + (0.0 if self.lockstep else p["start_lead"])
+        self._begin(epoch)
+
+    def on_start_signal(self, msg: Header) -> None:
+        """Slave: the master's epoch."""
+        if self.grid is None:
+            self._begin(stamp_ns(msg.stamp))
+
+    def _begin(self, epoch: int) -> None:
+        p = self.p
+        self.grid = SampleGrid.of(epoch, p["period"])
+        self.n_steps = self.grid.steps(p["duration"])
+        if not self.lockstep:   # the epoch on the steady clock
+            self.wall_epoch = time.monotonic() + (epoch - self.get_clock().now().nanoseconds) * 1e-9
+        self.run_wall_start = max(time.monotonic(), self.wall_epoch)
         self.progress_wall = self.run_wall_start
         self.get_logger().info(f"start: {self.n_steps} samples of {p['period'] * 1e3:g} ms")
         if self.lockstep:
@@ -136,40 +170,65 @@ class MasterPlantNode(Node):
         js.effort = m.applied_torque.tolist()
         tau = JointTorque()
         tau.header = js.header
-        tau.role = "patient"
+        tau.role = self.role
         tau.name = self.names
         tau.torque = m.human_torque.tolist()
         self.pub_state.publish(js)
         self.pub_tau.publish(tau)
 
     def _publish_clock(self, k: int) -> None:
+        if self.pub_clock is None:
+            return
         msg = ClockMsg()
         set_stamp(msg.clock, self.grid.stamp(k))
         self.pub_clock.publish(msg)
 
-    def _command_vector(self, msg: JointTorque) -> np.ndarray:
+    def _vector(self, msg: JointTorque, topic: str) -> np.ndarray:
         try:
-            return finite_vector(msg.torque, self.n, "/master/command torque")
+            return finite_vector(msg.torque, self.n, f"{topic} torque")
         except InputError as exc:
             self.rejected += 1
-            self.log_rejected(exc.kind, f"{exc}; applying zero torque")
+            self.log_rejected(f"{topic}:{exc.kind}", f"{exc}; applying zero torque")
             return np.zeros(self.n)
 
     def on_command(self, msg: JointTorque) -> None:
         if self.grid is None or self.finished:
             return
-        u = self._command_vector(msg)
+        u = self._vector(msg, self.command_topic)
+        k = self.grid.tick(stamp_ns(msg.header.stamp))
         if not self.lockstep:
-            k = self.grid.tick(stamp_ns(msg.header.stamp))
             if k > self.answered:
                 self.answered = k
                 self.latest_u = u
             return
-        k = self.grid.tick(stamp_ns(msg.header.stamp))
         if k != self.k:
             self.get_logger().warning(f"ignoring command for sample {k} (expecting {self.k})",
                                       throttle_duration_sec=1.0)
             return
+        self.pending_u[k] = u
+        self._try_step()
+
+    def on_therapist(self, msg: JointTorque) -> None:
+        if self.grid is None or self.finished:
+            return
+        tau_t = self._vector(msg, self.therapist_topic)
+        k = self.grid.tick(stamp_ns(msg.header.stamp))
+        if not self.lockstep:
+            self.latest_tt = (tau_t, time.monotonic())
+            return
+        if k < self.k:
+            return
+        self.therapist[k] = tau_t
+        self._try_step()
+
+    def _try_step(self) -> None:
+        """Lockstep: integrate sample k once its command (and therapist torque) are in."""
+        k = self.k
+        if k not in self.pending_u or (self.therapist_topic and k not in self.therapist):
+            return
+        u = self.pending_u.pop(k)
+        if self.therapist_topic:
+            self.plant.set_therapist_torque(self.therapist.pop(k))
         self.plant.step(u, self.grid.period)
         self.k += 1
         self.progress_wall = time.monotonic()
@@ -201,11 +260,15 @@ class MasterPlantNode(Node):
             self.watchdog_tripped = True
             self.watchdog_trips += 1
             self.get_logger().warning(
-                f"command watchdog: no /master/command for {self.p['command_timeout'] * 1e3:g} ms, "
+                f"command watchdog: no {self.command_topic} for {self.p['command_timeout'] * 1e3:g} ms, "
                 "holding zero torque")
         elif not stale and self.watchdog_tripped:
             self.watchdog_tripped = False
             self.get_logger().info("command watchdog: commands are back")
+        if self.therapist_topic:
+            tau_t, at = self.latest_tt
+            fresh = wall - at <= self.p["command_timeout"]
+            self.plant.set_therapist_torque(tau_t if fresh else np.zeros(self.n))
         if self.k > 0:
             self.plant.step(np.zeros(self.n) if stale else self.latest_u, self.grid.period)
         self._publish_sample(self.k)
@@ -220,21 +283,29 @@ class MasterPlantNode(Node):
     def on_monitor(self) -> None:
         wall = time.monotonic()
         if self.grid is None:
+            if not self.owner:
+                if wall - self.created_wall > self.p["start_timeout"]:
+                    raise NodeExit(1, f"start timeout after {self.p['start_timeout']:g} s: "
+                                      "no /telerehab/start from the master plant")
+                return
             if self._peers_ready():
                 self._start()
             elif wall - self.created_wall > self.p["start_timeout"]:
                 present = {n for n, _ in self.get_node_names_and_namespaces()}
                 missing = [x for x in self.expected if x not in present]
                 what = (f"nodes {', '.join(missing)} not up" if missing
-                        else "no controller connected to /master/joint_states and /master/command")
+                        else f"no controller connected to {self.command_topic}")
                 raise NodeExit(1, f"start timeout after {self.p['start_timeout']:g} s: {what}")
             return
         if self.finished:
             return
         if self.lockstep and wall - self.progress_wall > self.p["lockstep_timeout"]:
-            raise NodeExit(1, f"no /master/command for sample {self.k} "
+            missing = ([self.command_topic] if self.k not in self.pending_u else []) + (
+                [self.therapist_topic] if self.therapist_topic and self.k not in self.therapist else [])
+            raise NodeExit(1, f"no {' and '.join(missing)} for sample {self.k} "
                               f"(t = {self.grid.time(self.k):.3f} s) within "
-                              f"{self.p['lockstep_timeout']:g} s; is the controller running?")
+                              f"{self.p['lockstep_timeout']:g} s; is the "
+                              f"{'controller' if self.command_topic in missing else 'therapist'} running?")
         if not self.lockstep and wall - self.last_diag_wall >= self.p["diagnostics_period"]:
             self.last_diag_wall = wall
             self._publish_diagnostics(final=False)
@@ -272,8 +343,19 @@ class MasterPlantNode(Node):
             f"RTF {stats['real_time_factor']:.2f}; holding zero torque")
 
 
+class SlavePlantNode(MasterPlantNode):
+    SITE = "slave"
+
+    def __init__(self, name: str = "slave_plant", **kwargs):
+        super().__init__(name, **kwargs)
+
+
 def main(args=None) -> int:
     return run_node(MasterPlantNode, args)
+
+
+def slave_main(args=None) -> int:
+    return run_node(SlavePlantNode, args)
 
 
 if __name__ == "__main__":

@@ -71,6 +71,18 @@ class PeerNode:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
+    def collect(self, msg_type, topic: str, qos) -> list:
+        """Subscribe to ``topic``; the returned list fills with the messages."""
+        out: list = []
+        self.node.create_subscription(msg_type, topic, out.append, qos)
+        return out
+
+    def connect(self, *endpoints, timeout: float = 30.0, what: str = "the node's subscriptions"):
+        """Publishers for (type, topic, qos) tuples, returned once each has a subscriber."""
+        pubs = [self.node.create_publisher(t, topic, qos) for t, topic, qos in endpoints]
+        self.spin_until(lambda: all(p.get_subscription_count() for p in pubs), timeout, what)
+        return pubs
+
     def spin_until(self, predicate, timeout: float, what: str = "condition"):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -116,9 +116,27 @@ def test_malformed_scenario_file(tmp_path):
     assert "Traceback" not in res.stderr
 
 
+# exo-single's nodes and the recorder that every run adds
+NODES_OF_RUN = len(load("exo-single").nodes) + 1
+
+
 def _children_of(out: Path) -> list[int]:
     res = subprocess.run(["pgrep", "-f", str(out / "params.yaml")], capture_output=True, text=True)
     return [int(x) for x in res.stdout.split()]
+
+
+_launched: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_launcher_left():
+    """A failing assertion must not leave a 600 s run behind (its nodes die with it)."""
+    yield
+    while _launched:
+        proc = _launched.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
 
 
 def _start_launcher(out: Path, domain_id: int):
@@ -126,6 +144,7 @@ def _start_launcher(out: Path, domain_id: int):
     proc = subprocess.Popen([exe, "run", "exo-single", "--duration", "600", "--out", str(out),
                              "--domain-id", str(domain_id), "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _launched.append(proc)
     # wait until the plant reports that time started (its log line, echoed with a prefix)
     lines = []
     deadline = time.monotonic() + 60
@@ -141,7 +160,7 @@ def test_dead_node_fails_fast_and_nothing_is_left(tmp_path, domain_id):
     out = tmp_path / "kill"
     proc, _ = _start_launcher(out, domain_id)
     pids = _children_of(out)
-    assert len(pids) == 4
+    assert len(pids) == NODES_OF_RUN
     ctrl = [p for p in pids if "controller" in Path(f"/proc/{p}/cmdline").read_text()]
     assert len(ctrl) == 1
     os.kill(ctrl[0], signal.SIGKILL)
@@ -154,7 +173,7 @@ def test_dead_node_fails_fast_and_nothing_is_left(tmp_path, domain_id):
 def test_ctrl_c_stops_everything(tmp_path, domain_id):
     out = tmp_path / "int"
     proc, _ = _start_launcher(out, domain_id)
-    assert len(_children_of(out)) == 4
+    assert len(_children_of(out)) == NODES_OF_RUN
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "interrupted" in err
@@ -174,7 +193,7 @@ def test_realtime_qube_tracks(tmp_path, domain_id):
 def test_killed_launcher_leaves_no_nodes(tmp_path, domain_id):
     out = tmp_path / "sigkill"
     proc, _ = _start_launcher(out, domain_id)
-    assert len(_children_of(out)) == 4
+    assert len(_children_of(out)) == NODES_OF_RUN
     proc.kill()
     proc.wait(timeout=10)
     deadline = time.monotonic() + 30

@@ -84,3 +84,24 @@ def test_bad_config():
         SynthesisConfig(strategy="sum")
     with pytest.raises(ValueError):
         SynthesisConfig(psi=-1.0)
+
+
+def test_passthrough_adds_the_fast_part_of_tau_p_in_the_linear_region():
+    """passthrough_hz 0 is the literal law; with it, a step of tau_p inside the linear
+    region shows up in tau_net at once and fades with the corner's time constant, while
+    entering the linear region stays bumpless (tau_net = tau_p at entry)."""
+    dt, fc = 0.001, 2.0
+    literal = TorqueSynthesis(SynthesisConfig(strategy="htr", psi=0.0), 1)
+    passing = TorqueSynthesis(SynthesisConfig(strategy="htr", psi=0.0, passthrough_hz=fc), 1)
+    entry = [law.update([1.0], [-1.0], dt)[0] for law in (literal, passing)]
+    assert entry == [1.0, 1.0]                          # bumpless entry, both
+    for _ in range(10):
+        a, b = literal.update([1.0], [-1.0], dt)[0], passing.update([1.0], [-1.0], dt)[0]
+        assert a == b == 1.0                            # constant tau_p: nothing passes
+    step = [passing.update([1.1], [-1.2], dt)[0] for _ in range(1000)]
+    assert literal.update([1.1], [-1.2], dt)[0] == 1.0  # psi = 0: the literal law holds
+    decay = np.exp(-2 * np.pi * fc * dt)
+    assert step[0] == pytest.approx(1.0 + 0.1 * decay)
+    tau = 1.0 / (2 * np.pi * fc)
+    assert step[int(round(tau / dt)) - 1] - 1.0 == pytest.approx(0.1 * np.exp(-1.0), rel=0.01)
+    assert step[-1] == pytest.approx(1.0, abs=1e-4)

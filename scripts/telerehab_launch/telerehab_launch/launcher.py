@@ -30,6 +30,7 @@ from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 __all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
 
 LAUNCHER_NODE = "telerehab_launcher"
+RECORDER = "recorder"
 
 
 class RunError(RuntimeError):
@@ -41,6 +42,8 @@ class RunOptions:
     scenario: str
     controller: str | None = None
     mode: str | None = None
+    strategy: str | None = None
+    case: int | None = None
     seed: int | None = None
     duration: float | None = None
     out: str | None = None
@@ -50,6 +53,7 @@ class RunOptions:
     quiet: bool = False
     progress: bool = True
     rt_priority: int | None = None
+    record: bool = True
     stall_timeout: float = 60.0
 
 
@@ -60,22 +64,45 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     if unknown:
         raise ScenarioError(f"scenario '{sc.name}': unknown node '{unknown[0]}' "
                             f"(known: {', '.join(NODES)})")
+    bilateral = "synthesis" in sc.nodes
+    if opts.record and RECORDER not in sc.nodes:
+        sc.nodes.append(RECORDER)          # its output folder is set by run_scenario
+        sc.params.setdefault(RECORDER, {})
+    sets = list(opts.sets)
+    if opts.case is not None:
+        cases = sc.launcher.get("cases") or {}
+        if str(opts.case) not in cases:
+            raise ScenarioError(f"--case {opts.case}: scenario '{sc.name}' has "
+                                f"{'cases ' + ', '.join(cases) if cases else 'no case studies'}")
+        sets = list(cases[str(opts.case)]["set"]) + sets
     if opts.controller is not None:
-        sc.set("master_controller", "controller", opts.controller)
+        for node in ("master_controller", "slave_controller"):
+            if node in sc.nodes:
+                sc.set(node, "controller", opts.controller)
+    if opts.strategy is not None:
+        if not bilateral:
+            raise ScenarioError(f"--strategy: scenario '{sc.name}' is not bilateral "
+                                "(no synthesis node)")
+        sc.set("synthesis", "strategy", opts.strategy)
     if opts.mode is not None:
         sc.set(GLOBAL, "mode", opts.mode)
     if opts.duration is not None:
         sc.set(GLOBAL, "duration", float(opts.duration))
     if opts.seed is not None:
+        # one seed for the run; the other random sources are derived from it
         sc.set("master_plant", "seed", int(opts.seed))
-    for text in opts.sets:
+        for node, offset in (("slave_plant", 1), ("channel", 2)):
+            if node in sc.nodes:
+                sc.set(node, "seed", int(opts.seed) + offset)
+    for text in sets:
         node, param, value = parse_set(text)
         sc.set(node, param, value)
     # what the evaluator writes into the score
     if "evaluator" in sc.nodes:
-        sc.set("evaluator", "scenario", sc.name)
+        sc.set("evaluator", "scenario", sc.name + (f"-case{opts.case}" if opts.case else ""))
         sc.set("evaluator", "controller", sc.get("master_controller", "controller", "arii"))
-        sc.set("evaluator", "strategy", sc.get("evaluator", "strategy", "") or "none")
+        sc.set("evaluator", "strategy", sc.get("synthesis", "strategy", "none") if bilateral
+               else "none")
         sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
     others = [n for n in sc.nodes if n != "master_plant"] + [LAUNCHER_NODE]
     sc.set("master_plant", "expected_nodes", others)
@@ -135,15 +162,18 @@ class _Child:
 
 
 def _stop_children(children: list[_Child], grace: float = 5.0) -> None:
-    for c in children:
-        c.signal(signal.SIGINT)
-    deadline = time.monotonic() + grace
-    for c in children:
-        try:
-            c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            c.signal(signal.SIGKILL)
-            c.proc.wait()
+    """SIGINT every node, the recorder last (it records what the others say at the end)."""
+    groups = [[c for c in children if c.name != RECORDER], [c for c in children if c.name == RECORDER]]
+    for group in groups:
+        for c in group:
+            c.signal(signal.SIGINT)
+        deadline = time.monotonic() + grace
+        for c in group:
+            try:
+                c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.signal(signal.SIGKILL)
+                c.proc.wait()
     for c in children:
         c.close()
 
@@ -279,6 +309,10 @@ def run_scenario(opts: RunOptions) -> dict:
         (out / "logs").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
+    if RECORDER in sc.nodes:
+        if (out / "bag").exists():
+            raise RunError(f"{out / 'bag'} exists already; choose another --out")
+        sc.set(RECORDER, "output", str(out / "bag"))
     params_file = out / "params.yaml"
     params_file.write_text(sc.to_yaml())
 
@@ -320,7 +354,7 @@ def run_scenario(opts: RunOptions) -> dict:
             else:
                 children.append(_Child(name, [_executable(kind)] + ros_args, env,
                                        out / "logs" / f"{name}.log", echo=not opts.quiet))
-                if opts.rt_priority and name in ("master_plant", "master_controller"):
+                if opts.rt_priority and name.endswith(("_plant", "_controller")):
                     try:
                         os.sched_setscheduler(children[-1].proc.pid, os.SCHED_FIFO,
                                               os.sched_param(opts.rt_priority))
@@ -382,7 +416,8 @@ def run_scenario(opts: RunOptions) -> dict:
             ("tp_max_nm", j.tp_max_nm), ("tp_rmse_nm", j.tp_rmse_nm),
             ("region_e_start_s", j.region_e_start_s), ("region_f_start_s", j.region_f_start_s),
             ("samples", int(j.samples)))})
-    metrics = {"scenario": sc.name, "controller": score.controller, "strategy": score.strategy,
+    metrics = {"scenario": sc.name, "case": opts.case, "controller": score.controller,
+               "strategy": score.strategy,
                "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
                "joints": joints,
                "run": {"compose": opts.compose, "domain_id": domain,
@@ -394,6 +429,8 @@ def run_scenario(opts: RunOptions) -> dict:
         raise RunError(f"evaluator scored {joints[0]['samples']} samples, expected {expected}")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     metrics["out"] = str(out)
+    if RECORDER in sc.nodes:
+        metrics["bag"] = str(out / "bag")
     return metrics
 
 
@@ -402,9 +439,19 @@ def format_table(m: dict) -> str:
              f"mode={m['mode']}  seed={m['seed']}  {m['duration_s']:g} s",
              f"{'joint':<10}{'xi_max [deg]':>14}{'xi_rmse [deg]':>15}{'q_imp max [deg]':>17}"
              f"{'q_imp min [deg]':>17}"]
+    bilateral = any(j.get("tp_max_nm") is not None for j in m["joints"])
+    if bilateral:
+        lines[-1] += f"{'TP_max [Nm]':>13}{'TP_RMSE [Nm]':>14}{'E start [s]':>13}{'F start [s]':>13}"
+
+    def num(x, spec):
+        return "-" if x is None else format(x, spec)
     for j in m["joints"]:
-        lines.append(f"{j['name']:<10}{j['xi_max_deg']:>14.3f}{j['xi_rmse_deg']:>15.3f}"
-                     f"{j['q_imp_max_deg']:>17.2f}{j['q_imp_min_deg']:>17.2f}")
+        line = (f"{j['name']:<10}{j['xi_max_deg']:>14.3f}{j['xi_rmse_deg']:>15.3f}"
+                f"{j['q_imp_max_deg']:>17.2f}{j['q_imp_min_deg']:>17.2f}")
+        if bilateral:
+            line += (f"{num(j['tp_max_nm'], '.3f'):>13}{num(j['tp_rmse_nm'], '.3f'):>14}"
+                     f"{num(j['region_e_start_s'], '.1f'):>13}{num(j['region_f_start_s'], '.3f'):>13}")
+        lines.append(line)
     plant = m.get("run", {}).get("plant", {})
     if plant:
         line = (f"wall {plant.get('wall_time_s', float('nan')):.1f} s, "

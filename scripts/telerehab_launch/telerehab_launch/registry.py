@@ -31,6 +31,25 @@ NODES = {
                           builder="telerehab_control.config:build_trajectory"),
     "evaluator": NodeKind("telerehab_eval", "evaluator", "telerehab_eval.evaluator_node",
                           "EvaluatorNode", "EVAL_PARAMS"),
+    # bilateral graph (issue #3)
+    "synthesis": NodeKind("telerehab_control", "synthesis", "telerehab_control.synthesis_node",
+                          "SynthesisNode", "SYNTHESIS_PARAMS",
+                          builder="telerehab_control.config:build_synthesis"),
+    "channel": NodeKind("telerehab_channel", "channel", "telerehab_channel.channel_node",
+                        "ChannelNode", "CHANNEL_PARAMS",
+                        builder="telerehab_channel.config:build_streams"),
+    "slave_plant": NodeKind("telerehab_plant", "slave_plant", "telerehab_plant.master_plant_node",
+                            "SlavePlantNode", "NODE_PARAMS", sim_time=False,
+                            builder="telerehab_plant.config:build_master_plant"),
+    "slave_controller": NodeKind("telerehab_control", "controller",
+                                 "telerehab_control.controller_node", "ControllerNode",
+                                 "CONTROLLER_PARAMS",
+                                 builder="telerehab_control.config:build_controller"),
+    # recording (issue #4): added by the launcher to every run unless --no-record
+    "recorder": NodeKind("telerehab_eval", "recorder", "telerehab_eval.recorder_node",
+                         "RecorderNode", "RECORDER_PARAMS", sim_time=False),
+    "therapist": NodeKind("telerehab_plant", "therapist", "telerehab_plant.therapist_node",
+                          "TherapistNode", "THERAPIST_PARAMS"),
 }
 
 

@@ -1,0 +1,360 @@
+"""Channel node: the delayed, lossy link between the master and the slave site (issue #3).
+
+Two streams, each with its own delay law, loss model, policy and statistics (config.py):
+  master_to_slave (T1): /master/joint_states (q_m, q_m') and /master/controller_state
+    (position_desired = q_d) of the same sample, joined by stamp -> /slave/reference
+    (SiteMotion; empty arrays and sent = 0 while nothing has arrived);
+  slave_to_master (T2): /slave/human_torque -> /master/tau_refl (JointTorque, role
+    'reflected'; zeros mean that nothing has arrived yet).
+A sample stamped s arrives at s + T; the receiver's sample k uses the newest sample (by the
+policy) that arrived by t_k. Statistics go to /channel/stats (ChannelStats, per stream,
+every ``stats_period`` and once at the end with header.frame_id 'final'); the refused inputs,
+lockstep floors and the realtime release error go to /diagnostics. Topic names are parameters.
+
+lockstep: delays are floored at one period (T >= period) and each stream publishes exactly
+one output per receiver sample k, stamped t_k, as soon as its input stamped t_{k-1} is in
+(laws.LockstepStream); no timer, so the outputs depend only on the inputs and ``seed``.
+realtime: one wall timer, re-armed for the next due release (at most once per
+``tick_period``; a fixed 2 kHz tick alone costs ~40 % of a core in rclpy), releases due
+samples; an output is published only when something new was delivered, stamped with the
+first receiver sample at or after now.
+The m2s.* / s2m.* delay and loss parameters can be set at run time; samples in flight keep
+their delay.
+"""
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
+from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.node_main import run_node
+from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
+from telerehab_common.ratelog import KeyedThrottle
+from telerehab_common.ros_params import declare_params
+from telerehab_common.spec import ParamError, check_value
+from telerehab_common.timing import SampleGrid
+from telerehab_msgs.msg import ChannelStats as ChannelStatsMsg
+from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
+
+from .config import CHANNEL_PARAMS, RECONFIGURABLE, STREAMS, build_stream, build_streams
+from .laws import MISSING, ChannelStream, LockstepStream, RealtimeStream, StampJoin
+
+_SPECS = {s.name: s for s in CHANNEL_PARAMS}
+_MAX_EARLY = 10_000
+
+
+class ChannelNode(Node):
+    def __init__(self, name: str = "channel", **kwargs):
+        super().__init__(name, **kwargs)
+        p = declare_params(self, CHANNEL_PARAMS)
+        self.p = p
+        self.models = build_streams(p)
+        self.names = list(p["joint_names"])
+        self.n = len(self.names)
+        self.lockstep = p["mode"] == "lockstep"
+        t = {key[len("topics."):]: v for key, v in p.items() if key.startswith("topics.")}
+        self.topics = t
+        self.pub_ref = publisher(self, SiteMotion, t["slave_reference"], SAMPLE_QOS)
+        self.pub_refl = publisher(self, JointTorque, t["master_tau_refl"], SAMPLE_QOS)
+        self.pub_stats = publisher(self, ChannelStatsMsg, t["stats"], STATUS_QOS)
+        self.pub_diag = publisher(self, DiagnosticArray, "/diagnostics", STATUS_QOS)
+        loop = loop_qos(p["mode"])
+        subscription(self, JointState, t["master_joint_states"], self.on_master_state, loop)
+        subscription(self, ControllerState, t["master_controller_state"], self.on_master_control,
+                     loop)
+        subscription(self, JointTorque, t["slave_human_torque"], self.on_slave_torque, loop)
+        subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)      # the clock of realtime stamps
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.grid: SampleGrid | None = None
+        self.release_timer = None              # realtime: fires at the next due release
+        self.armed_ns: int | None = None
+        self.last_tick_ns = 0
+        self.streams: dict[str, ChannelStream] = {}
+        self.timing: dict = {}                 # prefix -> LockstepStream | RealtimeStream
+        self.join = StampJoin(2)
+        self.early: list = []                  # inputs received before the start signal
+        self.done: set[str] = set()
+        self.finished = False
+        self.stats_every = max(1, int(round(p["stats_period"] / p["period"])))
+        self.log_rejected = KeyedThrottle(self.get_logger().error)
+        self.log_event = KeyedThrottle(self.get_logger().warning)
+        for model in self.models.values():
+            self.get_logger().info(f"{model.prefix} ({model.name}): {model.description}")
+
+    # -- start ----------------------------------------------------------------
+    def on_start(self, msg: Header) -> None:
+        if self.grid is not None:
+            return
+        p = self.p
+        self.grid = grid = SampleGrid.of(stamp_ns(msg.stamp), p["period"])
+        n_steps = grid.steps(p["duration"])
+        floor = grid.period_ns if self.lockstep else 0
+        for prefix, m in self.models.items():
+            self.streams[prefix] = s = ChannelStream(m.name, m.law, m.loss, m.policy, grid, floor)
+            self.timing[prefix] = (LockstepStream(s, n_steps) if self.lockstep
+                                   else RealtimeStream(s, n_steps))
+        if self.lockstep:
+            for prefix, timing in self.timing.items():
+                self._publish_outputs(prefix, timing.start())
+        else:
+            self.end_ns = grid.stamp(n_steps)
+            self.tick_ns = int(round(p["tick_period"] * 1e9))
+            self.release_timer = self.create_timer(p["tick_period"], self.on_tick,
+                                                   clock=self.steady)
+            self.create_timer(p["stats_period"], self.on_stats_timer, clock=self.steady)
+            self._arm(self.wall.now().nanoseconds)
+        early, self.early = self.early, []
+        for callback, m in early:
+            callback(m)
+
+    def _defer(self, callback, msg) -> bool:
+        if self.grid is not None:
+            return False
+        if len(self.early) < _MAX_EARLY:
+            self.early.append((callback, msg))
+        return True
+
+    # -- inputs ---------------------------------------------------------------
+    def _bad(self, what: str, reason) -> None:
+        kind = getattr(reason, "kind", "stamp")
+        self.log_rejected(f"{what}:{kind}", f"rejected {what}: {reason}")
+
+    def on_master_state(self, msg: JointState) -> None:
+        if self._defer(self.on_master_state, msg):
+            return
+        topic = self.topics["master_joint_states"]
+        try:
+            value = (finite_vector(msg.position, self.n, f"{topic} position").tolist(),
+                     finite_vector(msg.velocity, self.n, f"{topic} velocity").tolist())
+        except InputError as exc:
+            self._bad(topic, exc)
+            value = None
+        self._join(0, topic, stamp_ns(msg.header.stamp), value)
+
+    def on_master_control(self, msg: ControllerState) -> None:
+        if self._defer(self.on_master_control, msg):
+            return
+        topic = self.topics["master_controller_state"]
+        try:
+            value = finite_vector(msg.position_desired, self.n,
+                                  f"{topic} position_desired").tolist()
+        except InputError as exc:
+            self._bad(topic, exc)
+            value = None
+        self._join(1, topic, stamp_ns(msg.header.stamp), value)
+
+    def _join(self, part: int, topic: str, ns: int, value) -> None:
+        resolved, reason = self.join.add(part, ns, value)
+        if reason:
+            self._bad(topic, reason)
+        for stamp, (state, desired) in resolved:
+            item = None
+            if state is MISSING or desired is MISSING:
+                what = "master_joint_states" if state is MISSING else "master_controller_state"
+                text = f"no {self.topics[what]} for stamp {stamp} ns"
+                if self.lockstep:
+                    self._bad("master sample", text)
+                else:       # a busy reader skips samples in realtime (keep-last 2)
+                    self.log_event(f"missing:{what}", f"dropped master sample: {text}")
+            elif state is not None and desired is not None:
+                item = (state[0], state[1], desired)
+            self._input("m2s", stamp, item)
+
+    def on_slave_torque(self, msg: JointTorque) -> None:
+        if self._defer(self.on_slave_torque, msg):
+            return
+        topic = self.topics["slave_human_torque"]
+        try:
+            value = finite_vector(msg.torque, self.n, f"{topic} torque").tolist()
+        except InputError as exc:
+            self._bad(topic, exc)
+            value = None
+        self._input("s2m", stamp_ns(msg.header.stamp), value)
+
+    def _input(self, prefix: str, ns: int, item) -> None:
+        if prefix in self.done:
+            return
+        receipt = self.timing[prefix].receive(ns, item)
+        if receipt.reason:
+            self._bad(f"{prefix} input", receipt.reason)
+        for event in receipt.events:
+            if event in ("clipped", "floored"):
+                bound = (f"the maximum {self.p[prefix + '.maximum']:g} s" if event == "clipped"
+                         else f"one period ({self.grid.period:g} s, lockstep)")
+                self.log_event(f"{prefix}:{event}", f"{prefix}: delay {event} to {bound}")
+        if self.lockstep:
+            self._publish_outputs(prefix, receipt.outputs)
+        else:
+            now = self.wall.now().nanoseconds
+            out = self.timing[prefix].tick(now)
+            if out is not None:
+                self._publish(prefix, out)
+            self._arm(now)
+
+    # -- outputs --------------------------------------------------------------
+    def _publish(self, prefix: str, out) -> None:
+        if prefix == "m2s":
+            msg = SiteMotion(name=self.names)
+            set_stamp(msg.header.stamp, out.stamp_ns)
+            if out.item is not None:
+                set_stamp(msg.sent, out.sent_ns)
+                msg.position, msg.velocity, msg.desired_position = out.item
+            self.pub_ref.publish(msg)
+        else:
+            msg = JointTorque(role="reflected", name=self.names,
+                              torque=out.item if out.item is not None else [0.0] * self.n)
+            set_stamp(msg.header.stamp, out.stamp_ns)
+            self.pub_refl.publish(msg)
+
+    def _publish_outputs(self, prefix: str, outputs) -> None:
+        """Lockstep: publish, then the stream's statistics every stats_period and at the end."""
+        timing = self.timing[prefix]
+        for out in outputs:
+            self._publish(prefix, out)
+            k = self.grid.tick(out.stamp_ns)
+            if 0 < k < timing.n_steps - 1 and k % self.stats_every == 0:
+                self._publish_stats(prefix, out.stamp_ns, final=False)
+        if timing.finished and prefix not in self.done:
+            self._stream_done(prefix, self.grid.stamp(max(timing.n_steps - 1, 0)))
+
+    # -- realtime -------------------------------------------------------------
+    def _arm(self, now: int) -> None:
+        """Let the release timer fire at the next due release (or the end of the run), but
+        not sooner than tick_period after its last firing."""
+        due = min([self.end_ns] + [r for r in (t.stream.line.next_release_ns()
+                                               for t in self.timing.values()) if r is not None])
+        due = max(due, self.last_tick_ns + self.tick_ns)
+        if self.armed_ns is not None and self.armed_ns <= due:
+            return
+        self.release_timer.timer_period_ns = max(due - now, 1_000)
+        self.release_timer.reset()
+        self.armed_ns = due
+
+    def on_tick(self) -> None:
+        self.armed_ns = None
+        if self.finished:
+            self.release_timer.cancel()
+            return
+        now = self.wall.now().nanoseconds
+        self.last_tick_ns = now
+        for prefix, timing in self.timing.items():
+            out = timing.tick(now)
+            if out is not None:
+                self._publish(prefix, out)
+            if timing.ended(now) and prefix not in self.done:
+                self._stream_done(prefix, now)
+        if self.finished:
+            self.release_timer.cancel()
+        else:
+            self._arm(now)
+
+    def on_stats_timer(self) -> None:
+        if self.finished:
+            return
+        now = self.wall.now().nanoseconds
+        for prefix in self.streams:
+            self._publish_stats(prefix, now, final=False)
+        self._publish_diagnostics(final=False)
+
+    # -- statistics -----------------------------------------------------------
+    def _publish_stats(self, prefix: str, ns: int, final: bool) -> None:
+        s = self.streams[prefix].stats
+        msg = ChannelStatsMsg(stream=STREAMS[prefix], received=s.received, delivered=s.delivered,
+                              dropped_loss=s.dropped_loss, dropped_late=s.dropped_late,
+                              clipped=s.clipped, delay_min_s=s.delay_min,
+                              delay_mean_s=s.delay_mean, delay_max_s=s.delay_max,
+                              delay_last_s=s.delay_last)
+        set_stamp(msg.header.stamp, ns)
+        msg.header.frame_id = "final" if final else ""
+        self.pub_stats.publish(msg)
+
+    def _extra(self, prefix: str) -> dict:
+        s = self.streams[prefix]
+        out = {"rejected": s.rejected, "floored": s.floored, "pending": len(s.line)}
+        timing = self.timing[prefix]
+        if isinstance(timing, RealtimeStream):
+            out["release_error_max_ms"] = timing.release_error_max_s * 1e3
+            out["release_error_mean_ms"] = timing.release_error_mean_s * 1e3
+        return out
+
+    def _publish_diagnostics(self, final: bool) -> None:
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_name(),
+                                  hardware_id="channel",
+                                  message="run finished" if final else "running")
+        values = {f"{prefix}.{k}": v for prefix in self.streams
+                  for k, v in self._extra(prefix).items()}
+        values["final"] = final
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+    def _stream_done(self, prefix: str, ns: int) -> None:
+        self.done.add(prefix)
+        self._publish_stats(prefix, ns, final=True)
+        s = self.streams[prefix]
+        st = s.stats
+        ms = "n/a" if math.isnan(st.delay_min) else (
+            f"{st.delay_min * 1e3:.3f}/{st.delay_mean * 1e3:.3f}/{st.delay_max * 1e3:.3f} ms")
+        extra = self._extra(prefix)
+        err = ""
+        if "release_error_max_ms" in extra:
+            err = (f", release error mean {extra['release_error_mean_ms']:.3f} ms, "
+                   f"max {extra['release_error_max_ms']:.3f} ms")
+        self.get_logger().info(
+            f"{prefix} finished: received {st.received}, delivered {st.delivered}, lost "
+            f"{st.dropped_loss}, late {st.dropped_late}, clipped {st.clipped}, rejected "
+            f"{s.rejected}, delay min/mean/max {ms}{err}")
+        if self.done == set(self.streams):
+            self.finished = True
+            self._publish_diagnostics(final=True)
+
+    # -- run-time reconfiguration ---------------------------------------------
+    def on_set_parameters(self, params) -> SetParametersResult:
+        changed = {}
+        for prm in params:
+            if prm.name not in RECONFIGURABLE:
+                continue
+            spec = _SPECS[prm.name]
+            value = prm.value
+            if spec.kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            try:
+                changed[prm.name] = check_value(spec, value, self.get_name())
+            except ParamError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        if not changed:
+            return SetParametersResult(successful=True)
+        values = {**self.p, **changed}
+        rebuilt = {}
+        for prefix in {name.split(".", 1)[0] for name in changed}:
+            try:
+                rebuilt[prefix] = build_stream(values, prefix, self.models[prefix].rngs)
+            except ParamError as exc:
+                self.get_logger().warning(f"parameter change refused: {exc}")
+                return SetParametersResult(successful=False, reason=str(exc))
+        self.p.update(changed)
+        for prefix, model in rebuilt.items():
+            old = self.models[prefix].description
+            self.models[prefix] = model
+            if prefix in self.streams:
+                self.streams[prefix].set_model(model.law, model.loss)
+            self.get_logger().info(f"{prefix}: now {model.description} (was {old})")
+        return SetParametersResult(successful=True)
+
+
+def main(args=None) -> int:
+    return run_node(ChannelNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

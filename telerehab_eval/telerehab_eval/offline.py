@@ -1,0 +1,240 @@
+"""Scores a recorded bag offline, with the evaluator's accumulators. No ROS.
+
+The evaluator node joins q (/master/joint_states), q_d,imp (/master/controller_state)
+and, with ``telepresence``, tau_p (/master/human_torque) and tau_refl
+(/master/tau_refl) by header stamp and feeds TrackingScore (4.23-4.24) and
+TelepresenceScore (4.25-4.26) one complete sample at a time. :func:`score_bag` does
+the same from the raw recorded messages: a part counts only when it has one finite
+value per joint; a sample counts only when all its parts are in; samples are fed in
+stamp order (the order in which they complete in the evaluator, since every stream
+arrives in stamp order), up to the run's sample count, with t from the
+/telerehab/start epoch. The numbers therefore equal the live final score to the last
+bit.
+
+A bag holds no parameters: they are given as a dict (flat evaluator parameter names)
+or read from the ``params.yaml`` the launcher writes next to the bag folder
+(``DIR/params.yaml`` for a bag in ``DIR/bag``; sections ``/**`` and ``evaluator``).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import yaml
+
+from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.run_params import COMMON_PARAMS
+from telerehab_common.spec import ParamError, ParamSpec, flatten, joint_vector, resolve
+from telerehab_common.timing import SampleGrid
+
+from .bag import Bag, BagError
+from .metrics import TelepresenceScore, TrackingScore
+
+__all__ = ["score_bag", "load_params", "OFFLINE_PARAMS", "STATE", "CONTROLLER_STATE",
+           "HUMAN_TORQUE", "TAU_REFL", "START", "SCORE", "JOINT_KEYS"]
+
+STATE = "/master/joint_states"
+CONTROLLER_STATE = "/master/controller_state"
+HUMAN_TORQUE = "/master/human_torque"
+TAU_REFL = "/master/tau_refl"
+START = "/telerehab/start"
+SCORE = "/eval/score"
+
+# keys of one joint in metrics.json "joints", in the launcher's order
+JOINT_KEYS = ("name", "xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "q_imp_min_deg",
+              "tp_max_nm", "tp_rmse_nm", "region_e_start_s", "region_f_start_s", "samples")
+
+# The evaluator's parameters that scoring needs (the same specs as
+# telerehab_eval.evaluator_node.EVAL_PARAMS, which imports rclpy; a unit test keeps
+# the two tables equal).
+OFFLINE_PARAMS = COMMON_PARAMS + (
+    ParamSpec("scenario", "", "Scenario name written into the score"),
+    ParamSpec("controller", "", "Controller name written into the score"),
+    ParamSpec("strategy", "", "Torque-synthesis strategy written into the score"),
+    ParamSpec("seed", 0, "Seed written into the score", low=0, high=2**31 - 1),
+    ParamSpec("publish_period", 1.0, "Period of the live score [s]", 0.01, 3600.0),
+    ParamSpec("telepresence", False, "Bilateral run: also score TP_max/TP_RMSE (4.25-4.26) "
+              "of tau_p + tau_refl from region F (needs /master/tau_refl)"),
+    ParamSpec("region_f_threshold", math.radians(0.5), "Region F starts when q_d,imp has moved "
+              "this far from its value at the start of E [rad]", 1e-6, 1.0),
+)
+
+_GLOBAL = "/**"
+_EVALUATOR = "evaluator"
+
+
+def load_params(path: str | Path) -> dict:
+    """The evaluator's parameters (flat names) from a ROS 2 parameter file: ``/**``
+    overlaid with the ``evaluator`` section. ``path`` is the file, or a bag folder (then
+    the ``params.yaml`` next to it is read)."""
+    path = Path(path)
+    is_file = path.suffix in (".yaml", ".yml") and not path.is_dir()
+    file = path if is_file else path.parent / "params.yaml"
+    try:
+        doc = yaml.safe_load(file.read_text())
+    except FileNotFoundError:
+        raise BagError(f"{file}: no such parameter file (a bag holds no parameters: "
+                       "give them, or keep the launcher's params.yaml next to the bag)") from None
+    except (OSError, yaml.YAMLError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BagError(f"{file}: cannot read parameters: {first}") from None
+    if not isinstance(doc, dict):
+        raise BagError(f"{file}: not a ROS 2 parameter file (expected a mapping)")
+    out: dict = {}
+    for section in (_GLOBAL, _EVALUATOR):
+        body = doc.get(section) or {}
+        params = body.get("ros__parameters") if isinstance(body, dict) else None
+        if body and not isinstance(params, dict):
+            raise BagError(f"{file}: section '{section}' has no 'ros__parameters' mapping")
+        out.update(flatten(params or {}))
+    return out
+
+
+def _resolve(params: dict) -> dict:
+    known = {s.name for s in OFFLINE_PARAMS}
+    return resolve(OFFLINE_PARAMS, {k: v for k, v in params.items() if k in known},
+                   _EVALUATOR, strict=False)
+
+
+def _none_if_nan(x):
+    if x is None:
+        return None
+    x = float(x)
+    return None if not math.isfinite(x) else x
+
+
+class _Join:
+    """Parts of each sample by stamp; the first usable value of a part is kept."""
+
+    def __init__(self, parts: tuple[str, ...]):
+        self.parts = parts
+        self.pending: dict[int, dict] = {}
+        self.complete: dict[int, dict] = {}
+
+    def add(self, ns: int, part: str, value) -> None:
+        if value is None or ns in self.complete:
+            return
+        got = self.pending.setdefault(ns, {})
+        got.setdefault(part, value)
+        if len(got) == len(self.parts):
+            self.complete[ns] = self.pending.pop(ns)
+
+
+def score_bag(path: str | Path, params: dict | None = None) -> dict:
+    """Score the bag at ``path``; returns the dict the launcher writes as metrics.json
+    (``scenario``, ``controller``, ``strategy``, ``mode``, ``seed``, ``duration_s``,
+    ``joints``), with NaN and absent telepresence values as None.
+
+    ``params``: the evaluator's parameters (flat names: joint_names, period, duration,
+    mode, telepresence, bilateral_start, region_f_threshold, ...); None reads them from
+    the params.yaml next to the bag folder. Joint names not given are those of the
+    first /master/joint_states message. Raises BagError (bag or parameter file) or
+    ParamError (a parameter value).
+    """
+    path = Path(path)
+    bag = Bag(path)  # checks the path first: a missing bag is named as such
+    given = dict(load_params(path) if params is None else params)
+    p = _resolve(given)
+    bilateral = p["telepresence"]
+    parts = ("q", "q_imp") + (("tau_p", "tau_refl") if bilateral else ())
+    topic_part = {STATE: "q", CONTROLLER_STATE: "q_imp"}
+    if bilateral:
+        topic_part.update({HUMAN_TORQUE: "tau_p", TAU_REFL: "tau_refl"})
+    needed = list(topic_part) + ([START] if bilateral else [])
+
+    with bag:
+        topics = bag.topics
+        missing = [t for t in needed if t not in topics or topics[t].count == 0]
+        if missing:
+            why = (" (telepresence is on)"
+                   if bilateral and set(missing) - {STATE, CONTROLLER_STATE} else "")
+            raise BagError(f"{path}: no messages on {', '.join(missing)}{why}")
+        if "joint_names" in given:
+            names = list(p["joint_names"])
+        else:  # the names of the first state message
+            states = bag.messages([STATE])
+            first = next(states, None)
+            states.close()
+            names = list(first[2].name) if first is not None else []
+        if not names:
+            raise BagError(f"{path}: no joint names (give joint_names; the first {STATE} "
+                           "message has none)")
+        n = len(names)
+        join = _Join(parts)
+        epoch_ns = None
+        final = None
+        last_score = None
+        for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE]):
+            if topic == START:
+                if epoch_ns is None:
+                    epoch_ns = stamp_ns(msg.stamp)
+                continue
+            if topic == SCORE:
+                last_score = msg
+                if msg.final and final is None:
+                    final = msg
+                continue
+            part = topic_part[topic]
+            if part == "q":
+                values, what = msg.position, f"{STATE} position"
+            elif part == "q_imp":
+                values, what = msg.position_impedance, f"{CONTROLLER_STATE} position_impedance"
+            else:
+                values, what = msg.torque, f"{topic} torque"
+            try:
+                vector = finite_vector(values, n, what)
+            except InputError:
+                continue  # the evaluator rejects it as well: that sample never completes
+            join.add(stamp_ns(msg.header.stamp), part, vector)
+
+    stamps = sorted(join.complete)
+    if epoch_ns is None:
+        if bilateral:
+            raise BagError(f"{path}: no messages on {START} (the epoch of region E)")
+        # tracking scores do not depend on time; the first complete sample is sample 0
+        epoch_ns = stamps[0] if stamps else 0
+    grid = SampleGrid.of(epoch_ns, p["period"])
+    expected = grid.steps(p["duration"])
+    score = TrackingScore(names)
+    telepresence = None
+    if bilateral:
+        try:
+            e_start = joint_vector(p, "bilateral_start", n)
+        except ParamError as exc:
+            raise ParamError(f"{_EVALUATOR}.{exc}") from None
+        telepresence = TelepresenceScore(names, e_start, p["region_f_threshold"])
+    last_ns = None
+    for ns in stamps:
+        got = join.complete[ns]
+        last_ns = ns
+        score.update(got["q"], got["q_imp"])
+        if telepresence is not None:
+            telepresence.update(grid.time(grid.tick(ns)), got["q_imp"], got["tau_p"],
+                                got["tau_refl"])
+        if expected and score.count >= expected:
+            break  # the evaluator publishes its final score here
+
+    tp = telepresence.result() if telepresence is not None else [{}] * n
+    joints = []
+    for m, t in zip(score.result(), tp):
+        joints.append({
+            "name": m.name, "xi_max_deg": _none_if_nan(m.xi_max_deg),
+            "xi_rmse_deg": _none_if_nan(m.xi_rmse_deg),
+            "q_imp_max_deg": _none_if_nan(m.q_imp_max_deg),
+            "q_imp_min_deg": _none_if_nan(m.q_imp_min_deg),
+            "tp_max_nm": _none_if_nan(t.get("tp_max_nm")),
+            "tp_rmse_nm": _none_if_nan(t.get("tp_rmse_nm")),
+            "region_e_start_s": _none_if_nan(t.get("region_e_start_s")),
+            "region_f_start_s": _none_if_nan(t.get("region_f_start_s")),
+            "samples": int(m.samples)})
+    src = final if final is not None else last_score
+    out = {
+        "scenario": src.scenario if src is not None else (p["scenario"] or None),
+        "controller": src.controller if src is not None else (p["controller"] or None),
+        "strategy": src.strategy if src is not None else (p["strategy"] or None),
+        "mode": src.mode if src is not None else p["mode"],
+        "seed": int(src.seed) if src is not None else int(p["seed"]),
+        "duration_s": grid.time(grid.tick(last_ns) + 1) if last_ns is not None else 0.0,
+        "joints": joints,
+    }
+    return out

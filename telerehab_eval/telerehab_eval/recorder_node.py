@@ -1,0 +1,324 @@
+"""Recorder node: writes the topics of a run into a rosbag2 bag (MCAP), like ros2 bag record.
+
+Every ``discover_period`` it looks for the listed topics in the graph and subscribes to
+each one once it appears, with the QoS the graph uses for it (docs/topics.md; relaxed to
+best effort / volatile when a publisher offers only that, as rosbag2 does). Messages
+are taken raw (CDR bytes, never deserialized) and written from the subscription
+callbacks straight into the bag (telerehab_eval.bag.BagSink). A callback also takes
+whatever else is already waiting on its subscription, so one executor wake-up writes a
+whole burst.
+
+Timestamps: like rosbag2, a message is written with its receive time, not its
+header.stamp: the time the middleware received it (``received_timestamp``, system
+clock), or the system clock when the middleware does not report one. The recorder
+never uses simulated time, even when the graph runs on /clock (lockstep): simulated
+time stands still or races depending on the load, while the wall clock orders the
+messages as they arrived and says when they did. The samples' own times are their
+header stamps (and /clock is recorded as well).
+
+The subscriptions keep up to ``queue_depth`` messages each (at least the graph's
+depth; depth does not take part in QoS matching), so a burst waits in the reader cache
+while the node writes. Each connection carries the offered QoS of the topic's
+publishers as seen in the graph (history and depth, which discovery does not report,
+from the graph's profile) in the rosbag2 metadata format of Jazzy, so a player can
+reuse it.
+
+Stop with SIGINT (or destroy_node): the messages still waiting are taken, the bag is
+closed and metadata.yaml written. A process killed with SIGKILL leaves an MCAP file
+that is complete up to its last chunk; ``telerehab_eval.bag.repair`` rebuilds the bag.
+A write error (disk full, I/O) stops the recording with one line naming it and exit
+code 1.
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from telerehab_common.node_main import NodeExit
+from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, STATUS_QOS
+from telerehab_common.ros_params import declare_params
+from telerehab_common.run_params import COMMON_PARAMS
+from telerehab_common.spec import ParamError, ParamSpec
+
+from .bag import BagError, BagSink, make_qos, make_typestore
+
+# /clock: rclpy's own clock subscriptions are best effort; this also matches a
+# best-effort publisher (a player). Reliable publishers (the plant) are compatible.
+CLOCK_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.BEST_EFFORT,
+                           durability=DurabilityPolicy.VOLATILE)
+
+_SAMPLE_TOPICS = ("/master/joint_states", "/master/human_torque", "/master/command",
+                  "/master/controller_state", "/master/tau_net", "/master/tau_refl",
+                  "/slave/joint_states", "/slave/human_torque", "/slave/command",
+                  "/slave/controller_state", "/slave/therapist_torque", "/slave/reference")
+
+# QoS of each topic of the bilateral graph (docs/topics.md, telerehab_common.qos)
+GRAPH_QOS: dict[str, QoSProfile] = {
+    **{t: SAMPLE_QOS for t in _SAMPLE_TOPICS},
+    "/master/reference": REFERENCE_QOS,
+    "/telerehab/start": LATCHED_QOS,
+    "/eval/score": LATCHED_QOS,
+    "/channel/stats": STATUS_QOS,
+    "/diagnostics": STATUS_QOS,
+    "/clock": CLOCK_SUB_QOS,
+}
+DEFAULT_TOPICS = list(GRAPH_QOS)
+# profile of a listed topic that is not part of the graph's table
+OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+RECORDER_PARAMS = COMMON_PARAMS + (
+    ParamSpec("output", "", "Bag folder to create (must not exist yet)"),
+    ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (each is "
+              "subscribed once it appears in the graph)"),
+    ParamSpec("discover_period", 0.1, "Period of the look for new topics in the graph [s]",
+              0.01, 10.0),
+    ParamSpec("queue_depth", 10000, "Reader cache of each subscription [messages]: bursts "
+              "wait here until they are written (at least the graph's depth is used)",
+              low=1, high=1_000_000),
+)
+
+_DRAIN_LIMIT = 200       # messages taken per callback beyond the one it was called with
+
+
+def _duration_ns(d) -> int:
+    return int(d.nanoseconds)
+
+
+def _offered(profile: QoSProfile, fallback: QoSProfile):
+    """A publisher's offered QoS as a bag QoS record (history/depth from ``fallback``
+    when discovery reports them unknown)."""
+    history, depth = profile.history.value, profile.depth
+    if history not in (HistoryPolicy.KEEP_LAST.value, HistoryPolicy.KEEP_ALL.value) or (
+            history == HistoryPolicy.KEEP_LAST.value and depth == 0):
+        history, depth = fallback.history.value, fallback.depth
+    return make_qos(history, depth, profile.reliability.value, profile.durability.value,
+                    deadline_ns=_duration_ns(profile.deadline),
+                    lifespan_ns=_duration_ns(profile.lifespan),
+                    liveliness=profile.liveliness.value,
+                    liveliness_lease_ns=_duration_ns(profile.liveliness_lease_duration),
+                    avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(base: QoSProfile, offered: list[QoSProfile], depth: int = 0) -> QoSProfile:
+    """``base`` relaxed so that it matches every offered profile: best effort if a
+    publisher is best effort, volatile if one is volatile (rosbag2's adaptation); the
+    reader cache is at least ``depth`` deep (depth is not part of QoS matching)."""
+    reliability, durability = base.reliability, base.durability
+    if any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered):
+        reliability = ReliabilityPolicy.BEST_EFFORT
+    if any(p.durability == DurabilityPolicy.VOLATILE for p in offered):
+        durability = DurabilityPolicy.VOLATILE
+    return QoSProfile(history=base.history, depth=max(base.depth, depth),
+                      reliability=reliability, durability=durability)
+
+
+def _message_class(msgtype: str):
+    """'pkg/msg/Name' -> the generated Python class, or None."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+class RecorderNode(Node):
+    def __init__(self, name: str = "recorder", **kwargs):
+        super().__init__(name, **kwargs)
+        p = declare_params(self, RECORDER_PARAMS)
+        self.p = p
+        if not p["output"]:
+            raise ParamError(f"{self.get_name()}.output: required (the bag folder to create)")
+        self.output = Path(p["output"])
+        if self.output.exists():
+            raise ParamError(f"{self.get_name()}.output: {self.output} exists already "
+                             "(a bag is never overwritten)")
+        bad = [t for t in p["topics"] if not t.startswith("/")]
+        if bad:
+            raise ParamError(f"{self.get_name()}.topics: '{bad[0]}' is not an absolute name")
+        self.wanted = list(dict.fromkeys(p["topics"]))
+        try:
+            self.typestore = make_typestore()
+            self.sink = BagSink(self.output, self.typestore)
+        except BagError as exc:
+            raise ParamError(f"{self.get_name()}.output: {exc}") from None
+        self.subs: dict[str, object] = {}     # topic -> rclpy subscription
+        self.skipped: set[str] = set()         # unknown or ambiguous type, logged once
+        self.failed: BagError | None = None
+        self.closed = False
+        self.max_lag_ns = 0                   # longest receive-to-write delay seen
+        wall = Clock(clock_type=ClockType.STEADY_TIME)   # discovery runs on /clock-less time
+        self.create_timer(p["discover_period"], self.discover, clock=wall)
+        self.discover()
+        self.get_logger().info(f"recording {len(self.wanted)} topics into {self.output}")
+
+    # ------------------------------------------------------------------ discovery
+    def discover(self) -> None:
+        missing = [t for t in self.wanted if t not in self.subs and t not in self.skipped]
+        if not missing:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for topic in missing:
+            types = graph.get(topic)
+            if types:
+                self._subscribe(topic, types)
+
+    def _skip(self, topic: str, why: str) -> None:
+        self.skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _subscribe(self, topic: str, types: list[str]) -> None:
+        if len(types) != 1:
+            return self._skip(topic, f"published with several types ({', '.join(types)})")
+        msgtype = types[0]
+        cls = _message_class(msgtype)
+        if cls is None or msgtype not in self.typestore.fielddefs:
+            return self._skip(topic, f"type {msgtype} is unknown")
+        base = GRAPH_QOS.get(topic, OTHER_QOS)
+        offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
+        qos = subscription_qos(base, offered, self.p["queue_depth"])
+        try:
+            self.sink.add_topic(topic, msgtype, [_offered(o, base) for o in offered]
+                                or [_offered(base, base)])
+        except BagError as exc:
+            raise NodeExit(1, f"recording stopped: {exc}") from None
+        holder: list = []
+        sub = self.create_subscription(
+            cls, topic, lambda data, info: self._on_message(topic, msgtype, holder[0], data, info),
+            qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        holder.append(sub)
+        self.subs[topic] = sub
+        self.get_logger().debug(f"recording {topic} ({msgtype})")
+
+    # ------------------------------------------------------------------ writing
+    def _write(self, topic: str, msgtype: str, data: bytes, info) -> None:
+        now = time.time_ns()
+        t_ns = info.get("received_timestamp", 0) if info else 0
+        if t_ns:
+            self.max_lag_ns = max(self.max_lag_ns, now - t_ns)
+        else:
+            t_ns = now
+        try:
+            self.sink.write(topic, msgtype, data, t_ns)
+        except BagError as exc:
+            self.failed = exc
+            raise NodeExit(1, f"recording stopped: {exc}") from None
+
+    def _take(self, sub):
+        """The next message waiting on ``sub`` as (bytes, info), or None."""
+        with sub.handle:
+            return sub.handle.take_message(sub.msg_type, True)
+
+    def _on_message(self, topic: str, msgtype: str, sub, data: bytes, info) -> None:
+        if self.closed:
+            return
+        self._write(topic, msgtype, data, info)
+        for _ in range(_DRAIN_LIMIT):
+            taken = self._take(sub)
+            if taken is None:
+                break
+            self._write(topic, msgtype, *taken)
+
+    def drain(self) -> int:
+        """Take and write every message still waiting on the subscriptions."""
+        n = 0
+        for topic, sub in self.subs.items():
+            msgtype = self.sink_type(topic)
+            while True:
+                try:
+                    taken = self._take(sub)
+                except Exception:  # subscription already gone (context shut down)
+                    break
+                if taken is None:
+                    break
+                self._write(topic, msgtype, *taken)
+                n += 1
+        return n
+
+    def sink_type(self, topic: str) -> str:
+        return next(t for (name, t) in self.sink.connections if name == topic)
+
+    def close(self) -> None:
+        """Write what is still waiting, complete the bag and report (once)."""
+        if self.closed:
+            return
+        log = self.get_logger()
+        if self.failed is None:
+            try:
+                self.drain()
+            except NodeExit:
+                pass
+        self.closed = True
+        if self.failed is not None:
+            return
+        try:
+            self.sink.close()
+        except BagError as exc:
+            log.error(f"recording stopped: {exc}")
+            return
+        never = [t for t in self.wanted if t not in self.subs and t not in self.skipped]
+        lag = (f" (longest wait before writing {self.max_lag_ns * 1e-6:.0f} ms)"
+               if self.max_lag_ns else "")
+        log.info(f"recorded {self.sink.message_count} messages on {len(self.subs)} topics "
+                 f"into {self.output}{lag}"
+                 + (f"; never published: {', '.join(never)}" if never else ""))
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Like telerehab_common.node_main.run_node, but SIGINT/SIGTERM only set a flag: the
+    node stops between two callbacks, so no message is lost half-way through a write,
+    then takes what is still waiting and closes the bag."""
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    code = 0
+    try:
+        try:
+            node = RecorderNode()
+        except ParamError as exc:
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        except NodeExit as done:
+            print(f"error: {done.reason}", file=sys.stderr, flush=True)
+            return done.code
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except NodeExit as done:
+                if done.reason:
+                    (node.get_logger().error if done.code else node.get_logger().info)(done.reason)
+                code = done.code
+                break
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

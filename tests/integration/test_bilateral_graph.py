@@ -1,0 +1,69 @@
+"""The whole bilateral graph (9 node processes on DDS) through the CLI: lockstep runs equal
+the in-process loop to the last bit, and the case/strategy options reach the nodes."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from harness import telerehab
+from telerehab_launch.bilateral_sim import simulate_bilateral
+from telerehab_launch.scenario import load, parse_set
+
+# a short QUBE timeline: adaptation to 2 s, steps from 3 s, bilateral from 4 s with a
+# quick therapist, so that an 8 s run has regions A-F
+SHORT = ["/**.duration:=8.0", "/**.bilateral_start:=[4.0]", "reference.oscillation_end:=2.0",
+         "reference.step_start:=[3.0]", "reference.step_interval:=[0.25]",
+         "reference.step_ramp:=[0.2]", "master_controller.adaptation_end:=2.0",
+         "slave_controller.adaptation_end:=2.0", "therapist.gain:=[3.0]"]
+KEYS = ("xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "tp_max_nm", "tp_rmse_nm",
+        "region_f_start_s", "samples")
+
+
+def _run(tmp_path, domain_id, *args, sets=SHORT):
+    out = tmp_path / "run"
+    cmd = ["run", "qube-tele", *args, "--out", str(out), "--domain-id", str(domain_id),
+           "--quiet", "--no-progress"]
+    for s in sets:
+        cmd += ["--set", s]
+    res = telerehab(*cmd, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads((out / "metrics.json").read_text()), out
+
+
+def _in_process(strategy: str, sets=SHORT):
+    sc = load("qube-tele")
+    for s in sets + [f"synthesis.strategy:={strategy}"]:
+        sc.set(*parse_set(s))
+    return simulate_bilateral(sc)["joints"]
+
+
+@pytest.mark.parametrize("strategy", ["htr", "direct"])
+def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, strategy):
+    metrics, out = _run(tmp_path, domain_id, "--strategy", strategy)
+    assert metrics["strategy"] == strategy
+    got = metrics["joints"][0]
+    ref = _in_process(strategy)[0]
+    assert got["samples"] == 8000
+    assert {k: got[k] for k in KEYS} == {k: ref[k] for k in KEYS}
+    # the therapist's torque reached the master and moved it (region F was detected)
+    assert got["region_f_start_s"] is not None and got["region_f_start_s"] > 4.0
+    logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
+    assert set(logs) >= {"channel", "synthesis", "therapist", "slave_plant", "slave_controller",
+                         "recorder"}
+    assert not any("Traceback" in text for text in logs.values())
+    # the run was recorded; scoring the bag offline gives the live numbers exactly
+    res = telerehab("score", str(out / "bag"), "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["joints"] == metrics["joints"]
+
+
+def test_case_and_strategy_options(tmp_path, domain_id):
+    bad = telerehab("run", "qube-single", "--strategy", "htr", "--duration", "1")
+    assert bad.returncode == 1 and "not bilateral" in bad.stderr
+    bad = telerehab("run", "qube-tele", "--case", "4", "--set", "no_such_node.x:=1")
+    assert bad.returncode == 1 and "no_such_node" in bad.stderr
+    # case 4 triples the delays: the params the nodes got say so
+    metrics, out = _run(tmp_path, domain_id, "--case", "4", "--duration", "1", sets=[])
+    params = (out / "params.yaml").read_text()
+    assert "mean: 0.3" in params and metrics["case"] == 4

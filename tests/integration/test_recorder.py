@@ -1,0 +1,310 @@
+"""The recorder node on real DDS: nothing dropped, a complete bag on SIGINT, a repairable one
+after SIGKILL, and offline scores equal to the live evaluator's."""
+from __future__ import annotations
+
+import errno
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import rclpy.duration
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from harness import NodeProcess, PeerNode
+from telerehab_common.checks import set_stamp
+from telerehab_common.process import die_with_parent
+from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_eval.bag import Bag, BagError, repair
+from telerehab_eval.offline import score_bag
+from telerehab_msgs.msg import ControllerState, JointTorque, Score
+
+TOPICS = [(JointState, "/master/joint_states"), (JointTorque, "/master/human_torque"),
+          (ControllerState, "/master/controller_state"), (JointTorque, "/master/tau_refl")]
+NAMES = ["elbow", "wrist"]
+EPOCH_NS = 1_000_000_000_000
+PERIOD_NS = 1_000_000
+BLOCK = 750          # messages per topic between two ack waits: within the writers' 1000-deep
+                     # history, so a sample the transport lost can always be resent
+
+# Reads a bag with rosbags alone (types from the definitions embedded in the bag)
+READER = r"""
+import json, sys
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+from ruamel.yaml import YAML
+path = Path(sys.argv[1])
+counts, stamps = {}, {}
+with AnyReader([path]) as reader:
+    for conn, t, raw in reader.messages():
+        msg = reader.deserialize(raw, conn.msgtype)
+        counts[conn.topic] = counts.get(conn.topic, 0) + 1
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        stamps.setdefault(conn.topic, set()).add(stamp)
+meta = YAML(typ="safe").load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+topics = [(t["topic_metadata"], t["message_count"]) for t in meta["topics_with_message_count"]]
+print(json.dumps({
+    "counts": counts,
+    "distinct_stamps": {k: len(v) for k, v in stamps.items()},
+    "meta": {t["name"]: count for t, count in topics},
+    "qos": {t["name"]: t["offered_qos_profiles"] for t, _ in topics},
+    "types": {t["name"]: t["type"] for t, _ in topics},
+}))
+"""
+
+
+class Recorder(NodeProcess):
+    """The recorder started with ``python -m`` (its lib/ wrapper exists only after bootstrap)."""
+
+    def __init__(self, domain_id: int, output: Path, topics: list[str], *extra: str):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
+                   RCUTILS_COLORIZED_OUTPUT="0")
+        args = ["-p", f"output:={output}", "-p", f"topics:=[{','.join(topics)}]", *extra]
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "telerehab_eval.recorder_node", "--ros-args", *args],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+            env=env, preexec_fn=die_with_parent())
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._pump, daemon=True)
+        self._t.start()
+
+    def kill(self) -> int:
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(timeout=10)
+        self._t.join(timeout=2)
+        return self.proc.returncode
+
+
+def read_in_other_process(path: Path) -> dict:
+    out = subprocess.run([sys.executable, "-c", READER, str(path)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def _message(cls, k: int, rng):
+    """Sample k of a topic (stamp on the grid, two joints)."""
+    if cls is JointState:
+        msg = JointState(name=NAMES, position=rng.normal(size=2).tolist(), velocity=[0.0, 0.0],
+                         effort=[0.0, 0.0])
+    elif cls is ControllerState:
+        msg = ControllerState(controller="arii", name=NAMES,
+                              position_impedance=(0.3 * np.sin([k * 1e-3, k * 2e-3])).tolist())
+    else:
+        msg = JointTorque(role="patient", name=NAMES, torque=rng.normal(size=2).tolist())
+    set_stamp(msg.header.stamp, EPOCH_NS + k * PERIOD_NS)
+    return msg
+
+
+def _acked(peer: PeerNode, pubs) -> None:
+    for p in pubs:
+        assert p.wait_for_all_acked(rclpy.duration.Duration(seconds=20)), "publisher not acked"
+
+
+def _publish(peer, pubs, classes, start, stop, rng, edit=None):
+    """Samples [start, stop) on every topic at full speed, an ack wait every BLOCK."""
+    for k in range(start, stop):
+        for pub, cls in zip(pubs, classes):
+            msg = _message(cls, k, rng)
+            if edit is not None and not edit(k, pub.topic_name, msg):
+                continue
+            pub.publish(msg)
+        if (k + 1 - start) % BLOCK == 0 or k == start:
+            _acked(peer, pubs)
+    _acked(peer, pubs)
+
+
+def test_recorder_records_every_message(domain_id, tmp_path):
+    """3000 messages on each of 4 topics at full speed: all in the bag after SIGINT, read back
+    by rosbags alone in another process; metadata counts and offered QoS as published."""
+    out = tmp_path / "bag"
+    rec = Recorder(domain_id, out, [t for _, t in TOPICS])
+    peer = PeerNode(domain_id)
+    n = 3000
+    try:
+        pubs = peer.connect(*[(c, t, SAMPLE_QOS) for c, t in TOPICS],
+                            what="the recorder's subscriptions")
+        _publish(peer, pubs, [c for c, _ in TOPICS], 0, n, np.random.default_rng(1))
+        assert rec.stop() == 0, rec.output
+    finally:
+        peer.close()
+        rec.stop()
+    got = read_in_other_process(out)
+    want = {t: n for _, t in TOPICS}
+    assert got["counts"] == want, rec.output
+    assert got["meta"] == want and got["distinct_stamps"] == want
+    assert got["types"]["/master/controller_state"] == "telerehab_msgs/msg/ControllerState"
+    qos = got["qos"]["/master/joint_states"][0]
+    assert (qos["reliability"], qos["durability"], qos["history"], qos["depth"]) == (
+        "reliable", "transient_local", "keep_last", 1000)
+    assert f"recorded {4 * n} messages on 4 topics" in rec.output
+    assert "Traceback" not in rec.output
+
+
+def test_recorder_killed_mid_way_is_repairable(domain_id, tmp_path):
+    """SIGKILL once a chunk is on disk: no metadata.yaml; repair rebuilds a bag whose every
+    message decodes and whose metadata counts equal the file's (0 < count <= published)."""
+    out = tmp_path / "bag"
+    rec = Recorder(domain_id, out, [t for _, t in TOPICS])
+    peer = PeerNode(domain_id)
+    rng = np.random.default_rng(2)
+    mcap = out / "bag.mcap"
+    published = 0
+    try:
+        pubs = peer.connect(*[(c, t, SAMPLE_QOS) for c, t in TOPICS],
+                            what="the recorder's subscriptions")
+        classes = [c for c, _ in TOPICS]
+        # publish until the first 1 MiB chunk has been written to the file, then kill
+        while not (mcap.exists() and mcap.stat().st_size > 2**20):
+            assert published < 40 * BLOCK, "no chunk was ever written"
+            _publish(peer, pubs, classes, published, published + BLOCK, rng)
+            published += BLOCK
+        assert rec.kill() == -signal.SIGKILL
+    finally:
+        peer.close()
+        rec.stop()
+    assert not (out / "metadata.yaml").exists()
+    try:
+        Bag(out).open()
+        raise AssertionError("an unclosed bag must not open")
+    except BagError as exc:
+        assert "repair" in str(exc)
+    result = repair(out)
+    got = read_in_other_process(out)
+    assert got["counts"] == got["meta"] == result.counts
+    assert set(got["counts"]) == {t for _, t in TOPICS}
+    assert all(0 < c <= published for c in got["counts"].values())
+    assert got["distinct_stamps"] == got["counts"]
+
+
+def test_offline_score_equals_the_live_evaluator(domain_id, tmp_path):
+    """Evaluator and recorder on the same samples (some unusable): score_bag of the bag equals
+    the evaluator's final score to the last bit."""
+    n = 1200
+    params = {"joint_names": NAMES, "period": 0.001, "duration": n * 1e-3, "telepresence": True,
+              "bilateral_start": [0.3, 0.5]}
+    ev = NodeProcess("telerehab_eval", "evaluator", domain_id, [
+        "-p", "joint_names:=[elbow,wrist]", "-p", "period:=0.001", "-p", f"duration:={n * 1e-3}",
+        "-p", "telepresence:=true", "-p", "bilateral_start:=[0.3,0.5]", "-p", "scenario:=synthetic",
+        "-p", "controller:=arii", "-p", "strategy:=htr", "-p", "seed:=5"])
+    out = tmp_path / "bag"
+    rec = Recorder(domain_id, out, [t for _, t in TOPICS] + ["/telerehab/start", "/eval/score"])
+    peer = PeerNode(domain_id)
+    rng = np.random.default_rng(3)
+    try:
+        scores = peer.collect(Score, "/eval/score", LATCHED_QOS)
+        start = peer.node.create_publisher(Header, "/telerehab/start", LATCHED_QOS)
+        pubs = [peer.node.create_publisher(c, t, SAMPLE_QOS) for c, t in TOPICS]
+        # both the evaluator and the recorder subscribed (the recorder also to /eval/score)
+        peer.spin_until(lambda: all(p.get_subscription_count() >= 2 for p in pubs + [start])
+                        and len(peer.node.get_subscriptions_info_by_topic("/eval/score")) >= 2,
+                        30, "the evaluator's and the recorder's subscriptions")
+        msg = Header(frame_id="lockstep")
+        set_stamp(msg.stamp, EPOCH_NS)
+        start.publish(msg)
+
+        def edit(k, topic, m):
+            if k == 100 and topic == "/master/joint_states":
+                m.position = [math.nan, 0.0]          # rejected: sample 100 never completes
+            if k == 200 and topic == "/master/controller_state":
+                return False                          # missing: sample 200 never completes
+            if k == 300 and topic == "/master/tau_refl":
+                m.torque = [0.0]                      # wrong length
+            return True
+
+        _publish(peer, pubs, [c for c, _ in TOPICS], 0, n + 10, rng, edit)
+        peer.spin_until(lambda: any(s.final for s in scores), 30, "the final score")
+        assert rec.stop() == 0, rec.output
+    finally:
+        peer.close()
+        rec.stop()
+        ev.stop()
+    live = next(s for s in scores if s.final)
+    got = score_bag(out, params)
+
+    def num(x):
+        return None if not math.isfinite(x) else x
+
+    assert got["joints"] == [{
+        "name": j.name, "xi_max_deg": num(j.xi_max_deg), "xi_rmse_deg": num(j.xi_rmse_deg),
+        "q_imp_max_deg": num(j.q_imp_max_deg), "q_imp_min_deg": num(j.q_imp_min_deg),
+        "tp_max_nm": num(j.tp_max_nm), "tp_rmse_nm": num(j.tp_rmse_nm),
+        "region_e_start_s": num(j.region_e_start_s), "region_f_start_s": num(j.region_f_start_s),
+        "samples": int(j.samples)} for j in live.joints]
+    assert got["joints"][0]["samples"] == n and got["joints"][0]["tp_max_nm"] is not None
+    assert got["duration_s"] == live.duration_s
+    assert (got["scenario"], got["controller"], got["strategy"], got["mode"], got["seed"]) == (
+        "synthetic", "arii", "htr", "lockstep", 5)
+
+
+def test_existing_output_is_refused(domain_id, tmp_path):
+    """An output folder that exists already: one line on stderr and exit code 2."""
+    (tmp_path / "bag").mkdir()
+    rec = Recorder(domain_id, tmp_path / "bag", ["/master/joint_states"])
+    assert rec.proc.wait(timeout=30) == 2
+    rec.stop()
+    assert "output:" in rec.output and "exists already" in rec.output
+    assert "Traceback" not in rec.output
+    assert list((tmp_path / "bag").iterdir()) == []
+
+
+class _FullDisk:
+    """A rosbags-Writer stand-in whose writes fail like a full disk."""
+
+    def open(self):
+        pass
+
+    def add_connection(self, topic, msgtype, **kwargs):
+        return object()
+
+    def write(self, conn, t_ns, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    def abort(self):
+        pass
+
+
+def test_write_error_stops_the_recorder_with_code_1(domain_id, tmp_path):
+    """A full disk while recording (the node in-process, its sink failing): the node ends with
+    NodeExit(1) and one line naming the error."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from telerehab_common.node_main import NodeExit
+    from telerehab_eval.bag import BagSink
+    from telerehab_eval.recorder_node import RecorderNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = RecorderNode(context=context, cli_args=[
+        "--ros-args", "-p", f"output:={tmp_path / 'bag'}", "-p", "topics:=[/master/human_torque]"])
+    node.sink.abort()
+    node.sink = BagSink(tmp_path / "full", node.typestore, writer=_FullDisk())
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    peer = PeerNode(domain_id)
+    try:
+        pub = peer.node.create_publisher(JointTorque, "/master/human_torque", SAMPLE_QOS)
+        msg = _message(JointTorque, 0, np.random.default_rng(4))
+        deadline = time.monotonic() + 20
+        with pytest.raises(NodeExit) as done:
+            while time.monotonic() < deadline:
+                pub.publish(msg)
+                executor.spin_once(timeout_sec=0.05)
+        assert done.value.code == 1
+        assert "write failed on /master/human_torque: No space left on device (ENOSPC)" in \
+            done.value.reason and "\n" not in done.value.reason
+    finally:
+        peer.close()
+        executor.remove_node(node)
+        node.destroy_node()                 # closes nothing more: the sink has failed
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)

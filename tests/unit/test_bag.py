@@ -1,0 +1,373 @@
+"""Bags without DDS: writing (BagSink), reading, repair, offline scoring (telerehab_eval.bag,
+telerehab_eval.offline)."""
+from __future__ import annotations
+
+import errno
+import math
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from telerehab_common.timing import SampleGrid
+from telerehab_eval.bag import Bag, BagError, BagSink, make_qos, make_typestore, repair
+from telerehab_eval.metrics import TelepresenceScore, TrackingScore
+from telerehab_eval.offline import JOINT_KEYS, OFFLINE_PARAMS, load_params, score_bag
+
+TS = make_typestore()
+T = TS.types
+EPOCH_NS = 1_700_000_000_123_000_000
+PERIOD_NS = 1_000_000
+NAMES = ["elbow", "wrist"]
+SAMPLE_QOS = make_qos("keep_last", 1000, "reliable", "transient_local")
+JS = "sensor_msgs/msg/JointState"
+CS = "telerehab_msgs/msg/ControllerState"
+JT = "telerehab_msgs/msg/JointTorque"
+HDR, SCORE = "std_msgs/msg/Header", "telerehab_msgs/msg/Score"
+
+
+def _header(ns: int):
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return T[HDR](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id="")
+
+
+def _arr(values):
+    return np.asarray(values, dtype=np.float64)
+
+
+def joint_state(ns, q):
+    z = _arr([0.0] * len(q))
+    return T[JS](header=_header(ns), name=list(NAMES), position=_arr(q), velocity=z, effort=z)
+
+
+def controller_state(ns, q_imp):
+    z = _arr([0.0] * len(q_imp))
+    return T[CS](header=_header(ns), controller="arii", name=list(NAMES), position_desired=z,
+                 velocity_desired=z, acceleration_desired=z, position_impedance=_arr(q_imp),
+                 velocity_impedance=z, impedance_error=z, impedance_error_rate=z, sliding_error=z,
+                 tau_net=z, command_unsaturated=z, command=z, adapting=True, saturated=False,
+                 fault=False, fault_reason="", estimate_names=[], estimates=_arr([]))
+
+
+def joint_torque(ns, role, tau):
+    return T[JT](header=_header(ns), role=role, name=list(NAMES), torque=_arr(tau))
+
+
+def final_score(ns):
+    return T[SCORE](header=_header(ns), scenario="exo-tele", controller="arii", strategy="htr",
+                    mode="lockstep", seed=7, duration_s=1.0, final=True, joints=[])
+
+
+def cdr(msg):
+    return bytes(TS.serialize_cdr(msg, msg.__msgtype__))
+
+
+class Run:
+    """Synthetic samples of a bilateral run (2 joints) with a few unusable parts."""
+
+    def __init__(self, n=1200, seed=3):
+        rng = np.random.default_rng(seed)
+        t = np.arange(n) * PERIOD_NS * 1e-9
+        self.stamps = [EPOCH_NS + k * PERIOD_NS for k in range(n)]
+        self.q_imp = np.stack([0.3 * np.sin(2.0 * t), 0.2 * np.sin(3.0 * t + 0.5)], axis=1)
+        self.q = self.q_imp + rng.normal(0.0, 0.01, (n, 2))
+        self.tau_p = rng.normal(0.0, 0.5, (n, 2))
+        self.tau_refl = -self.tau_p + rng.normal(0.0, 0.05, (n, 2))
+        self.bad_q = {n // 12}        # NaN position: the sample never completes
+        self.bad_refl = {n // 6}      # wrong length
+        self.no_ctrl = {n // 4}       # controller state missing
+        self.q[n // 12, 1] = np.nan
+
+    def records(self, telepresence=True, start=True, score=True):
+        """(topic, type, CDR, receive ns) in a receive order where the controller state
+        of sample k arrives after the joint state of sample k + 1."""
+        out = []
+        t = EPOCH_NS
+        if start:
+            out.append(("/telerehab/start", HDR, cdr(_header(EPOCH_NS)), t))
+        for k, ns in enumerate(self.stamps):
+            out.append(("/master/joint_states", JS, cdr(joint_state(ns, self.q[k])), t + 1))
+            if telepresence:
+                tau_p = joint_torque(ns, "patient", self.tau_p[k])
+                out.append(("/master/human_torque", JT, cdr(tau_p), t + 2))
+                refl = self.tau_refl[k][:1] if k in self.bad_refl else self.tau_refl[k]
+                tau_refl = joint_torque(ns, "reflected", refl)
+                out.append(("/master/tau_refl", JT, cdr(tau_refl), t + 3))
+            if k > 0 and k - 1 not in self.no_ctrl:
+                out.append(("/master/controller_state", CS,
+                            cdr(controller_state(self.stamps[k - 1], self.q_imp[k - 1])), t + 4))
+            t += PERIOD_NS
+        out.append(("/master/controller_state", CS,
+                    cdr(controller_state(self.stamps[-1], self.q_imp[-1])), t))
+        if score:
+            out.append(("/eval/score", SCORE, cdr(final_score(t)), t + 1))
+        return out
+
+    def expected(self, params, telepresence=True):
+        """The scores computed directly with the metric classes, in stamp order."""
+        period = params["period"]
+        expected = int(round(params["duration"] / period))
+        skip = set(self.bad_q) | set(self.no_ctrl) | (set(self.bad_refl) if telepresence else set())
+        grid = SampleGrid.of(EPOCH_NS, period)
+        track = TrackingScore(NAMES)
+        tp = TelepresenceScore(NAMES, params["bilateral_start"],
+                               params.get("region_f_threshold", math.radians(0.5)))
+        last = None
+        for k, ns in enumerate(self.stamps):
+            if k in skip:
+                continue
+            track.update(self.q[k], self.q_imp[k])
+            if telepresence:
+                tp.update(grid.time(grid.tick(ns)), self.q_imp[k], self.tau_p[k], self.tau_refl[k])
+            last = ns
+            if track.count >= expected:
+                break
+        tpr = tp.result() if telepresence else [{}] * 2
+        joints = []
+        for m, t in zip(track.result(), tpr):
+            joints.append({"name": m.name, "xi_max_deg": m.xi_max_deg, "xi_rmse_deg": m.xi_rmse_deg,
+                           "q_imp_max_deg": m.q_imp_max_deg, "q_imp_min_deg": m.q_imp_min_deg,
+                           "tp_max_nm": t.get("tp_max_nm"), "tp_rmse_nm": t.get("tp_rmse_nm"),
+                           "region_e_start_s": t.get("region_e_start_s"),
+                           "region_f_start_s": t.get("region_f_start_s"), "samples": m.samples})
+        return joints, grid.time(grid.tick(last) + 1)
+
+
+def write_bag(path, records, storage=StoragePlugin.MCAP):
+    """A bag written with rosbags directly (as another tool would)."""
+    with Writer(path, version=9, storage_plugin=storage) as w:
+        conns = {}
+        for topic, msgtype, data, t in records:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, msgtype, typestore=TS,
+                                                offered_qos_profiles=[SAMPLE_QOS])
+            w.write(conns[topic], t, data)
+    return path
+
+
+PARAMS = {"joint_names": NAMES, "period": 0.001, "duration": 1.0, "mode": "lockstep",
+          "telepresence": True, "bilateral_start": [0.2, 0.4]}
+
+
+def test_score_bag_equals_the_metric_classes(tmp_path):
+    """score_bag of a telepresence bag equals TrackingScore/TelepresenceScore fed directly."""
+    run = Run()
+    bag = write_bag(tmp_path / "bag", run.records())
+    got = score_bag(bag, PARAMS)
+    joints, duration = run.expected(PARAMS)
+    assert got["joints"] == joints
+    assert [list(j) for j in got["joints"]] == [list(JOINT_KEYS)] * 2
+    assert got["joints"][0]["samples"] == 1000          # cut at duration / period
+    assert got["joints"][0]["region_f_start_s"] is not None and got["joints"][0]["tp_max_nm"] > 0
+    assert got["duration_s"] == duration
+    run_info = {k: got[k] for k in ("scenario", "controller", "strategy", "mode", "seed")}
+    assert run_info == {"scenario": "exo-tele", "controller": "arii", "strategy": "htr",
+                        "mode": "lockstep", "seed": 7}
+
+
+def test_score_bag_reads_params_yaml_next_to_the_bag(tmp_path):
+    """Without params, the launcher's DIR/params.yaml (/** and evaluator sections) is used."""
+    run = Run(n=400)
+    bag = write_bag(tmp_path / "bag", run.records())
+    doc = {"telerehab": {"ros__parameters": {"nodes": ["evaluator"]}},
+           "/**": {"ros__parameters": {"joint_names": NAMES, "period": 0.001, "duration": 0.35,
+                                        "bilateral_start": [0.1, 0.2]}},
+           "evaluator": {"ros__parameters": {"telepresence": True, "scenario": "exo-tele"}},
+           "master_plant": {"ros__parameters": {"seed": 1, "limits": {"torque_max": [1.0, 1.0]}}}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(doc))
+    params = load_params(bag)
+    assert params["duration"] == 0.35 and params["telepresence"] is True
+    assert "limits.torque_max" not in params
+    assert score_bag(bag) == score_bag(bag, params)
+    assert score_bag(bag)["joints"] == run.expected(params)[0]
+
+
+@pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3],
+                         ids=["mcap", "sqlite3"])
+def test_foreign_bag_with_tracking_topics_only(tmp_path, storage):
+    """A rosbags-written bag with only joint_states + controller_state scores with params."""
+    run = Run(n=500)
+    records = run.records(telepresence=False, start=False, score=False)
+    bag = write_bag(tmp_path / "bag", records, storage)
+    params = {"period": 0.001, "duration": 10.0}
+    got = score_bag(bag, params)
+    joints, _ = run.expected({**params, "bilateral_start": [0.0, 0.0]}, telepresence=False)
+    assert got["joints"] == joints
+    assert got["joints"][1]["tp_max_nm"] is None and got["joints"][1]["region_e_start_s"] is None
+    assert got["joints"][0]["samples"] == 500 - 2
+    assert got["scenario"] is None and got["mode"] == "lockstep"
+
+
+def test_missing_topics_are_named(tmp_path):
+    """Telepresence on, but the bag has no tau_refl and no start: one line naming both."""
+    run = Run(n=50)
+    records = [r for r in run.records(start=False) if r[0] != "/master/tau_refl"]
+    bag = write_bag(tmp_path / "bag", records)
+    with pytest.raises(BagError, match=r"no messages on /master/tau_refl, /telerehab/start") as err:
+        score_bag(bag, PARAMS)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("make, pattern", [
+    (lambda d: d / "nothing", "no such bag"),
+    (lambda d: d, r"not a rosbag2 bag \(no metadata.yaml\)"),
+    (lambda d: (d / "notes.txt", (d / "notes.txt").write_text("hello"))[0], "not a rosbag2 bag"),
+    (lambda d: (d / "x.mcap", (d / "x.mcap").write_bytes(b""))[0], "empty file"),
+    (lambda d: (d / "x.mcap", (d / "x.mcap").write_text("not an mcap file at all"))[0],
+     "cannot read bag"),
+], ids=["missing", "empty-folder", "text-file", "empty-mcap", "not-mcap"])
+def test_bad_paths_are_one_line_errors(tmp_path, make, pattern):
+    """Missing path, empty folder, text file, empty and non-MCAP .mcap: one-line BagError."""
+    path = make(tmp_path)
+    with pytest.raises(BagError, match=pattern) as err:
+        score_bag(path, PARAMS)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_params_yaml_is_a_bag_error(tmp_path):
+    """No params given and no params.yaml next to the bag: one line saying so."""
+    bag = write_bag(tmp_path / "bag", Run(n=10).records())
+    with pytest.raises(BagError, match="params.yaml: no such parameter file"):
+        score_bag(bag)
+
+
+def _sink_bag(path, n=16000):
+    with BagSink(path, TS) as sink:
+        sink.add_topic("/master/joint_states", JS, [SAMPLE_QOS])
+        for k in range(n):
+            ns = EPOCH_NS + k * PERIOD_NS
+            sink.write("/master/joint_states", JS, cdr(joint_state(ns, [k * 1e-3, 1.0])), ns)
+            refl = joint_torque(ns, "reflected", [0.1, 0.2])
+            sink.write("/master/tau_refl", JT, cdr(refl), ns + 1)
+    return sink
+
+
+def test_bagsink_round_trip(tmp_path):
+    """BagSink writes a bag whose metadata, QoS and decoded messages are as written."""
+    sink = _sink_bag(tmp_path / "bag", n=300)
+    assert sink.counts == {"/master/joint_states": 300, "/master/tau_refl": 300}
+    with Bag(tmp_path / "bag") as bag:
+        topics = bag.topics
+        assert topics["/master/joint_states"].offered_qos == (SAMPLE_QOS,)
+        assert bag.verify() == {"/master/joint_states": 300, "/master/tau_refl": 300}
+        states = [m for topic, _, m in bag.messages(["/master/joint_states"])]
+    assert [m.position[0] for m in states] == [k * 1e-3 for k in range(300)]
+    with pytest.raises(BagError, match="exists already"):
+        BagSink(tmp_path / "bag", TS)
+
+
+@pytest.mark.parametrize("drop_metadata", [False, True])
+def test_truncated_mcap_is_repaired(tmp_path, drop_metadata):
+    """An MCAP cut in half (and without metadata.yaml, as after SIGKILL) is rebuilt by repair
+    up to its last complete chunk; metadata counts then equal the file's."""
+    path = tmp_path / "bag"
+    total = _sink_bag(path).message_count
+    mcap = path / "bag.mcap"
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    if drop_metadata:
+        (path / "metadata.yaml").unlink()
+    with pytest.raises(BagError, match="repair") as err:
+        Bag(path).open()
+    assert "\n" not in str(err.value)
+    result = repair(path)
+    assert result.truncated and result.path == path
+    assert 0 < result.message_count < total
+    with Bag(path) as bag:
+        counts = bag.verify()               # metadata == file, every message readable
+        assert counts == result.counts
+        assert sum(1 for _ in bag.messages()) == result.message_count
+        assert bag.topics["/master/joint_states"].offered_qos == (SAMPLE_QOS,)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]   # no temporary folders left
+
+
+def test_repair_of_a_complete_bag_keeps_everything(tmp_path):
+    """repair into a new folder copies a complete bag unchanged in content."""
+    path = tmp_path / "bag"
+    _sink_bag(path, n=500)
+    result = repair(path, tmp_path / "copy")
+    assert not result.truncated and result.counts == {"/master/joint_states": 500,
+                                                      "/master/tau_refl": 500}
+    with Bag(path) as a, Bag(tmp_path / "copy") as b:
+        assert list(a.raw_messages()) == list(b.raw_messages())
+
+
+def test_repair_rejects_non_mcap(tmp_path):
+    """repair of an empty folder or a text file: one-line BagError."""
+    with pytest.raises(BagError, match="no .mcap file"):
+        repair(tmp_path)
+    (tmp_path / "x.mcap").write_text("hello")
+    with pytest.raises(BagError, match="not an MCAP file"):
+        repair(tmp_path / "x.mcap", tmp_path / "out")
+
+
+class _FullDiskWriter:
+    """A rosbags-Writer stand-in whose write fails like a full disk."""
+
+    def __init__(self):
+        self.aborted = False
+        self.writes = 0
+
+    def open(self):
+        pass
+
+    def add_connection(self, topic, msgtype, **kwargs):
+        return object()
+
+    def write(self, conn, t_ns, data):
+        self.writes += 1
+        if self.writes > 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    def close(self):
+        raise AssertionError("a failed sink must not be closed as complete")
+
+    def abort(self):
+        self.aborted = True
+
+
+def test_bagsink_write_error_is_a_clear_bag_error(tmp_path):
+    """OSError(ENOSPC) from the writer: BagError naming it, writer aborted, sink stays failed."""
+    writer = _FullDiskWriter()
+    sink = BagSink(tmp_path / "bag", TS, writer=writer)
+    data = cdr(joint_torque(EPOCH_NS, "patient", [0.0, 0.0]))
+    for _ in range(3):
+        sink.write("/master/human_torque", JT, data, EPOCH_NS)
+    with pytest.raises(BagError, match=r"write failed on /master/human_torque: "
+                                       r"No space left on device \(ENOSPC\)") as err:
+        sink.write("/master/human_torque", JT, data, EPOCH_NS)
+    assert "\n" not in str(err.value) and writer.aborted and sink.closed
+    assert sink.counts == {"/master/human_torque": 3}
+    with pytest.raises(BagError, match="ENOSPC"):
+        sink.write("/master/human_torque", JT, data, EPOCH_NS)
+    sink.close()                            # no-op after the failure
+
+
+def test_offline_params_match_the_evaluator():
+    """The offline parameter table equals the evaluator node's (EVAL_PARAMS)."""
+    from telerehab_eval.evaluator_node import EVAL_PARAMS
+
+    assert OFFLINE_PARAMS == EVAL_PARAMS
+
+
+def test_cli_repair_closes_a_killed_recording(tmp_path):
+    """`telerehab repair BAG` rebuilds a bag that lost its end and metadata.yaml; a bad
+    path is one line and exit code 2."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    exe = str(Path(sys.prefix) / "bin" / "telerehab")
+    path = tmp_path / "bag"
+    _sink_bag(path)
+    mcap = path / "bag.mcap"
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    (path / "metadata.yaml").unlink()
+    res = subprocess.run([exe, "repair", str(path)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "the recording was cut" in res.stdout
+    with Bag(path) as bag:
+        assert bag.verify() and bag.message_count > 0
+    bad = subprocess.run([exe, "repair", str(tmp_path / "nope")], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
