@@ -7,7 +7,8 @@ Reports, in one run on this machine:
   * DDS ping-pong: round trips/s of two bare rclpy processes exchanging a 2-joint
     sensor_msgs/JointState (SingleThreadedExecutor, reliable, same QoS as the graph);
   * lockstep steps/s of `telerehab run` for the single-system scenarios (4 nodes) and the
-    bilateral ones (qube-tele, exo-tele: 9 nodes), as separate processes and --compose,
+    bilateral ones (qube-tele, exo-tele: 9 nodes), each with the recorder the launcher adds
+    (as in every run), as separate processes and --compose,
     read from the master plant's own loop statistics;
   * the same loops in-process without middleware (telerehab_launch.simulate, bilateral_sim);
   * the realtime loop at the default 1 ms period, single system vs bilateral graph: the
@@ -142,7 +143,8 @@ def main() -> int:
         nodes = 9 if scenario.endswith("tele") else 4
         for compose in (False, True):
             r = graph(scenario, args.duration, base, compose)
-            rows.append((scenario, "1 process (--compose)" if compose else f"{nodes} processes", r))
+            rows.append((scenario, "1 process (--compose)" if compose
+                         else f"{nodes} processes + recorder", r))
         rows.append((scenario, "in-process, no DDS", in_process(scenario, args.duration)))
     results["realtime"] = [{"scenario": s, **graph(s, args.rt_duration, base, False, "realtime")}
                            for s in ("qube-single", "qube-tele")]

@@ -9,8 +9,6 @@ sample is in. It is not part of the control loop.
 """
 from __future__ import annotations
 
-import math
-
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -21,24 +19,13 @@ from telerehab_common.node_main import run_node
 from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.ros_params import declare_params
-from telerehab_common.run_params import COMMON_PARAMS
-from telerehab_common.spec import ParamSpec, joint_vector
+from telerehab_common.spec import joint_vector
 from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, Score
 
+from .config import EVAL_PARAMS
 from .metrics import TelepresenceScore, TrackingScore
 
-EVAL_PARAMS = COMMON_PARAMS + (
-    ParamSpec("scenario", "", "Scenario name written into the score"),
-    ParamSpec("controller", "", "Controller name written into the score"),
-    ParamSpec("strategy", "", "Torque-synthesis strategy written into the score"),
-    ParamSpec("seed", 0, "Seed written into the score", low=0, high=2**31 - 1),
-    ParamSpec("publish_period", 1.0, "Period of the live score [s]", 0.01, 3600.0),
-    ParamSpec("telepresence", False, "Bilateral run: also score TP_max/TP_RMSE (4.25-4.26) "
-              "of tau_p + tau_refl from region F (needs /master/tau_refl)"),
-    ParamSpec("region_f_threshold", math.radians(0.5), "Region F starts when q_d,imp has moved "
-              "this far from its value at the start of E [rad]", 1e-6, 1.0),
-)
 
 _NAN = float("nan")
 

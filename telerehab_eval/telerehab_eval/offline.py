@@ -23,11 +23,11 @@ from pathlib import Path
 import yaml
 
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
-from telerehab_common.run_params import COMMON_PARAMS
-from telerehab_common.spec import ParamError, ParamSpec, flatten, joint_vector, resolve
+from telerehab_common.spec import ParamError, flatten, joint_vector, resolve
 from telerehab_common.timing import SampleGrid
 
 from .bag import Bag, BagError
+from .config import EVAL_PARAMS
 from .metrics import TelepresenceScore, TrackingScore
 
 __all__ = ["score_bag", "load_params", "OFFLINE_PARAMS", "STATE", "CONTROLLER_STATE",
@@ -44,20 +44,8 @@ SCORE = "/eval/score"
 JOINT_KEYS = ("name", "xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "q_imp_min_deg",
               "tp_max_nm", "tp_rmse_nm", "region_e_start_s", "region_f_start_s", "samples")
 
-# The evaluator's parameters that scoring needs (the same specs as
-# telerehab_eval.evaluator_node.EVAL_PARAMS, which imports rclpy; a unit test keeps
-# the two tables equal).
-OFFLINE_PARAMS = COMMON_PARAMS + (
-    ParamSpec("scenario", "", "Scenario name written into the score"),
-    ParamSpec("controller", "", "Controller name written into the score"),
-    ParamSpec("strategy", "", "Torque-synthesis strategy written into the score"),
-    ParamSpec("seed", 0, "Seed written into the score", low=0, high=2**31 - 1),
-    ParamSpec("publish_period", 1.0, "Period of the live score [s]", 0.01, 3600.0),
-    ParamSpec("telepresence", False, "Bilateral run: also score TP_max/TP_RMSE (4.25-4.26) "
-              "of tau_p + tau_refl from region F (needs /master/tau_refl)"),
-    ParamSpec("region_f_threshold", math.radians(0.5), "Region F starts when q_d,imp has moved "
-              "this far from its value at the start of E [rad]", 1e-6, 1.0),
-)
+# The evaluator's parameters: scoring reads the same table.
+OFFLINE_PARAMS = EVAL_PARAMS
 
 _GLOBAL = "/**"
 _EVALUATOR = "evaluator"

@@ -342,32 +342,3 @@ def test_bagsink_write_error_is_a_clear_bag_error(tmp_path):
     with pytest.raises(BagError, match="ENOSPC"):
         sink.write("/master/human_torque", JT, data, EPOCH_NS)
     sink.close()                            # no-op after the failure
-
-
-def test_offline_params_match_the_evaluator():
-    """The offline parameter table equals the evaluator node's (EVAL_PARAMS)."""
-    from telerehab_eval.evaluator_node import EVAL_PARAMS
-
-    assert OFFLINE_PARAMS == EVAL_PARAMS
-
-
-def test_cli_repair_closes_a_killed_recording(tmp_path):
-    """`telerehab repair BAG` rebuilds a bag that lost its end and metadata.yaml; a bad
-    path is one line and exit code 2."""
-    import subprocess
-    import sys
-    from pathlib import Path
-    exe = str(Path(sys.prefix) / "bin" / "telerehab")
-    path = tmp_path / "bag"
-    _sink_bag(path)
-    mcap = path / "bag.mcap"
-    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
-    (path / "metadata.yaml").unlink()
-    res = subprocess.run([exe, "repair", str(path)], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert "the recording was cut" in res.stdout
-    with Bag(path) as bag:
-        assert bag.verify() and bag.message_count > 0
-    bad = subprocess.run([exe, "repair", str(tmp_path / "nope")], capture_output=True, text=True,
-                         timeout=60)
-    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -47,7 +47,7 @@ def _section(scenario, node: str, table) -> dict:
 
 def resolve_bilateral(scenario) -> dict:
     from telerehab_channel.config import CHANNEL_PARAMS
-    from telerehab_eval.evaluator_node import EVAL_PARAMS
+    from telerehab_eval.config import EVAL_PARAMS
     from telerehab_plant.therapist_node import THERAPIST_PARAMS
     tables = {"master_plant": PLANT_PARAMS, "slave_plant": PLANT_PARAMS,
               "master_controller": CONTROLLER_PARAMS, "slave_controller": CONTROLLER_PARAMS,
