@@ -33,6 +33,14 @@ def _header(grid, k):
     return h
 
 
+def _integral_peer(t: PeerNode):
+    """The therapist's output and publishers of its inputs (start, q_s, q_desL)."""
+    out = t.collect(JointTorque, "/slave/therapist_torque", SAMPLE_QOS)
+    return (out, *t.connect((Header, "/telerehab/start", LATCHED_QOS),
+                            (JointState, "/slave/joint_states", SAMPLE_QOS),
+                            (SiteMotion, "/slave/reference", SAMPLE_QOS)))
+
+
 def test_lockstep_integral_matches_the_in_process_law(domain_id):
     """tau_t of each sample equals -IntegralTherapist.update(where(t >= start, q_desL, q_s),
     q_s, dt) exactly, whatever order state and reference of a sample come in; bad input
@@ -40,10 +48,7 @@ def test_lockstep_integral_matches_the_in_process_law(domain_id):
     node = _therapist(domain_id, "-p", "gain:=[0.5]", "-p", "bilateral_start:=[0.05]")
     t = PeerNode(domain_id)
     try:
-        out = t.collect(JointTorque, "/slave/therapist_torque", SAMPLE_QOS)
-        start, js, ref = t.connect((Header, "/telerehab/start", LATCHED_QOS),
-                                   (JointState, "/slave/joint_states", SAMPLE_QOS),
-                                   (SiteMotion, "/slave/reference", SAMPLE_QOS))
+        out, start, js, ref = _integral_peer(t)
         grid = SampleGrid.of(7_000_000_000, 0.001)          # any epoch: times count from it
         epoch = Header()
         set_stamp(epoch.stamp, grid.epoch_ns)
@@ -234,10 +239,7 @@ def test_realtime_integral_uses_the_newest_reference(domain_id):
                       "-p", "bilateral_start:=[0.0]", "-p", "torque_max:=[0.01]")
     t = PeerNode(domain_id)
     try:
-        out = t.collect(JointTorque, "/slave/therapist_torque", SAMPLE_QOS)
-        start, js, ref = t.connect((Header, "/telerehab/start", LATCHED_QOS),
-                                   (JointState, "/slave/joint_states", SAMPLE_QOS),
-                                   (SiteMotion, "/slave/reference", SAMPLE_QOS))
+        out, start, js, ref = _integral_peer(t)
         grid = SampleGrid.of(0, 0.001)
         start.publish(Header())
         k = [0]

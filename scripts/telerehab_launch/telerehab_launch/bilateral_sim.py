@@ -29,7 +29,8 @@ from telerehab_control.config import (CONTROLLER_PARAMS, REFERENCE_PARAMS, SYNTH
 from telerehab_control.reference import Sample
 from telerehab_eval.metrics import TelepresenceScore, TrackingScore
 from telerehab_plant.config import PLANT_PARAMS, build_master_plant, build_slave_plant
-from telerehab_plant.humans import IntegralTherapist
+from telerehab_plant.humans import GatedIntegralTherapist
+from telerehab_plant.input_device import clip_torque
 
 __all__ = ["BILATERAL_NODES", "simulate_bilateral", "resolve_bilateral"]
 
@@ -77,8 +78,8 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
     dt = grid.period
     d1, d2 = _samples(v["channel"], "m2s", dt), _samples(v["channel"], "s2m", dt)
     th = v["therapist"]
-    therapist = IntegralTherapist(joint_vector(th, "gain", n), np.zeros(n))
-    th_start = joint_vector(th, "bilateral_start", n)
+    therapist = GatedIntegralTherapist.of(joint_vector(th, "gain", n),
+                                          joint_vector(th, "bilateral_start", n))
     th_max = joint_vector(th, "torque_max", n)
     refl_start = joint_vector(v["synthesis"], "bilateral_start", n)
     ev = v["evaluator"]
@@ -115,8 +116,8 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         if hold is None:
             hold = ms.position.copy()
         q_sd, qd_sd, q_desl = motion if motion is not None else (hold, zero, ms.position)
-        tau_t = -therapist.update(np.where(t >= th_start, q_desl, ms.position), ms.position, dt)  # (4.19)
-        tau_t = np.clip(tau_t, -th_max, th_max)
+        tau_t = therapist.update(t, q_desl, ms.position, dt)                    # (4.19)
+        tau_t = clip_torque(tau_t, th_max)             # as the therapist node publishes it
         st_s = law_s.update(ms.position, ms.velocity, Sample(q_sd, qd_sd, zero), ms.human_torque,
                             zero, dt, adapt=t < v["slave_controller"]["adaptation_end"])
         s2m.append(ms.human_torque)
