@@ -162,8 +162,10 @@ class _Child:
 
 
 def _stop_children(children: list[_Child], grace: float = 5.0) -> None:
-    """SIGINT every node, the recorder last (it records what the others say at the end)."""
-    groups = [[c for c in children if c.name != RECORDER], [c for c in children if c.name == RECORDER]]
+    """SIGINT every node, the recorder first: while the publishers are still alive nothing
+    they sent is lost in flight, and the recorder drains its reader cache before it closes
+    the bag (stopping it last lost the final sample under load)."""
+    groups = [[c for c in children if c.name == RECORDER], [c for c in children if c.name != RECORDER]]
     for group in groups:
         for c in group:
             c.signal(signal.SIGINT)
