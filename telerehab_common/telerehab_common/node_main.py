@@ -7,9 +7,10 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+from .process import set_fifo_priority
 from .spec import ParamError
 
-__all__ = ["run_node", "NodeExit"]
+__all__ = ["run_node", "NodeExit", "apply_thread_priority"]
 
 
 class NodeExit(Exception):
@@ -36,6 +37,20 @@ def spin_until_exit(executor, logger) -> int:
     return 0
 
 
+def apply_thread_priority(node) -> None:
+    """SCHED_FIFO for a realtime node whose ``thread_priority`` asks for it."""
+    if not (node.has_parameter("mode") and node.has_parameter("thread_priority")):
+        return
+    prio = node.get_parameter("thread_priority").value
+    if node.get_parameter("mode").value != "realtime" or not prio:
+        return
+    reason = set_fifo_priority(prio)
+    if reason:
+        node.get_logger().warning(reason)
+    else:
+        node.get_logger().info(f"SCHED_FIFO priority {prio}")
+
+
 def run_node(make: Callable[[], object], args=None) -> int:
     """Create the node from ``make``, spin it and return the process exit code.
 
@@ -50,6 +65,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
         except ParamError as exc:
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return 2
+        apply_thread_priority(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         code = spin_until_exit(executor, node.get_logger())

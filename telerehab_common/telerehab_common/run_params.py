@@ -19,7 +19,13 @@ COMMON_PARAMS = (
     ParamSpec("bilateral_start", [100.0, 126.0], "Start of region E per joint, when bilateral "
               "operation becomes possible (therapist, torque synthesis, telepresence metrics) [s]",
               0.0, 1e9),
+    # All nodes alike, the recorder and evaluator too: on a CPU-bound machine observers on
+    # the normal scheduler starve and lose the record of the run (docs/results.md).
+    ParamSpec("thread_priority", 50, "Realtime mode only: SCHED_FIFO priority of the node's "
+              "threads, as ros2_control's controller_manager uses for its loop (0: the normal "
+              "scheduler). If the OS refuses, one warning and the normal scheduler", 0, 99),
 )
+
 
 
 def n_joints_of(testbed: str) -> int:

@@ -45,7 +45,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from telerehab_common.node_main import NodeExit
+from telerehab_common.node_main import NodeExit, apply_thread_priority
 from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, STATUS_QOS
 from telerehab_common.ros_params import declare_params
 from telerehab_common.run_params import COMMON_PARAMS
@@ -301,6 +301,7 @@ def main(args=None) -> int:
         except NodeExit as done:
             print(f"error: {done.reason}", file=sys.stderr, flush=True)
             return done.code
+        apply_thread_priority(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok():

@@ -182,7 +182,8 @@ def test_ctrl_c_stops_everything(tmp_path, domain_id):
 
 def test_realtime_qube_tracks(tmp_path, domain_id):
     """The QUBE loop tolerates tens of samples of loop delay (scripts/loop_delay_study.py),
-    so in realtime it tracks like in lockstep even on a loaded machine."""
+    so in realtime, with the loop nodes on SCHED_FIFO (the default), it tracks like in
+    lockstep even on a loaded machine."""
     m, _ = _run(tmp_path, "rtq", "qube-single", "--mode", "realtime", "--duration", "4",
                 domain_id=domain_id)
     lock, _ = _run(tmp_path, "lsq", "qube-single", "--duration", "4", domain_id=domain_id)

@@ -124,8 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compose", action="store_true", help="run all nodes in this one process")
     p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
                    help="ROS_DOMAIN_ID of the run (default: from the pid)")
-    p.add_argument("--rt-priority", type=int, choices=range(1, 100), metavar="1-99",
-                   help="run the plant and controller processes SCHED_FIFO at this priority")
+    p.add_argument("--rt-priority", type=int, choices=range(0, 100), metavar="0-99",
+                   help="realtime mode: SCHED_FIFO priority of the nodes (their "
+                        "thread_priority parameter, default 50; 0: normal scheduler)")
     p.add_argument("--quiet", action="store_true", help="do not echo node output")
     p.add_argument("--no-progress", action="store_true", help="no progress bar/lines")
     p.add_argument("--no-record", action="store_true",

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from telerehab_common.process import die_with_parent
+from telerehab_common.process import die_with_parent, set_fifo_priority
 from telerehab_common.spec import ParamError
 
 from .registry import NODES, check_buildable, node_class, specs_of
@@ -94,6 +94,8 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         for node, offset in (("slave_plant", 1), ("channel", 2)):
             if node in sc.nodes:
                 sc.set(node, "seed", int(opts.seed) + offset)
+    if opts.rt_priority is not None:
+        sc.set(GLOBAL, "thread_priority", int(opts.rt_priority))
     for text in sets:
         node, param, value = parse_set(text)
         sc.set(node, param, value)
@@ -356,13 +358,12 @@ def run_scenario(opts: RunOptions) -> dict:
             else:
                 children.append(_Child(name, [_executable(kind)] + ros_args, env,
                                        out / "logs" / f"{name}.log", echo=not opts.quiet))
-                if opts.rt_priority and name.endswith(("_plant", "_controller")):
-                    try:
-                        os.sched_setscheduler(children[-1].proc.pid, os.SCHED_FIFO,
-                                              os.sched_param(opts.rt_priority))
-                    except OSError as exc:
-                        raise RunError(f"--rt-priority: cannot make {name} SCHED_FIFO "
-                                       f"({exc.strerror}; needs root or CAP_SYS_NICE)") from None
+        prio = max((values[n]["thread_priority"] for n in sc.nodes), default=0)
+        if composed and mode == "realtime" and prio:
+            # one process: the launcher's own threads run the loop
+            reason = set_fifo_priority(prio)
+            if reason:
+                print(f"telerehab: warning: {reason}", file=sys.stderr, flush=True)
         if not opts.quiet:
             print(f"telerehab: {sc.name} ({controller}, {mode}, seed {seed}, {duration:g} s) "
                   f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose else f'{len(children)} processes'}"
