@@ -13,6 +13,9 @@
   <exec_depend>telerehab_msgs</exec_depend>
   <exec_depend>telerehab_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
 
   <exec_depend>python3-yaml</exec_depend>
   <!-- rosbags and mcap (bag writer/reader) have no rosdep keys: pip, pinned in requirements.lock -->

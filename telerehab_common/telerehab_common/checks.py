@@ -5,7 +5,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["InputError", "finite_vector", "stamp_ns", "set_stamp"]
+__all__ = ["InputError", "finite_vector", "stamp_ns", "set_stamp", "PeerWatch"]
 
 
 class InputError(ValueError):
@@ -34,3 +34,38 @@ def stamp_ns(stamp) -> int:
 def set_stamp(time_msg, ns: int) -> None:
     """Integer nanoseconds -> builtin_interfaces/Time (or Duration), in place."""
     time_msg.sec, time_msg.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+class PeerWatch:
+    """Liveness of a remote input (a site's heartbeat, the master motion on the slave):
+    ``heard(now)`` on each arrival returns "back" after a loss, ``check(now)`` returns
+    "lost" once it has been silent for ``loss_timeout``; both keep the events. Nothing is
+    lost before the first arrival."""
+
+    def __init__(self, loss_timeout: float):
+        self.loss_timeout = loss_timeout
+        self.last: float | None = None
+        self.lost_at: float | None = None
+        self.events: list[dict] = []
+
+    def heard(self, now: float) -> str | None:
+        self.last = now
+        if self.lost_at is not None:
+            self.events.append({"event": "back", "at": now, "silent_s": now - self.lost_at
+                                + self.loss_timeout})
+            self.lost_at = None
+            return "back"
+        return None
+
+    def check(self, now: float) -> str | None:
+        if self.last is None or self.lost_at is not None:
+            return None
+        if now - self.last > self.loss_timeout:
+            self.lost_at = now
+            self.events.append({"event": "lost", "at": now})
+            return "lost"
+        return None
+
+    @property
+    def lost(self) -> bool:
+        return self.lost_at is not None

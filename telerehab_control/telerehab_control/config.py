@@ -47,6 +47,9 @@ CONTROLLER_PARAMS = COMMON_PARAMS + (
               "sample, bilateral master) or 'zero' (no impedance, the slave)",
               choices=("patient", "topic", "zero")),
     ParamSpec("input_timeout", 0.5, "Realtime: a state older than this is stale [s]", 1e-3, 60.0),
+    ParamSpec("reference_timeout", 0.25, "Realtime slave: a /slave/reference older than this "
+              "means the master site is lost; the slave then holds the last master position "
+              "(zero velocity) until it is back [s]", 1e-3, 60.0),
     ParamSpec("impedance.inertia", [0.013, 0.013], "Impedance inertia J [kg m^2]", 1e-6, _BIG),
     ParamSpec("impedance.damping", [0.667, 0.667], "Impedance damping B [Nm s/rad]", 0.0, _BIG),
     ParamSpec("impedance.stiffness", [2.667, 2.667], "Impedance stiffness K [Nm/rad]", 0.0, _BIG),

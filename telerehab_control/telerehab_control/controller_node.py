@@ -7,11 +7,15 @@ and publishes the command and the ControllerState stamped with that sample. The 
 reference is the trajectory (/master/reference chunks); the slave's is the master motion
 that came over the channel (/slave/reference, telerehab_msgs/SiteMotion: q_sd, q_sd'),
 one message per sample in lockstep, the latest one in realtime; until the first one has
-arrived the slave holds its first measured position. No timer sits
+arrived the slave holds its first measured position. In realtime a /slave/reference older
+than ``reference_timeout`` (the master site is lost) makes the slave hold the last master
+position with zero velocity, logged once ("peer lost"), and again when it is back. No timer sits
 in the loop, so in lockstep the plant->controller->plant round trip is the only hop.
 Bad input never becomes torque: the command of that sample is zero and the log says why.
 """
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from rclpy.node import Node
@@ -20,7 +24,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
 from telerehab_common.endpoints import publisher, subscription
-from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.checks import InputError, PeerWatch, finite_vector, stamp_ns
 from telerehab_common.node_main import run_node
 from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, loop_qos
@@ -66,6 +70,7 @@ class ControllerNode(Node):
         self.refs: dict[int, Sample | None] = {}     # None: nothing has come over the channel
         self.tau_nets: dict[int, np.ndarray | None] = {}
         self.latest_ref: Sample | None = None        # slave, realtime
+        self.ref_watch = PeerWatch(self.p["reference_timeout"])   # slave, realtime
         self.latest_tau_net = np.zeros(self.n)       # realtime
         self.hold: np.ndarray | None = None          # slave: first measured position
         self.zero = np.zeros(self.n)
@@ -140,6 +145,8 @@ class ControllerNode(Node):
                 ref = self.latest_ref        # hold the last good master motion
         if ref is not None:
             self.latest_ref = ref
+            if self.ref_watch.heard(time.monotonic()) == "back":
+                self.get_logger().info("peer back: /slave/reference is back")
         if self.lockstep:
             self.refs[ns] = ref
         self.try_step()
@@ -204,7 +211,7 @@ class ControllerNode(Node):
     def _step(self, ns: int) -> None:
         q, qd, header = self.states.pop(ns)
         tau_p = self.torques.pop(ns)
-        ref = self.refs.pop(ns) if self.lockstep or not self.slave else self.latest_ref
+        ref = self.refs.pop(ns) if self.lockstep or not self.slave else self._realtime_ref()
         k = self.grid.tick(ns)
         if k <= self.last_k:
             self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
@@ -249,6 +256,18 @@ class ControllerNode(Node):
         st.estimate_names = self.estimate_names
         st.estimates = np.asarray(step.estimates, dtype=float).tolist()
         self.pub_state.publish(st)
+
+    def _realtime_ref(self) -> Sample | None:
+        """Slave, realtime: the newest master motion, or its position held still when it
+        is older than reference_timeout."""
+        ref = self.latest_ref
+        if self.ref_watch.check(time.monotonic()) == "lost":
+            self.get_logger().warning(
+                f"peer lost: no /slave/reference for {self.p['reference_timeout'] * 1e3:g} ms; "
+                "holding the last master position")
+        if self.ref_watch.lost:
+            return Sample(ref.position, self.zero, self.zero)
+        return ref
 
     def _publish_zero(self, header) -> None:
         self.pub_cmd.publish(JointTorque(header=header, role="command", name=self.names,

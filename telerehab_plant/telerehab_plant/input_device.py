@@ -55,6 +55,9 @@ THERAPIST_PARAMS = COMMON_PARAMS + (
               "torque at full deflection [Nm]", 0.0, 1e3),
     ParamSpec("torque_max", [5.0, 5.0], "Clip of the published tau_t per joint, every source [Nm]",
               1e-3, 1e3),
+    ParamSpec("reference_timeout", 0.25, "Realtime integral: a /slave/reference older than "
+              "this (the master site is lost) stops the integration, tau_t is held [s]",
+              1e-3, 60.0),
     ParamSpec("device", "/dev/input/event0", "evdev: input device path (a char device, or a "
               "file/FIFO of raw struct input_event records)"),
     ParamSpec("axes", ["ABS_X", "ABS_Y"], "evdev: absolute axis code name per joint (ABS_*)"),

@@ -13,7 +13,9 @@ epoch), and per ``source``:
 lockstep + integral: event driven; when /slave/joint_states and /slave/reference of one
 stamp are both in, tau_t of that sample is published with that stamp, in stamp order.
 realtime, and device sources in either mode: one tau_t per /slave/joint_states sample,
-with its stamp, from the newest inputs. Bad input gives zero torque for that sample (not
+with its stamp, from the newest inputs; a /slave/reference older than ``reference_timeout``
+(the master site is lost) integrates nothing, so tau_t is held ("peer lost"/"peer back"
+in the log). Bad input gives zero torque for that sample (not
 integrated) and a throttled log line; the output is always finite and within torque_max.
 """
 from __future__ import annotations
@@ -27,7 +29,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Header
 
-from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.checks import InputError, PeerWatch, finite_vector, stamp_ns
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.node_main import run_node
 from telerehab_common.qos import LATCHED_QOS, LOOP_QOS_REALTIME, SAMPLE_QOS, loop_qos
@@ -66,6 +68,7 @@ class TherapistNode(Node):
         self.done_ns = -1                      # newest stamp answered
         self.last_k = -1                       # newest sample integrated
         self.latest_ref: tuple[int, object] = (-1, _SAME_AS_STATE)   # realtime: newest ref
+        self.ref_watch = PeerWatch(self.p["reference_timeout"])   # realtime
         self.law = cfg.integral()
         self.reader = None
         self.ff = None
@@ -127,6 +130,8 @@ class TherapistNode(Node):
                 self.try_step()
         elif ns > self.latest_ref[0]:
             self.latest_ref = (ns, q_desl)
+            if self.ref_watch.heard(time.monotonic()) == "back":
+                self.get_logger().info("peer back: /slave/reference is back")
 
     def on_state(self, msg: JointState) -> None:
         if self.source != "integral":
@@ -248,6 +253,12 @@ class TherapistNode(Node):
             self._bad("sample", InputError(f"stale or repeated sample {k}", "stale"))
             return
         q_desl = self.latest_ref[1]
+        if self.ref_watch.check(time.monotonic()) == "lost":
+            self.get_logger().warning(
+                f"peer lost: no /slave/reference for {self.p['reference_timeout'] * 1e3:g} ms; "
+                "tau_t held (no integration)")
+        if self.ref_watch.lost and q_desl is not None:
+            q_desl = _SAME_AS_STATE
         if q is None or q_desl is None:
             self._publish(header, np.zeros(self.n))
             return

@@ -1,6 +1,7 @@
 """Helpers of the integration tests: node processes and a test-side ROS node."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -28,15 +29,14 @@ def telerehab(*args, timeout: float = 600.0, env_extra: dict | None = None):
                           text=True, timeout=timeout, env=env)
 
 
-class NodeProcess:
-    """A node started as its own process, output collected."""
+class ChildProcess:
+    """A child process in its own session (it dies with the tests), output collected."""
 
-    def __init__(self, package: str, exe: str, domain_id: int, args: list[str]):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
-                   RCUTILS_COLORIZED_OUTPUT="0")
-        self.proc = subprocess.Popen([executable(package, exe), "--ros-args", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     start_new_session=True, env=env, preexec_fn=die_with_parent())
+    def __init__(self, argv: list[str], env: dict | None = None):
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, start_new_session=True,
+                                     env=dict(os.environ) if env is None else env,
+                                     preexec_fn=die_with_parent())
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()
@@ -50,6 +50,7 @@ class NodeProcess:
         return "\n".join(self.lines)
 
     def stop(self) -> int:
+        """SIGINT the process group, SIGKILL after 10 s; returns the exit code."""
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGINT)
             try:
@@ -59,6 +60,19 @@ class NodeProcess:
                 self.proc.wait()
         self._t.join(timeout=2)
         return self.proc.returncode
+
+
+class NodeProcess(ChildProcess):
+    """A node started as its own process, output collected."""
+
+    def __init__(self, package: str, exe: str, domain_id: int, args: list[str]):
+        super().__init__([executable(package, exe), "--ros-args", *args], node_env(domain_id))
+
+
+def node_env(domain_id: int) -> dict:
+    """The environment of a node process on ``domain_id``."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
+                RCUTILS_COLORIZED_OUTPUT="0")
 
 
 class PeerNode:
@@ -95,3 +109,37 @@ class PeerNode:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+# Reads a bag with rosbags alone (types from the definitions embedded in the bag)
+READER = r"""
+import json, sys
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+from ruamel.yaml import YAML
+path = Path(sys.argv[1])
+counts, stamps = {}, {}
+with AnyReader([path]) as reader:
+    for conn, t, raw in reader.messages():
+        msg = reader.deserialize(raw, conn.msgtype)
+        counts[conn.topic] = counts.get(conn.topic, 0) + 1
+        header = getattr(msg, "header", None)
+        if header is not None:
+            stamps.setdefault(conn.topic, set()).add(header.stamp.sec * 10**9 + header.stamp.nanosec)
+meta = YAML(typ="safe").load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+topics = [(t["topic_metadata"], t["message_count"]) for t in meta["topics_with_message_count"]]
+print(json.dumps({
+    "counts": counts,
+    "distinct_stamps": {k: len(v) for k, v in stamps.items()},
+    "meta": {t["name"]: count for t, count in topics},
+    "qos": {t["name"]: t["offered_qos_profiles"] for t, _ in topics},
+    "types": {t["name"]: t["type"] for t, _ in topics},
+}))
+"""
+
+
+def read_in_other_process(path: Path) -> dict:
+    out = subprocess.run([sys.executable, "-c", READER, str(path)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)

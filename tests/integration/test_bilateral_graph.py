@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from harness import telerehab
+from harness import read_in_other_process, telerehab
 from telerehab_launch.bilateral_sim import simulate_bilateral
 from telerehab_launch.scenario import load, parse_set
 
@@ -20,9 +20,17 @@ KEYS = ("xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "tp_max_nm", "tp_rmse_nm",
         "region_f_start_s", "samples")
 
 
-def _run(tmp_path, domain_id, *args, sets=SHORT):
+# the same on the exoskeleton: the wrist's steps and region E come 1 s after the elbow's
+SHORT_EXO = ["/**.duration:=8.0", "/**.bilateral_start:=[4.0, 5.0]",
+             "reference.oscillation_end:=2.0", "reference.step_start:=[3.0, 4.0]",
+             "reference.step_count:=[1.0, 1.0]", "reference.step_interval:=[0.25, 0.25]",
+             "reference.step_ramp:=[0.2, 0.2]", "master_controller.adaptation_end:=2.0",
+             "slave_controller.adaptation_end:=2.0", "therapist.gain:=[3.0, 3.0]"]
+
+
+def _run(tmp_path, domain_id, *args, sets=SHORT, scenario="qube-tele"):
     out = tmp_path / "run"
-    cmd = ["run", "qube-tele", *args, "--out", str(out), "--domain-id", str(domain_id),
+    cmd = ["run", scenario, *args, "--out", str(out), "--domain-id", str(domain_id),
            "--quiet", "--no-progress"]
     for s in sets:
         cmd += ["--set", s]
@@ -31,23 +39,24 @@ def _run(tmp_path, domain_id, *args, sets=SHORT):
     return json.loads((out / "metrics.json").read_text()), out
 
 
-def _in_process(strategy: str, sets=SHORT):
-    sc = load("qube-tele")
+def _in_process(strategy: str, sets=SHORT, scenario="qube-tele"):
+    sc = load(scenario)
     for s in sets + [f"synthesis.strategy:={strategy}"]:
         sc.set(*parse_set(s))
     return simulate_bilateral(sc)["joints"]
 
 
-@pytest.mark.parametrize("strategy", ["htr", "direct"])
-def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, strategy):
-    metrics, out = _run(tmp_path, domain_id, "--strategy", strategy)
-    assert metrics["strategy"] == strategy
-    got = metrics["joints"][0]
-    ref = _in_process(strategy)[0]
-    assert got["samples"] == 8000
-    assert {k: got[k] for k in KEYS} == {k: ref[k] for k in KEYS}
-    # the therapist's torque reached the master and moved it (region F was detected)
-    assert got["region_f_start_s"] is not None and got["region_f_start_s"] > 4.0
+@pytest.mark.parametrize("scenario, sets", [("qube-tele", SHORT), ("exo-tele", SHORT_EXO)])
+def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, scenario, sets):
+    metrics, out = _run(tmp_path, domain_id, "--strategy", "htr", sets=sets, scenario=scenario)
+    assert metrics["strategy"] == "htr"
+    ref = _in_process("htr", sets, scenario)
+    assert len(metrics["joints"]) == len(ref)
+    for got, want, start in zip(metrics["joints"], ref, (4.0, 5.0)):
+        assert got["samples"] == 8000
+        assert {k: got[k] for k in KEYS} == {k: want[k] for k in KEYS}
+        # the therapist's torque reached the master and moved it (region F was detected)
+        assert got["region_f_start_s"] is not None and got["region_f_start_s"] > start
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     assert set(logs) >= {"channel", "synthesis", "therapist", "slave_plant", "slave_controller",
                          "recorder"}
@@ -56,6 +65,15 @@ def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, strateg
     res = telerehab("score", str(out / "bag"), "--json")
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["joints"] == metrics["joints"]
+    # a process with rosbags alone decodes every message; metadata.yaml counts are the file's
+    seen = read_in_other_process(out / "bag")
+    assert seen["counts"] == seen["meta"]
+    assert seen["counts"]["/master/joint_states"] == seen["counts"]["/slave/joint_states"] == 8000
+    assert "telerehab_msgs/msg/ControllerState" in seen["types"].values()
+    # and the run drew its figures (telerehab_eval.plots; their content: tests/unit/test_plots.py)
+    assert sorted(p.name for p in (out / "plots").glob("*.png")) == [
+        "estimates.png", "impedance_error.png", "positions.png", "telepresence.png",
+        "torques.png"]
 
 
 def test_case_and_strategy_options(tmp_path, domain_id):

@@ -21,7 +21,7 @@ KEYS = ("name", "xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "q_imp_min_deg", "
 def _run(tmp_path, name, *args, domain_id):
     out = tmp_path / name
     res = telerehab("run", *args, "--out", str(out), "--domain-id", str(domain_id), "--quiet",
-                    "--no-progress")
+                    "--no-progress", "--no-plot")
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads((out / "metrics.json").read_text()), res
 
@@ -201,3 +201,19 @@ def test_killed_launcher_leaves_no_nodes(tmp_path, domain_id):
     while _children_of(out) and time.monotonic() < deadline:
         time.sleep(0.2)   # polling the process table: nothing to synchronise with
     assert _children_of(out) == []
+
+
+def test_reproduce_graph_engine_equals_in_process(tmp_path, domain_id):
+    """`telerehab reproduce --graph` runs a row as a node graph on its own domain and reads
+    its faults from the bag; the digits equal the in-process engine's."""
+    from telerehab_launch.reproduce import Job, run_job
+    job = Job("qube-single", "rbfnn")
+    short = [("/**", "duration", 1.5)]
+    graph = run_job((job, False, "graph", str(tmp_path), domain_id, short))
+    inproc = run_job((job, False, "inprocess", str(tmp_path), domain_id, short))
+    assert graph["fault"] == inproc["fault"] == ""
+    assert [{k: j[k] for k in KEYS} for j in graph["joints"]] == \
+        [{k: j[k] for k in KEYS} for j in inproc["joints"]]
+    # a fault (a software range the reference leaves) is read back from the recording
+    tight = short + [("master_controller", "safety.position_max", [0.05])]
+    assert run_job((job, False, "graph", str(tmp_path / "f"), domain_id, tight))["fault"]

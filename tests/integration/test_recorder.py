@@ -7,9 +7,7 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -20,9 +18,8 @@ import rclpy.duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from harness import NodeProcess, PeerNode
+from harness import ChildProcess, NodeProcess, PeerNode, node_env, read_in_other_process
 from telerehab_common.checks import set_stamp
-from telerehab_common.process import die_with_parent
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_eval.bag import Bag, BagError, repair
 from telerehab_eval.offline import score_bag
@@ -36,59 +33,19 @@ PERIOD_NS = 1_000_000
 BLOCK = 750          # messages per topic between two ack waits: within the writers' 1000-deep
                      # history, so a sample the transport lost can always be resent
 
-# Reads a bag with rosbags alone (types from the definitions embedded in the bag)
-READER = r"""
-import json, sys
-from pathlib import Path
-from rosbags.highlevel import AnyReader
-from ruamel.yaml import YAML
-path = Path(sys.argv[1])
-counts, stamps = {}, {}
-with AnyReader([path]) as reader:
-    for conn, t, raw in reader.messages():
-        msg = reader.deserialize(raw, conn.msgtype)
-        counts[conn.topic] = counts.get(conn.topic, 0) + 1
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        stamps.setdefault(conn.topic, set()).add(stamp)
-meta = YAML(typ="safe").load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-topics = [(t["topic_metadata"], t["message_count"]) for t in meta["topics_with_message_count"]]
-print(json.dumps({
-    "counts": counts,
-    "distinct_stamps": {k: len(v) for k, v in stamps.items()},
-    "meta": {t["name"]: count for t, count in topics},
-    "qos": {t["name"]: t["offered_qos_profiles"] for t, _ in topics},
-    "types": {t["name"]: t["type"] for t, _ in topics},
-}))
-"""
-
-
-class Recorder(NodeProcess):
+class Recorder(ChildProcess):
     """The recorder started with ``python -m`` (its lib/ wrapper exists only after bootstrap)."""
 
     def __init__(self, domain_id: int, output: Path, topics: list[str], *extra: str):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
-                   RCUTILS_COLORIZED_OUTPUT="0")
         args = ["-p", f"output:={output}", "-p", f"topics:=[{','.join(topics)}]", *extra]
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "telerehab_eval.recorder_node", "--ros-args", *args],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-            env=env, preexec_fn=die_with_parent())
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._pump, daemon=True)
-        self._t.start()
+        super().__init__([sys.executable, "-m", "telerehab_eval.recorder_node", "--ros-args",
+                          *args], node_env(domain_id))
 
     def kill(self) -> int:
         os.killpg(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=10)
         self._t.join(timeout=2)
         return self.proc.returncode
-
-
-def read_in_other_process(path: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", READER, str(path)], capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    return json.loads(out.stdout)
 
 
 def _message(cls, k: int, rng):

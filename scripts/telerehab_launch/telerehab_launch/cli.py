@@ -29,7 +29,7 @@ def _cmd_run(args) -> int:
                       seed=args.seed, duration=args.duration, out=args.out, sets=args.set or [],
                       compose=args.compose, domain_id=args.domain_id, quiet=args.quiet,
                       progress=not args.no_progress, rt_priority=args.rt_priority,
-                      record=not args.no_record)
+                      record=not args.no_record, plot=not args.no_plot)
     try:
         metrics = run_scenario(opts)
     except RunError as exc:
@@ -101,6 +101,84 @@ def _cmd_repair(args) -> int:
     return 0
 
 
+def _cmd_plot(args) -> int:
+    from telerehab_eval.bag import BagError
+    from telerehab_eval.plots import plot_bag
+    try:
+        files = plot_bag(args.bag, args.out)
+    except BagError as exc:
+        print(f"telerehab: error: {exc}", file=sys.stderr)
+        return 2
+    for path in files:
+        print(path)
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    from telerehab_eval.bag import BagError
+    from telerehab_eval.replay import replay_bag
+    try:
+        stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
+                           domain_id=args.domain_id, progress=not args.no_progress)
+    except BagError as exc:
+        print(f"telerehab: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("telerehab: replay interrupted", file=sys.stderr)
+        return 130
+    print(stats.summary())
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+    try:
+        doc = reproduce(args.out, quick=args.quick, engine="graph" if args.graph else "inprocess",
+                        jobs=args.jobs, progress=not args.no_progress)
+    except OSError as exc:
+        print(f"telerehab: error: {args.out}: {exc.strerror}", file=sys.stderr)
+        return 1
+    meta = doc["meta"]
+    print(f"{meta['runs']} runs in {meta['wall_s'] / 60:.1f} min; checks hold in "
+          f"{meta['rows_passed']} of {meta['runs']} rows; {args.out}/reproduce.md, "
+          f"{args.out}/reproduce.json")
+    return 0
+
+
+def _cmd_site(args) -> int:
+    from .site import SiteError, SiteOptions
+    site = SiteOptions(role=args.role, channel=args.channel, peers=args.peer or [],
+                       discovery=args.discovery, transport=args.transport,
+                       peer_timeout=args.peer_timeout, loss_timeout=args.loss_timeout)
+    try:
+        site.check()
+    except SiteError as exc:
+        print(f"telerehab: error: {exc}", file=sys.stderr)
+        return 2
+    opts = RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
+                      strategy=args.strategy, case=args.case, seed=args.seed,
+                      duration=args.duration, out=args.out, sets=args.set or [],
+                      domain_id=args.domain_id, quiet=args.quiet, progress=not args.no_progress,
+                      rt_priority=args.rt_priority, record=not args.no_record, site=site)
+    try:
+        result = run_scenario(opts)
+    except RunError as exc:
+        print(f"telerehab: error: {exc}", file=sys.stderr)
+        return 1
+    if args.role == "master":
+        print(format_table(result))
+    clock = result["site"]["clock"]
+    if clock.get("probes"):
+        print(f"peer: {clock['probes']} clock probes, round trip p50 {clock['rtt_p50_ms']:.3f} ms, "
+              f"{result['site']['peer']} clock offset {clock['peer_clock_offset_ms']:+.3f} ms")
+    delay = result["site"].get("peer_sample_delay", {})
+    if delay.get("samples"):
+        print(f"{delay['topic']} from the peer: age on arrival (arrival - stamp) "
+              f"p50 {delay['p50_ms']:.3f} ms, p99 {delay['p99_ms']:.3f} ms")
+    print(f"{args.role} site: {result['out']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="telerehab", description=(
         "Bilateral telerehabilitation node graph (ROS 2 Jazzy): run scenarios, list them."))
@@ -131,7 +209,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar/lines")
     p.add_argument("--no-record", action="store_true",
                    help="do not record the run (default: a rosbag2 MCAP bag in DIR/bag)")
+    p.add_argument("--no-plot", action="store_true",
+                   help="do not draw the run's figures (default: PNGs in DIR/plots)")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("site", help="run one site (master or slave) of a bilateral scenario; "
+                       "the other site runs the same command with the other role")
+    p.add_argument("role", choices=("master", "slave"), help="master: patient site (plant, "
+                   "controller, reference, synthesis, evaluator, recorder); slave: therapist site")
+    p.add_argument("scenario", help="bilateral scenario (qube-tele, exo-tele) or a YAML path")
+    p.add_argument("--peer", action="append", metavar="ADDRESS",
+                   help="the other site's host or IP (unicast discovery; repeatable)")
+    p.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
+                   help="localhost (default): this host only; subnet: multicast on the LAN")
+    p.add_argument("--transport", choices=("auto", "udp", "shm", "default"), default="auto",
+                   help="Fast DDS transport; auto: UDPv4 when --peer/--discovery subnet is given")
+    p.add_argument("--channel", choices=("master", "slave"), default="master",
+                   help="site that runs the delay channel node (default master)")
+    p.add_argument("--peer-timeout", type=float, default=60.0,
+                   help="wait this long for the other site at start-up [s] (default 60)")
+    p.add_argument("--loss-timeout", type=float, default=1.0,
+                   help="the other site is lost after this long without a heartbeat [s]")
+    p.add_argument("--controller", choices=("arii", "rbfnn"))
+    p.add_argument("--strategy", choices=("direct", "scaled", "htr"))
+    p.add_argument("--case", type=int, choices=range(1, 6), metavar="1-5")
+    p.add_argument("--mode", choices=("lockstep", "realtime"))
+    p.add_argument("--seed", type=int)
+    p.add_argument("--duration", type=float)
+    p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<role>-<time>)")
+    p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE")
+    p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
+                   help="ROS_DOMAIN_ID, the same on both sites (default 0)")
+    p.add_argument("--rt-priority", type=int, choices=range(0, 100), metavar="0-99")
+    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-record", action="store_true", help="master: do not record")
+    p.set_defaults(func=_cmd_site)
     p = sub.add_parser("score", help="recompute a run's metrics from its recorded bag")
     p.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3) or .mcap file")
     p.add_argument("--params", help="parameter file of the run (default: params.yaml next to the bag)")
@@ -142,6 +254,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag", help="rosbag2 MCAP folder or .mcap file")
     p.add_argument("--out", help="write the repaired bag here (default: replace BAG)")
     p.set_defaults(func=_cmd_repair)
+    p = sub.add_parser("plot", help="thesis-style figures (PNG) of a recorded run")
+    p.add_argument("bag", help="rosbag2 folder or .mcap file of a run")
+    p.add_argument("--out", help="folder for the PNGs (default: plots/ next to the bag)")
+    p.set_defaults(func=_cmd_plot)
+    p = sub.add_parser("replay", help="republish a bag's topics on DDS with their recorded "
+                       "QoS, and /clock, so sim-time nodes follow it")
+    p.add_argument("bag", help="rosbag2 folder or .mcap file")
+    p.add_argument("--rate", type=float, default=1.0,
+                   help="times the recorded speed; 0: as fast as possible (default 1)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    p.add_argument("--no-clock", action="store_true", help="do not publish /clock")
+    p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
+                   help="ROS_DOMAIN_ID to publish on (default: the environment's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_replay)
+    p = sub.add_parser("reproduce", help="every simulation run of the thesis, scored against "
+                       "its tables (reproduce.md, reproduce.json)")
+    p.add_argument("--quick", action="store_true",
+                   help="a short subset on compressed timelines (CI)")
+    p.add_argument("--graph", action="store_true", help="run each row as a node graph on its "
+                   "own ROS_DOMAIN_ID (same numbers as in-process, ~10x slower)")
+    p.add_argument("--out", default="reproduce", help="output folder (default reproduce/)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_reproduce)
     from .sweep import SWEEPS
     p = sub.add_parser("sweep", help="range exploration (section 7.3): one run per value of a "
                        "parameter, a table of stability, tracking and telepresence",

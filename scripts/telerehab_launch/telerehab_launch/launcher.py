@@ -54,7 +54,13 @@ class RunOptions:
     progress: bool = True
     rt_priority: int | None = None
     record: bool = True
+    plot: bool = True
     stall_timeout: float = 60.0
+    site: object | None = None        # site.SiteOptions: start only that site's nodes (issue #5)
+
+    @property
+    def launcher_node(self) -> str:
+        return self.site.launcher_node if self.site is not None else LAUNCHER_NODE
 
 
 def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
@@ -106,7 +112,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set("evaluator", "strategy", sc.get("synthesis", "strategy", "none") if bilateral
                else "none")
         sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
-    others = [n for n in sc.nodes if n != "master_plant"] + [LAUNCHER_NODE]
+    others = [n for n in sc.nodes if n != "master_plant"] + [opts.launcher_node]
     sc.set("master_plant", "expected_nodes", others)
     values = sc.validate({n: specs_of(n) for n in sc.nodes})
     for name in sc.nodes:
@@ -201,7 +207,8 @@ def _executable(kind) -> str:
 class _Monitor:
     """The launcher's own node: start signal, progress, final score, loop statistics."""
 
-    def __init__(self, context, mode: str):
+    def __init__(self, context, mode: str, name: str = LAUNCHER_NODE,
+                 plant: str = "master_plant"):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -211,7 +218,8 @@ class _Monitor:
         from telerehab_common.qos import LATCHED_QOS, STATUS_QOS
         from telerehab_msgs.msg import Score
 
-        self.node = Node(LAUNCHER_NODE, context=context)
+        self.node = Node(name, context=context)
+        self.plant = plant
         self.started_wall = None
         self.sim_time = 0.0
         self.last_progress = time.monotonic()
@@ -245,7 +253,7 @@ class _Monitor:
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
-            if st.name != "master_plant":
+            if st.name != self.plant:
                 continue
             values = {kv.key: kv.value for kv in st.values}
             try:
@@ -307,22 +315,35 @@ def run_scenario(opts: RunOptions) -> dict:
     duration = values["master_plant"]["duration"]
     controller = values.get("master_controller", {}).get("controller", "")
     seed = values["master_plant"]["seed"]
+    site = opts.site
+    if site is not None and "slave_plant" not in sc.nodes:
+        raise RunError(f"site: scenario '{sc.name}' is not bilateral (no slave_plant)")
+    started = site.nodes(sc.nodes) if site is not None else list(sc.nodes)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = Path(opts.out or Path("runs") / f"{sc.name}-{controller}-{mode}-{stamp}")
+    tag = f"-{site.role}" if site is not None else ""
+    out = Path(opts.out or Path("runs") / f"{sc.name}-{controller}-{mode}{tag}-{stamp}")
     try:
         (out / "logs").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
-    if RECORDER in sc.nodes:
+    if RECORDER in started:
         if (out / "bag").exists():
             raise RunError(f"{out / 'bag'} exists already; choose another --out")
         sc.set(RECORDER, "output", str(out / "bag"))
     params_file = out / "params.yaml"
     params_file.write_text(sc.to_yaml())
 
-    domain = opts.domain_id if opts.domain_id is not None else _free_domain_id()
+    if site is not None:       # both sites must meet on one domain: no pid-based default
+        domain = opts.domain_id if opts.domain_id is not None else 0
+        for key, value in site.env().items():
+            if value:
+                os.environ[key] = value
+            else:
+                os.environ.pop(key, None)
+    else:
+        domain = opts.domain_id if opts.domain_id is not None else _free_domain_id()
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
                RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] {message}")
@@ -338,12 +359,24 @@ def run_scenario(opts: RunOptions) -> dict:
     children: list[_Child] = []
     composed = []
     monitor = None
+    link = None
     progress = _Progress(duration, opts.progress and not opts.quiet)
     wall0 = time.monotonic()
     try:
-        monitor = _Monitor(context, mode)
+        slave = site is not None and site.role == "slave"
+        monitor = _Monitor(context, mode, opts.launcher_node,
+                           "slave_plant" if slave else "master_plant")
         executor.add_node(monitor.node)
-        for name in sc.nodes:
+        if site is not None:
+            from .site import SiteLink, identity, site_banner
+            link = SiteLink(monitor.node, site, identity(sc.name, values), _say)
+            _say(f"{site.role} site of {sc.name} ({mode}) on ROS_DOMAIN_ID={domain}, "
+                 f"{site_banner(site)}; waiting for the {site.peer_role} site "
+                 f"(up to {site.peer_timeout:g} s)")
+            _handshake(executor, link, site, sc.name)
+            _say(f"peer ok: the {site.peer_role} site agrees on {sc.name} "
+                 f"(parameters {link.ident['params_hash']}); starting {', '.join(started)}")
+        for name in started:
             kind = NODES[name]
             ros_args = ["--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
             if kind.sim_time and mode == "lockstep":
@@ -358,7 +391,13 @@ def run_scenario(opts: RunOptions) -> dict:
             else:
                 children.append(_Child(name, [_executable(kind)] + ros_args, env,
                                        out / "logs" / f"{name}.log", echo=not opts.quiet))
-        prio = max((values[n]["thread_priority"] for n in sc.nodes), default=0)
+        prio = max((values[n]["thread_priority"] for n in started), default=0)
+        if site is not None and mode == "realtime" and prio and not opts.compose:
+            # the site's heartbeat must not starve behind its own SCHED_FIFO nodes (set after
+            # the children were forked, so that they do not inherit it)
+            reason = set_fifo_priority(prio)
+            if reason:
+                print(f"telerehab: warning: {reason}", file=sys.stderr, flush=True)
         if composed and mode == "realtime" and prio:
             # one process: the launcher's own threads run the loop
             reason = set_fifo_priority(prio)
@@ -383,10 +422,12 @@ def run_scenario(opts: RunOptions) -> dict:
                                    + (f": {last}" if last else ""))
             if monitor.started_wall is not None:
                 progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
-            if monitor.score is not None and (monitor.plant_stats is not None or
-                                              time.monotonic() - monitor.last_progress > 5.0):
+            if slave and monitor.plant_stats is not None:
                 break
-            if (monitor.score is None and monitor.plant_stats is not None
+            if not slave and monitor.score is not None and (
+                    monitor.plant_stats is not None or time.monotonic() - monitor.last_progress > 5.0):
+                break
+            if (not slave and monitor.score is None and monitor.plant_stats is not None
                     and time.monotonic() - monitor.last_progress > 15.0):
                 raise RunError("the plant finished but the evaluator published no final score "
                                "(it did not receive every sample)")
@@ -397,6 +438,8 @@ def run_scenario(opts: RunOptions) -> dict:
                 raise RunError(f"no progress for {opts.stall_timeout:g} s at t = "
                                f"{monitor.sim_time:.2f} s simulated")
         progress.update(duration, time.monotonic() - monitor.started_wall)
+        if link is not None:
+            _finish_barrier(executor, link, site)
     except KeyboardInterrupt:
         raise RunError("interrupted") from None
     finally:
@@ -410,6 +453,13 @@ def run_scenario(opts: RunOptions) -> dict:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
 
+    if slave:
+        report = {"scenario": sc.name, "mode": mode, "site": link.report(),
+                  "run": {"domain_id": domain, "plant": monitor.plant_stats or {}}}
+        (out / "site.json").write_text(json.dumps(dict(report["site"], plant=report["run"]["plant"]),
+                                                  indent=2) + "\n")
+        report["out"] = str(out)
+        return report
     score = monitor.score
     joints = []
     for j in score.joints:
@@ -430,11 +480,62 @@ def run_scenario(opts: RunOptions) -> dict:
     expected = int(round(duration / values["master_plant"]["period"]))
     if mode == "lockstep" and joints and joints[0]["samples"] != expected:
         raise RunError(f"evaluator scored {joints[0]['samples']} samples, expected {expected}")
+    if link is not None:
+        metrics["site"] = link.report()
+        (out / "site.json").write_text(json.dumps(metrics["site"], indent=2) + "\n")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     metrics["out"] = str(out)
     if RECORDER in sc.nodes:
         metrics["bag"] = str(out / "bag")
+        if opts.plot:
+            _plot(out)
     return metrics
+
+
+def _plot(out: Path) -> None:
+    """The run's figures into DIR/plots; a figure that cannot be drawn is a warning (the
+    run and its bag stand)."""
+    from telerehab_eval.bag import BagError
+    from telerehab_eval.plots import plot_bag
+    try:
+        plot_bag(out / "bag", out / "plots")
+    except BagError as exc:
+        _say(f"warning: no plots: {exc}")
+
+
+def _say(text: str) -> None:
+    print(f"telerehab: {text}", file=sys.stderr, flush=True)
+
+
+def _handshake(executor, link, site, scenario: str) -> None:
+    """Spin until the peer site agrees and has heard us; refuse a mismatch (after telling
+    the peer for a second) or a silent peer after ``peer_timeout``."""
+    t0 = time.monotonic()
+    while not link.ready:
+        executor.spin_once(timeout_sec=0.05)
+        if link.refusal is not None:
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:       # let the peer see our 'refused'
+                executor.spin_once(timeout_sec=0.05)
+            raise RunError(f"refused: {link.refusal}")
+        if time.monotonic() - t0 > site.peer_timeout:
+            raise RunError(f"no {site.peer_role} site answered within {site.peer_timeout:g} s: "
+                           f"start 'telerehab site {site.peer_role} {scenario}' with the same "
+                           "--domain-id and reachable --peer/--discovery settings")
+    link.state = "running"
+
+
+def _finish_barrier(executor, link, site) -> None:
+    """Keep this site's nodes up until the peer site has finished too (the master's channel
+    still feeds the slave's last samples), at most ``finish_timeout``."""
+    link.state = "done"
+    link.send()
+    end = time.monotonic() + site.finish_timeout
+    while time.monotonic() < end and not link.peer_done() and not link.watch.lost:
+        executor.spin_once(timeout_sec=0.05)
+    if not link.peer_done():
+        _say(f"the {site.peer_role} site did not report its end "
+             f"({'lost' if link.watch.lost else 'timeout'}); stopping")
 
 
 def format_table(m: dict) -> str:

@@ -1,0 +1,88 @@
+"""`telerehab reproduce --quick`: the in-process bilateral loop keeps the thesis' orderings
+of the three torque-synthesis strategies (SPEC section 6) on compressed timelines of
+qube-tele and exo-tele (adaptation 8 s, steps from 10 s, bilateral from 20 s (exo wrist:
+36 s)), noise on, 0.1 s each way, and the report says so. The full 150 s runs are in
+docs/results.md."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from telerehab_launch.reproduce import CHECKS, Job, evaluate, format_md, jobs_for, reproduce
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    doc = reproduce(out, quick=True, jobs=2, progress=False)
+    return out, doc, {r["name"]: r for r in doc["rows"]}
+
+
+def test_writes_json_and_markdown_with_every_row(quick):
+    out, doc, rows = quick
+    assert json.loads((out / "reproduce.json").read_text())["meta"] == doc["meta"]
+    md = (out / "reproduce.md").read_text()
+    for job in jobs_for(quick=True):
+        assert job.name in rows and f"| {job.name} |" in md
+    assert all(f"**{k}**" in md for k in CHECKS)
+
+
+def test_no_faults_and_tracking_unchanged_by_the_strategy(quick):
+    _, _, rows = quick
+    for prefix, strategies in (("qube-tele-arii", ("direct", "scaled", "htr")),
+                               ("exo-tele-rbfnn", ("direct", "htr"))):
+        runs = [rows[f"{prefix}-{s}"] for s in strategies]
+        assert all(r["checks"]["no fault"] for r in runs)
+        for j in range(len(runs[0]["joints"])):
+            xi = [r["joints"][j]["xi_max_deg"] for r in runs]
+            assert max(xi) < 1.5 * min(xi)
+
+
+def test_qube_telepresence_orderings(quick):
+    _, _, rows = quick
+    d, s, h = (rows[f"qube-tele-arii-{k}"]["joints"][0] for k in ("direct", "scaled", "htr"))
+    assert 0.5 < d["tp_max_nm"] < 1.5 and 0.5 < s["tp_max_nm"] < 1.5
+    assert s["tp_rmse_nm"] > d["tp_rmse_nm"] > h["tp_rmse_nm"]
+    assert h["tp_rmse_nm"] < 0.05
+    assert rows["qube-tele-arii-htr"]["checks"]["RMSE order"]
+
+
+def test_exo_telepresence_orderings(quick):
+    _, _, rows = quick
+    for j, (lo, hi) in enumerate([(0.5, 1.5), (0.3, 0.9)]):     # joint 2 around 0.6 Nm
+        d, h = rows["exo-tele-rbfnn-direct"]["joints"][j], rows["exo-tele-rbfnn-htr"]["joints"][j]
+        assert lo < d["tp_max_nm"] < hi
+        assert d["tp_rmse_nm"] > h["tp_rmse_nm"] and h["tp_rmse_nm"] < 0.05
+
+
+def test_htr_region_f_lags_region_e(quick):
+    _, _, rows = quick
+    for prefix in ("qube-tele-arii", "exo-tele-rbfnn"):
+        for d, h in zip(rows[f"{prefix}-direct"]["joints"], rows[f"{prefix}-htr"]["joints"]):
+            assert h["region_f_start_s"] > h["region_e_start_s"] + 1.0     # torque build-up
+            assert d["region_f_start_s"] < d["region_e_start_s"] + 1.0     # E and F overlap
+
+
+def _row(job, joints, fault=""):
+    return {"job": job.__dict__, "name": job.name, "table": job.table(), "wall_s": 0.0,
+            "fault": fault, "joints": joints}
+
+
+def test_checks_fail_when_the_numbers_are_off():
+    htr = Job("qube-tele", "arii", "htr")
+    joint = {"name": "joint1", "xi_max_deg": 2.5, "xi_rmse_deg": 1.0, "region_e_start_s": 100.0}
+    good = dict(joint, tp_max_nm=0.04, tp_rmse_nm=0.01, region_f_start_s=106.0)
+    slow = dict(joint, tp_max_nm=0.20, tp_rmse_nm=0.01, region_f_start_s=99.0)
+    rows = evaluate([_row(htr, [good]), _row(Job("qube-tele", "arii", "htr", 1), [slow], "velocity")])
+    assert all(rows[0]["checks"].values())
+    bad = rows[1]["checks"]
+    assert not bad["no fault"] and not bad["HTR TP ≤ 0.05"] and not bad["F after E"]
+    single = Job("exo-single", "arii")
+    far = [{"name": "elbow", "xi_max_deg": 1.2, "xi_rmse_deg": 0.1, "q_imp_max_deg": 68.0},
+           {"name": "wrist", "xi_max_deg": 0.1, "xi_rmse_deg": 0.0, "q_imp_max_deg": 40.0}]
+    checks = evaluate([_row(single, far)])[0]["checks"]
+    assert not checks["tracking"] and not checks["q_imp peak"]
+    md = format_md(rows, {"quick": False, "engine": "inprocess", "jobs": 1, "runs": 2,
+                          "wall_s": 1.0, "cpus": 2, "rows_passed": 1})
+    assert "0.04 → 0.040" not in md and "0.0 → 0.040" in md and "velocity" in md

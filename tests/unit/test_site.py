@@ -1,0 +1,72 @@
+"""ROS-free parts of the two-site launcher: node split, network settings, handshake
+comparison, clock probe and peer liveness."""
+from __future__ import annotations
+
+import pytest
+
+from telerehab_common.checks import PeerWatch
+from telerehab_launch.site import (ClockProbe, SiteError, SiteOptions, compare,
+                                   shared_hash)
+
+NODES = ["master_plant", "master_controller", "reference", "synthesis", "channel",
+         "slave_plant", "slave_controller", "therapist", "evaluator", "recorder"]
+
+
+def test_each_site_starts_its_nodes_and_the_channel_where_asked():
+    assert SiteOptions("master").nodes(NODES) == [
+        "master_plant", "master_controller", "reference", "synthesis", "channel", "evaluator",
+        "recorder"]
+    assert SiteOptions("slave").nodes(NODES) == ["slave_plant", "slave_controller", "therapist"]
+    assert "channel" in SiteOptions("slave", channel="slave").nodes(NODES)
+
+
+def test_default_stays_on_the_host_and_peers_force_udp():
+    env = SiteOptions("master").env()
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and env["ROS_STATIC_PEERS"] == ""
+    assert "FASTDDS_BUILTIN_TRANSPORTS" not in env
+    env = SiteOptions("master", peers=["10.0.0.2"]).env()
+    assert env["ROS_STATIC_PEERS"] == "10.0.0.2" and env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    assert SiteOptions("slave", discovery="subnet").env()["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    with pytest.raises(SiteError, match="--peer"):
+        SiteOptions("master", peers=["a b"]).check()
+
+
+def test_compare_names_the_first_difference():
+    mine = {"scenario": "qube-tele", "testbed": "qube", "joints": 1, "mode": "lockstep",
+            "params_hash": "aa"}
+    assert compare(mine, dict(mine), "slave") is None
+    assert "joint count mismatch" in compare(mine, dict(mine, joints=2), "slave")
+    assert "parameter mismatch" in compare(mine, dict(mine, params_hash="bb"), "slave")
+
+
+def test_hash_ignores_local_settings_only():
+    a = {"master_plant": {"period": 0.001, "thread_priority": 50, "expected_nodes": ["x"]},
+         "recorder": {"output": "/here"}}
+    b = {"master_plant": {"period": 0.001, "thread_priority": 0, "expected_nodes": []},
+         "recorder": {"output": "/there"}}
+    assert shared_hash(a) == shared_hash(b)
+    assert shared_hash(a) != shared_hash({"master_plant": {"period": 0.002}})
+
+
+def test_clock_probe_recovers_offset_and_round_trip():
+    probe = ClockProbe()
+    offset, oneway = 3_000_000, 500_000          # peer 3 ms ahead, 0.5 ms each way
+    for i in range(20):
+        t1 = 10**12 + i * 10**8
+        t2 = t1 + oneway + offset
+        t3 = t2 + 1_000_000                       # the peer answers 1 ms later
+        t4 = t3 - offset + oneway
+        probe.add(t1, t2, t3, t4)
+    s = probe.summary()
+    assert s["rtt_p50_ms"] == pytest.approx(1.0)
+    assert s["peer_clock_offset_ms"] == pytest.approx(3.0)
+
+
+def test_peer_watch_lost_and_back():
+    w = PeerWatch(0.5)
+    assert w.check(0.0) is None                   # never heard: nothing to lose
+    w.heard(1.0)
+    assert w.check(1.4) is None and w.check(1.6) == "lost" and w.lost
+    assert w.check(2.0) is None                   # reported once
+    assert w.heard(3.0) == "back" and not w.lost
+    assert [e["event"] for e in w.events] == ["lost", "back"]
