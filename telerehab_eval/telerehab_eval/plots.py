@@ -23,6 +23,7 @@ rosbags (:meth:`Bag.messages`).
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass, field
@@ -150,7 +151,6 @@ def _join(*parts: tuple[np.ndarray, dict]) -> tuple[np.ndarray, dict]:
 def _regions_of(path: Path, params: dict | None, n: int):
     """(E, F) starts per joint [s] (NaN: none) from the run's metrics: metrics.json next
     to the bag folder, else the offline score of the bag."""
-    import json
     file = path.parent / "metrics.json"
     metrics = None
     if params is None and file.is_file():

@@ -138,8 +138,8 @@ def compress(exo: bool, bilateral: bool) -> list[tuple[str, str, object]]:
     return sets
 
 
-def _overrides(job: Job, quick: bool, extra=()) -> list[tuple[str, str, object]]:
-    sc = load(job.scenario)
+def _overrides(job: Job, sc, quick: bool, extra=()) -> list[tuple[str, str, object]]:
+    """The (node, param, value) settings of a job on its loaded scenario ``sc``."""
     sets = [parse_set(t) for t in sc.launcher["cases"][str(job.case)]["set"]] if job.case else []
     if quick:
         sets += compress(job.scenario.startswith("exo"), job.bilateral)
@@ -154,7 +154,7 @@ def _inprocess(job: Job, quick: bool, extra=()) -> dict:
     from .bilateral_sim import simulate_bilateral
     from .simulate import simulate_single
     sc = load(job.scenario)
-    for node, param, value in _overrides(job, quick, extra):
+    for node, param, value in _overrides(job, sc, quick, extra):
         sc.set(node, param, value)
     if job.bilateral:
         r = simulate_bilateral(sc)
@@ -169,7 +169,7 @@ def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
     from telerehab_eval.bag import Bag
     args = [sys.executable, "-m", "telerehab_launch.cli", "run", job.scenario, "--out",
             str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress"]
-    sets = _overrides(job, quick, extra)
+    sets = _overrides(job, load(job.scenario), quick, extra)
     args += [a for node, param, value in sets
              for a in ("--set", f"{node}.{param}:={json.dumps(value)}")]
     res = subprocess.run(args, capture_output=True, text=True)
