@@ -89,6 +89,11 @@ RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("queue_depth", 10000, "Reader cache of each subscription [messages]: bursts "
               "wait here until they are written (at least the graph's depth is used)",
               low=1, high=1_000_000),
+    ParamSpec("settle_time", 0.3, "On stop, keep taking messages until none arrived for this "
+              "long (samples still in flight when the run ended, resent by reliable QoS) [s]",
+              0.0, 10.0),
+    ParamSpec("settle_timeout", 3.0, "On stop, the longest wait for the topics to settle [s]",
+              0.0, 60.0),
 )
 
 _DRAIN_LIMIT = 200       # messages taken per callback beyond the one it was called with
@@ -249,6 +254,19 @@ class RecorderNode(Node):
                 n += 1
         return n
 
+    def settle(self, executor) -> None:
+        """Stopping: spin until no message arrived for ``settle_time`` (at most
+        ``settle_timeout``), so what was in flight when the run ended is recorded too."""
+        now = time.monotonic()
+        quiet_since, deadline = now, now + self.p["settle_timeout"]
+        while now < deadline and now - quiet_since < self.p["settle_time"]:
+            before = self.sink.message_count
+            executor.spin_once(timeout_sec=0.05)
+            self.drain()
+            now = time.monotonic()
+            if self.sink.message_count != before:
+                quiet_since = now
+
     def sink_type(self, topic: str) -> str:
         return next(t for (name, t) in self.sink.connections if name == topic)
 
@@ -312,6 +330,12 @@ def main(args=None) -> int:
                     (node.get_logger().error if done.code else node.get_logger().info)(done.reason)
                 code = done.code
                 break
+        if stop and node.failed is None and rclpy.ok():
+            try:
+                node.settle(executor)
+            except NodeExit as done:
+                node.get_logger().error(done.reason)
+                code = done.code
     finally:
         if node is not None:
             node.destroy_node()
