@@ -51,7 +51,7 @@ _S32 = (-2**31, 2**31 - 1)
 THERAPIST_PARAMS = COMMON_PARAMS + (
     ParamSpec("source", "integral", "Therapist input: 'integral' (model 4.19), 'evdev' (Linux "
               "input device) or 'joy' (sensor_msgs/Joy)", choices=SOURCES),
-    ParamSpec("gain", [0.5, 0.5], "Per joint: integral K_t of (4.19) [Nm/(rad s)]; evdev/joy: "
+    ParamSpec("gain", [0.2, 0.2], "Per joint: integral K_t of (4.19) [Nm/(rad s)]; evdev/joy: "
               "torque at full deflection [Nm]", 0.0, 1e3),
     ParamSpec("torque_max", [5.0, 5.0], "Clip of the published tau_t per joint, every source [Nm]",
               1e-3, 1e3),

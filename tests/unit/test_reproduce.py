@@ -60,8 +60,10 @@ def test_htr_region_f_lags_region_e(quick):
     _, _, rows = quick
     for prefix in ("qube-tele-arii", "exo-tele-rbfnn"):
         for d, h in zip(rows[f"{prefix}-direct"]["joints"], rows[f"{prefix}-htr"]["joints"]):
-            assert h["region_f_start_s"] > h["region_e_start_s"] + 1.0     # torque build-up
-            assert d["region_f_start_s"] < d["region_e_start_s"] + 1.0     # E and F overlap
+            lag_d = d["region_f_start_s"] - d["region_e_start_s"]
+            lag_h = h["region_f_start_s"] - h["region_e_start_s"]
+            assert lag_h > 1.0                 # HTR: the master waits for the torque build-up
+            assert 0.0 <= lag_d < 0.25 * lag_h  # alpha = 1: it moves with the first torque
 
 
 def _row(job, joints, fault=""):

@@ -61,3 +61,22 @@ def test_cli_sweep_runs_and_prints_the_table():
     assert [ln.split()[0] for ln in lines[1:3]] == ["0.05", "0.1"]
     bad = subprocess.run(cmd[:3] + ["speed", "1.0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1 and "unknown sweep parameter" in bad.stderr
+
+
+def test_default_therapist_keeps_the_range_of_section_7_3():
+    """Section 7.3 on the compressed qube-tele timeline (RBFNN-I, HTR, default K_t): stable at
+    1.1 s each way and at psi 0.001 and 0.04, unstable at 2.0 s each way. The integral
+    therapist overshoots by about K_t times the loop delay (docs/assumptions.md): with
+    K_t = 0.5 the 1.1 s row faults, so this fails if the gain or the delay handling drifts."""
+    from telerehab_launch.reproduce import compress
+    from telerehab_launch.sweep import run_sweep
+    base = [f"{n}.{p}:={v!r}" for n, p, v in compress(exo=False, bilateral=True)]
+    base += [f"{n}.controller:='rbfnn'" for n in ("master_controller", "slave_controller")]
+    base += ["synthesis.strategy:='htr'"]
+    delay = run_sweep("qube-tele", "delay", [1.1, 2.0], base, progress=False)
+    psi = run_sweep("qube-tele", "psi", [0.001, 0.04], base, progress=False)
+    assert [r.stable for r in delay] == [True, False], format_sweep("delay", delay)
+    assert "left the software range" in delay[1].reason
+    assert all(r.stable for r in psi), format_sweep("psi", psi)
+    # lower psi, lower fidelity (the thesis: TP 0.4 / 0.1 Nm at 0.001), still bounded
+    assert psi[0].tp_rmse_nm[0] > psi[1].tp_rmse_nm[0]

@@ -155,5 +155,5 @@ slave_controller:
 therapist:
   ros__parameters:
     source: integral         # integral (4.19) | evdev | joy
-    gain: [0.5]            # K_t [Nm/(rad s)]: ~6 s build-up, as in the thesis
+    gain: [0.2]            # K_t [Nm/(rad s)]: identified from Table 5.12 (docs/assumptions.md)
     torque_max: [3.0]
