@@ -11,6 +11,21 @@ from .scenario import ScenarioError, available, load
 __all__ = ["main"]
 
 
+def _error(text, code: int) -> int:
+    """Print the one-line error of a subcommand and return its exit code."""
+    print(f"telerehab: error: {text}", file=sys.stderr)
+    return code
+
+
+def _run_options(args, **extra) -> RunOptions:
+    """RunOptions from the arguments ``run`` and ``site`` share, plus ``extra``."""
+    return RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
+                      strategy=args.strategy, case=args.case, seed=args.seed,
+                      duration=args.duration, out=args.out, sets=args.set or [],
+                      domain_id=args.domain_id, quiet=args.quiet, progress=not args.no_progress,
+                      rt_priority=args.rt_priority, record=not args.no_record, **extra)
+
+
 def _cmd_scenarios(args) -> int:
     table = available()
     width = max((len(n) for n in table), default=0)
@@ -24,17 +39,11 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    opts = RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
-                      strategy=args.strategy, case=args.case,
-                      seed=args.seed, duration=args.duration, out=args.out, sets=args.set or [],
-                      compose=args.compose, domain_id=args.domain_id, quiet=args.quiet,
-                      progress=not args.no_progress, rt_priority=args.rt_priority,
-                      record=not args.no_record, plot=not args.no_plot)
+    opts = _run_options(args, compose=args.compose, plot=not args.no_plot)
     try:
         metrics = run_scenario(opts)
     except RunError as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 1
+        return _error(exc, 1)
     print(format_table(metrics))
     print(f"metrics: {metrics['out']}/metrics.json" +
           (f"; bag: {metrics['bag']}" if "bag" in metrics else ""))
@@ -52,8 +61,7 @@ def _cmd_score(args) -> int:
         params = load_params(args.params) if args.params else None
         result = score_bag(args.bag, params)
     except (BagError, ParamError) as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(exc, 2)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -83,8 +91,7 @@ def _cmd_sweep(args) -> int:
                          xi_bound_deg=args.xi_bound, lockup_s=args.lockup,
                          progress=not args.no_progress)
     except (ScenarioError, ValueError) as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 1
+        return _error(exc, 1)
     print(format_sweep(args.param, rows))
     return 0
 
@@ -94,8 +101,7 @@ def _cmd_repair(args) -> int:
     try:
         res = repair(args.bag, args.out)
     except BagError as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(exc, 2)
     cut = f"; the recording was cut ({res.reason})" if res.truncated else ""
     print(f"{res.path}: {res.message_count} messages on {len(res.counts)} topics{cut}")
     return 0
@@ -107,8 +113,7 @@ def _cmd_plot(args) -> int:
     try:
         files = plot_bag(args.bag, args.out)
     except BagError as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(exc, 2)
     for path in files:
         print(path)
     return 0
@@ -121,8 +126,7 @@ def _cmd_replay(args) -> int:
         stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
                            domain_id=args.domain_id, progress=not args.no_progress)
     except BagError as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(exc, 2)
     except KeyboardInterrupt:
         print("telerehab: replay interrupted", file=sys.stderr)
         return 130
@@ -136,8 +140,7 @@ def _cmd_reproduce(args) -> int:
         doc = reproduce(args.out, quick=args.quick, engine="graph" if args.graph else "inprocess",
                         jobs=args.jobs, progress=not args.no_progress)
     except OSError as exc:
-        print(f"telerehab: error: {args.out}: {exc.strerror}", file=sys.stderr)
-        return 1
+        return _error(f"{args.out}: {exc.strerror}", 1)
     meta = doc["meta"]
     print(f"{meta['runs']} runs in {meta['wall_s'] / 60:.1f} min; checks hold in "
           f"{meta['rows_passed']} of {meta['runs']} rows; {args.out}/reproduce.md, "
@@ -153,18 +156,12 @@ def _cmd_site(args) -> int:
     try:
         site.check()
     except SiteError as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 2
-    opts = RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
-                      strategy=args.strategy, case=args.case, seed=args.seed,
-                      duration=args.duration, out=args.out, sets=args.set or [],
-                      domain_id=args.domain_id, quiet=args.quiet, progress=not args.no_progress,
-                      rt_priority=args.rt_priority, record=not args.no_record, site=site)
+        return _error(exc, 2)
+    opts = _run_options(args, site=site)
     try:
         result = run_scenario(opts)
     except RunError as exc:
-        print(f"telerehab: error: {exc}", file=sys.stderr)
-        return 1
+        return _error(exc, 1)
     if args.role == "master":
         print(format_table(result))
     clock = result["site"]["clock"]
