@@ -32,7 +32,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
+from telerehab_common.checks import InputError, finite_vector, future_stamp, set_stamp, stamp_ns
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.node_main import run_node
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
@@ -153,6 +153,8 @@ class ChannelNode(Node):
         self._join(1, topic, stamp_ns(msg.header.stamp), value)
 
     def _join(self, part: int, topic: str, ns: int, value) -> None:
+        if self._future(topic, ns):
+            return
         resolved, reason = self.join.add(part, ns, value)
         if reason:
             self._bad(topic, reason)
@@ -180,8 +182,18 @@ class ChannelNode(Node):
             value = None
         self._input("s2m", stamp_ns(msg.header.stamp), value)
 
+    def _future(self, topic: str, ns: int) -> bool:
+        """A stamp far ahead of this node's clock is refused (never becomes the newest)."""
+        try:
+            future_stamp(ns, self.get_clock().now().nanoseconds,
+                         int(self.p["future_horizon"] * 1e9), topic)
+        except InputError as exc:
+            self._bad(topic, exc)
+            return True
+        return False
+
     def _input(self, prefix: str, ns: int, item) -> None:
-        if prefix in self.done:
+        if prefix in self.done or self._future(f"{prefix} input", ns):
             return
         receipt = self.timing[prefix].receive(ns, item)
         if receipt.reason:

@@ -70,6 +70,8 @@ def _stream_specs(prefix: str, what: str) -> tuple[ParamSpec, ...]:
 CHANNEL_PARAMS = COMMON_PARAMS + (
     ParamSpec("seed", 0, "Seed of the delay and loss generators (each stream gets its own)",
               low=0, high=2**31 - 1),
+    ParamSpec("future_horizon", 1.0, "A master sample stamped more than this ahead of the "
+              "node's clock is refused as from the future [s]", 1e-3, 3600.0),
     ParamSpec("stats_period", 1.0, "/channel/stats is published every this many seconds "
               "(simulated in lockstep, wall in realtime) and once at the end [s]", 1e-3, 3600.0),
     ParamSpec("tick_period", 0.0005, "Realtime: the release timer fires at the next due "

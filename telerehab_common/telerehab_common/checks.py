@@ -5,7 +5,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["InputError", "finite_vector", "stamp_ns", "set_stamp", "PeerWatch"]
+__all__ = ["InputError", "finite_vector", "future_stamp", "FUTURE_HORIZON_NS", "stamp_ns", "set_stamp", "PeerWatch"]
 
 
 class InputError(ValueError):
@@ -24,6 +24,19 @@ def finite_vector(values: Sequence[float], n: int, what: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{what}: non-finite value {arr.tolist()}", "non-finite")
     return arr
+
+
+FUTURE_HORIZON_NS = 1_000_000_000
+"""Default horizon of :func:`future_stamp`: far above any loop or channel lag of a run."""
+
+
+def future_stamp(stamp: int, now: int, horizon: int, what: str) -> None:
+    """InputError ("future") when ``stamp`` is more than ``horizon`` ahead of ``now`` (all
+    integer ns): a node that took it as its newest sample would refuse every real sample
+    after it as older."""
+    if stamp > now + horizon:
+        raise InputError(f"{what}: stamp {stamp} ns is {(stamp - now) * 1e-9:.3f} s ahead of "
+                         "the clock, a stamp from the future", "future")
 
 
 def stamp_ns(stamp) -> int:

@@ -7,7 +7,7 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-from .process import set_fifo_priority
+from .process import set_fifo_priority, set_normal_scheduler
 from .spec import ParamError
 
 __all__ = ["run_node", "NodeExit", "apply_thread_priority"]
@@ -66,12 +66,15 @@ def run_node(make: Callable[[], object], args=None) -> int:
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return 2
         apply_thread_priority(node)
+        from .graph_guard import install_graph_guard   # (imports NodeExit from here)
+        install_graph_guard(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         code = spin_until_exit(executor, node.get_logger())
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
+        set_normal_scheduler()        # shutting down is no loop: never under RLIMIT_RTTIME
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -14,11 +14,18 @@ COMMON_PARAMS = (
     ParamSpec("mode", "lockstep", "Time mode: 'lockstep' (plant owns a simulated /clock, "
               "deterministic) or 'realtime' (wall clock)", choices=MODES),
     ParamSpec("period", 0.001, "Control/plant sample period [s]", low=1e-4, high=0.1),
-    ParamSpec("duration", 150.0, "Length of the run in simulated time [s]", low=0.0, high=86400.0),
+    ParamSpec("duration", 150.0, "Length of the run in simulated time [s]", low=1e-3, high=86400.0),
     ParamSpec("joint_names", ["elbow", "wrist"], "Joint names, in joint order (JointState.name)"),
     ParamSpec("bilateral_start", [100.0, 126.0], "Start of region E per joint, when bilateral "
               "operation becomes possible (therapist, torque synthesis, telepresence metrics) [s]",
               0.0, 1e9),
+    # Graph identity (telerehab_common.identity): the launcher gives every run its own id.
+    ParamSpec("run_id", "", "Id of the run this node belongs to; the master plant sends it with "
+              "/telerehab/start and every node refuses a start of another run (empty: the "
+              "first run seen)"),
+    ParamSpec("graph_check", True, "Fault when a loop topic this node subscribes has a "
+              "publisher other than its one node of docs/topics.md (a second graph or a stray "
+              "tool on the domain); off only for tests that play a node's peers"),
     # All nodes alike, the recorder and evaluator too: on a CPU-bound machine observers on
     # the normal scheduler starve and lose the record of the run (docs/results.md).
     ParamSpec("thread_priority", 50, "Realtime mode only: SCHED_FIFO priority of the node's "

@@ -89,17 +89,26 @@ class AdaptiveImpedanceController:
         self.impedance.reset()
         self.fault = ""
 
-    def _check_limits(self, q: np.ndarray, qd: np.ndarray) -> str:
+    def _outside_range(self, x: np.ndarray, what: str = "") -> str:
+        """One line when x leaves [position_min - tolerance, position_max + tolerance]."""
         lim = self.limits
         low, high = lim.position_min - lim.position_tolerance, lim.position_max + lim.position_tolerance
         for i in range(self.n):
-            if not (low[i] <= q[i] <= high[i]):
-                return (f"joint {i + 1} at {np.degrees(q[i]):.1f} deg left the software range "
-                        f"[{np.degrees(low[i]):.1f}, {np.degrees(high[i]):.1f}] deg")
-            if abs(qd[i]) > lim.velocity_max[i]:
-                return (f"joint {i + 1} velocity {qd[i]:.2f} rad/s exceeds "
-                        f"{lim.velocity_max[i]:.2f} rad/s")
+            if not (low[i] <= x[i] <= high[i]):
+                return (f"{what}joint {i + 1} at {np.degrees(x[i]):.1f} deg left the software "
+                        f"range [{np.degrees(low[i]):.1f}, {np.degrees(high[i]):.1f}] deg")
         return ""
+
+    def _check_limits(self, q: np.ndarray, qd: np.ndarray, q_imp: np.ndarray) -> str:
+        """Joint range and velocity (section 4.4.2), and the impedance reference q_d,imp:
+        outside the range the controller would drive the joint out too, whatever the
+        cause (e.g. an impedance state integrated over a long gap)."""
+        fault = self._outside_range(q)
+        for i in range(self.n):
+            if not fault and abs(qd[i]) > self.limits.velocity_max[i]:
+                fault = (f"joint {i + 1} velocity {qd[i]:.2f} rad/s exceeds "
+                         f"{self.limits.velocity_max[i]:.2f} rad/s")
+        return fault or self._outside_range(q_imp, "impedance reference q_d,imp of ")
 
     def update(self, q, qd, ref: Sample, tau_p_meas, tau_net, dt: float,
                adapt: bool = True) -> ControlStep:
@@ -119,8 +128,10 @@ class AdaptiveImpedanceController:
         tau_r = g.kr * r / (np.abs(r) + g.eps)                                   # (5.34), smoothed
         u_raw = (self.estimator.feedforward(q, qd, a, b)                         # (5.16)/(6.7)
                  - g.kp * r - g.ki * self.integral - tau_r + np.asarray(tau_p_meas, dtype=float))
+        q_imp = ref.position + imp.position                                     # (5.10)
+        qd_imp = ref.velocity + imp.velocity                                    # (5.11)
         if not self.fault:
-            self.fault = self._check_limits(q, qd)
+            self.fault = self._check_limits(q, qd, q_imp)
         if not np.all(np.isfinite(u_raw)) and not self.fault:
             self.fault = "control law produced a non-finite command"
         if self.fault:
@@ -130,8 +141,6 @@ class AdaptiveImpedanceController:
             u = np.clip(u_raw, -self.limits.torque_max, self.limits.torque_max)
         saturated = bool(np.any(np.abs(u_raw) > self.limits.torque_max))
         estimates = self.estimator.values()
-        q_imp = ref.position + imp.position                                     # (5.10)
-        qd_imp = ref.velocity + imp.velocity                                    # (5.11)
         if adapt:
             self.estimator.adapt(q, qd, a, b, r, dt)                            # (5.44)/(6.35-6.36)
         if not self.fault:

@@ -24,7 +24,8 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
 from telerehab_common.endpoints import publisher, subscription
-from telerehab_common.checks import InputError, PeerWatch, finite_vector, stamp_ns
+from telerehab_common.checks import (FUTURE_HORIZON_NS, InputError, PeerWatch, finite_vector,
+                                     future_stamp, stamp_ns)
 from telerehab_common.node_main import run_node
 from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, loop_qos
@@ -36,6 +37,7 @@ from .config import CONTROLLER_PARAMS, build_controller
 from .reference import Sample
 
 _MAX_PENDING = 5000
+_REALTIME_KEEP = 8          # realtime: samples of parts kept behind the newest state
 
 
 class ControllerNode(Node):
@@ -76,13 +78,15 @@ class ControllerNode(Node):
         self.zero = np.zeros(self.n)
         self.last_k = -1
         self.fault_logged = False
+        self.last_state: ControllerState | None = None   # held for rejected samples
         self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.estimate_names = list(getattr(self.law.estimator, "names", ()))
         self.get_logger().info(f"{p['controller']} controller for {self.n} joint(s)")
 
     # -- inputs -----------------------------------------------------------------
-    def _bad(self, what: str, exc: Exception) -> None:
+    def _bad(self, what: str, exc: Exception) -> str:
         self.log_rejected(f"{what}:{getattr(exc, 'kind', '')}", f"rejected {what}: {exc}")
+        return f"{what}: {exc}"
 
     def on_start(self, msg: Header) -> None:
         if self.grid is None:
@@ -117,10 +121,10 @@ class ControllerNode(Node):
             q = finite_vector(msg.position, self.n, "/master/joint_states position")
             qd = finite_vector(msg.velocity, self.n, "/master/joint_states velocity")
         except InputError as exc:
-            self._bad("joint state", exc)
-            self._publish_zero(msg.header)
+            self._publish_zero(msg.header, self._bad("joint state", exc))
             return
         self.states[ns] = (q, qd, msg.header)
+        self._prune_realtime(ns)
         self.try_step()
 
     def on_human_torque(self, msg: JointTorque) -> None:
@@ -130,6 +134,7 @@ class ControllerNode(Node):
         except InputError as exc:
             self._bad("human torque", exc)
             self.torques[ns] = None
+        self._prune_realtime(ns)
         self.try_step()
 
     def on_site_motion(self, msg: SiteMotion) -> None:
@@ -188,11 +193,11 @@ class ControllerNode(Node):
                 break
             if not self._has_ref(ns):
                 if self.refs and min(self.refs) > ns:     # its reference will never come
-                    self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
+                    why = self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
                     _, _, header = self.states.pop(ns)
                     self.torques.pop(ns, None)
                     self.tau_nets.pop(ns, None)
-                    self._publish_zero(header)
+                    self._publish_zero(header, why)
                     continue
                 break
             self._step(ns)
@@ -213,6 +218,11 @@ class ControllerNode(Node):
         tau_p = self.torques.pop(ns)
         ref = self.refs.pop(ns) if self.lockstep or not self.slave else self._realtime_ref()
         k = self.grid.tick(ns)
+        try:      # a future sample taken as the newest would make every real one stale
+            future_stamp(ns, self.get_clock().now().nanoseconds, FUTURE_HORIZON_NS, "sample")
+        except InputError as exc:
+            self._bad("sample", exc)
+            return
         if k <= self.last_k:
             self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
             return
@@ -221,7 +231,7 @@ class ControllerNode(Node):
         else:
             tau_net = tau_p if self.source == "patient" else self.zero
         if tau_p is None or tau_net is None:
-            self._publish_zero(header)
+            self._publish_zero(header, "human torque" if tau_p is None else "tau_net")
             return
         if self.hold is None:
             self.hold = q.copy()
@@ -256,6 +266,7 @@ class ControllerNode(Node):
         st.estimate_names = self.estimate_names
         st.estimates = np.asarray(step.estimates, dtype=float).tolist()
         self.pub_state.publish(st)
+        self.last_state = st
 
     def _realtime_ref(self) -> Sample | None:
         """Slave, realtime: the newest master motion, or its position held still when it
@@ -269,9 +280,35 @@ class ControllerNode(Node):
             return Sample(ref.position, self.zero, self.zero)
         return ref
 
-    def _publish_zero(self, header) -> None:
+    def _prune_realtime(self, ns: int) -> None:
+        """Realtime: parts older than the newest state by more than a few periods can never
+        be used (only the newest complete sample is stepped); dropping them keeps each
+        arrival O(1), where a backlog made every message scan thousands (issue #12)."""
+        if self.lockstep or self.grid is None:
+            return
+        cut = ns - _REALTIME_KEEP * self.grid.period_ns
+        for pending in (self.states, self.torques):
+            if len(pending) > _REALTIME_KEEP:
+                for old in [x for x in pending if x < cut]:
+                    pending.pop(old)
+
+    def _publish_zero(self, header, reason: str) -> None:
+        """Zero command for a sample whose input was rejected, and its ControllerState
+        (``rejected``, the last q_d,imp held) so that the sample is scored as what happened."""
+        zero = [0.0] * self.n
         self.pub_cmd.publish(JointTorque(header=header, role="command", name=self.names,
-                                         torque=[0.0] * self.n))
+                                         torque=zero))
+        last = self.last_state
+        nan = [float("nan")] * self.n
+        st = ControllerState(header=header, controller=self.law.name, name=self.names,
+                             command=zero, command_unsaturated=zero, rejected=True,
+                             rejected_reason=reason, fault=bool(self.law.fault),
+                             fault_reason=self.law.fault)
+        for field in ("position_desired", "velocity_desired", "acceleration_desired",
+                      "position_impedance", "velocity_impedance", "tau_net"):
+            setattr(st, field, list(getattr(last, field)) if last is not None else nan)
+        st.impedance_error = st.impedance_error_rate = st.sliding_error = nan
+        self.pub_state.publish(st)
 
 
 def main(args=None) -> int:

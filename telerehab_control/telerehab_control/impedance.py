@@ -19,8 +19,10 @@ class ImpedanceModel:
     thesis' figures (q_d,imp peaks at 68.2 deg for q_d = 90 deg) need the resisting torque
     to pull q_d,imp back toward rest, hence the minus sign (docs/design.md).
 
-    The state (q~, q~') is integrated exactly enough with RK4 for any period used here
-    (the model's fastest pole is ~47 rad/s with the thesis values).
+    The state (q~, q~') is integrated with RK4 in sub-steps of at most
+    :attr:`max_step` (half the inverse of the fastest pole, ~10 ms with the thesis values,
+    so one sub-step at the usual 1 ms): a long dt, e.g. a realtime loop that skipped
+    samples, stays accurate instead of leaving RK4's stability region (h |pole| > 2.8).
     """
 
     def __init__(self, inertia, damping, stiffness):
@@ -31,11 +33,18 @@ class ImpedanceModel:
             raise ValueError("impedance J must be > 0 and B, K >= 0")
         self.position = np.zeros_like(self.j)   # q~_tau_net
         self.velocity = np.zeros_like(self.j)   # q~_tau_net'
+        self.max_step = 0.5 / float(np.max(self.fastest_pole()))
 
     @property
     def damping_ratio(self) -> np.ndarray:
         """zeta = b / (2 sqrt(j k)), inverse of (5.7)."""
         return self.b / (2.0 * np.sqrt(self.j * self.k))
+
+    def fastest_pole(self) -> np.ndarray:
+        """|s| of the fastest root of J s^2 + B s + K per joint [rad/s]."""
+        disc = self.b**2 - 4.0 * self.j * self.k
+        real = (self.b + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * self.j)
+        return np.maximum(np.where(disc >= 0.0, real, np.sqrt(self.k / self.j)), 1e-9)
 
     def acceleration(self, position, velocity, tau_net) -> np.ndarray:
         """q~'' = (-tau_net - B q~' - K q~) / J, eq. (5.5)."""
@@ -44,6 +53,13 @@ class ImpedanceModel:
     def step(self, tau_net, dt: float) -> np.ndarray:
         """Advance by dt with tau_net held; returns q~'' at the start of the step."""
         tau = np.asarray(tau_net, dtype=float)
+        n = max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+        first = self._rk4(tau, dt / n)
+        for _ in range(n - 1):
+            self._rk4(tau, dt / n)
+        return first
+
+    def _rk4(self, tau: np.ndarray, dt: float) -> np.ndarray:
 
         def f(p, v):
             return v, self.acceleration(p, v, tau)

@@ -21,7 +21,7 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.checks import FUTURE_HORIZON_NS, InputError, finite_vector, future_stamp, stamp_ns
 from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.node_main import run_node
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, loop_qos
@@ -118,6 +118,12 @@ class SynthesisNode(Node):
     def _step(self, ns: int, refl: np.ndarray) -> None:
         tau_p, header = self.tau_p.pop(ns)
         k = self.grid.tick(ns)
+        try:      # a future sample taken as the newest would make every real one stale
+            future_stamp(ns, self.get_clock().now().nanoseconds, FUTURE_HORIZON_NS,
+                         "/master/human_torque")
+        except InputError as exc:
+            self.log_rejected("future", f"rejected {exc}")
+            return
         if k <= self.last_k:
             self.log_rejected("stale", f"rejected stale or repeated stamp (sample {k} after "
                                        f"{self.last_k})")

@@ -24,7 +24,7 @@ from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, Score
 
 from .config import EVAL_PARAMS
-from .metrics import TelepresenceScore, TrackingScore
+from .metrics import BAD, RunScore, SampleJoin, TelepresenceScore
 
 
 _NAN = float("nan")
@@ -41,14 +41,13 @@ class EvaluatorNode(Node):
         self.p = p
         self.names = list(p["joint_names"])
         self.n = len(self.names)
-        self.score = TrackingScore(self.names)
         self.bilateral = p["telepresence"]
-        self.telepresence = (TelepresenceScore(self.names, joint_vector(p, "bilateral_start", self.n),
-                                               p["region_f_threshold"])
-                             if self.bilateral else None)
+        self.score = RunScore(self.names, TelepresenceScore(
+            self.names, joint_vector(p, "bilateral_start", self.n), p["region_f_threshold"])
+            if self.bilateral else None)
         # parts of one sample, joined by stamp: q, q_d,imp (+ tau_p, tau_refl)
-        self.parts = ("q", "q_imp") + (("tau_p", "tau_refl") if self.bilateral else ())
-        self.pending: dict[int, dict] = {}
+        self.join = SampleJoin(("q", "q_imp") + (("tau_p", "tau_refl") if self.bilateral else ()))
+        self.complete: dict[int, dict] = {}      # joined, waiting for the epoch
         self.grid: SampleGrid | None = None
         self.expected = 0
         self.final_sent = False
@@ -71,35 +70,35 @@ class EvaluatorNode(Node):
         if self.grid is None:
             self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
             self.expected = self.grid.steps(self.p["duration"])
-            for ns in sorted(self.pending):
-                self._score_if_complete(ns)
+            for ns in sorted(self.complete):
+                self._score(ns, self.complete.pop(ns))
 
     def _vector(self, values, what: str):
-        """Checked array of one joint vector, or None (logged, counted) when unusable."""
+        """Checked array of one joint vector, or BAD (logged, counted) when unusable."""
         try:
             return finite_vector(values, self.n, what)
         except InputError as exc:
             self.rejected += 1
             self.log_rejected(exc.kind, f"rejected {exc}")
-            return None
+            return BAD
 
     def _join(self, ns: int, part: str, value) -> None:
         """Keep ``value`` until every part of sample ``ns`` is in, then score it."""
-        if value is None:
+        got = self.join.add(ns, part, value)
+        if got is None:
             return
-        self.pending.setdefault(ns, {})[part] = value
-        self._score_if_complete(ns)
+        if self.grid is None:
+            self.complete[ns] = got
+        else:
+            self._score(ns, got)
 
-    def _score_if_complete(self, ns: int) -> None:
-        got = self.pending.get(ns, {})
-        if len(got) < len(self.parts) or self.grid is None:
+    def _score(self, ns: int, got: dict) -> None:
+        if self.last_ns is not None and ns <= self.last_ns:
+            self.log_rejected("order", f"sample at {ns} ns completed after {self.last_ns} ns: "
+                                       "not scored")
             return
-        self.pending.pop(ns)
-        self.last_ns = ns if self.last_ns is None else max(self.last_ns, ns)
-        self.score.update(got["q"], got["q_imp"])
-        if self.telepresence is not None:
-            self.telepresence.update(self.grid.time(self.grid.tick(ns)), got["q_imp"],
-                                     got["tau_p"], got["tau_refl"])
+        self.last_ns = ns
+        self.score.update(self.grid.time(self.grid.tick(ns)), got)
         if self.expected and self.score.count >= self.expected:
             self.publish_final()
 
@@ -114,7 +113,7 @@ class EvaluatorNode(Node):
 
     def on_ctrl(self, msg: ControllerState) -> None:
         q_imp = self._vector(msg.position_impedance, "/master/controller_state position_impedance")
-        self._join(stamp_ns(msg.header.stamp), "q_imp", q_imp)
+        self._join(stamp_ns(msg.header.stamp), "q_imp", (q_imp, msg.rejected))
 
     def _torque(self, msg: JointTorque, part: str, topic: str) -> None:
         self._join(stamp_ns(msg.header.stamp), part, self._vector(msg.torque, f"{topic} torque"))
@@ -122,15 +121,16 @@ class EvaluatorNode(Node):
     def make_score(self, final: bool) -> Score:
         msg = Score(scenario=self.p["scenario"], controller=self.p["controller"],
                     strategy=self.p["strategy"], mode=self.p["mode"], seed=self.p["seed"],
-                    final=final)
+                    final=final, rejected_samples=self.score.rejected,
+                    unscored_samples=self.score.unscored)
         msg.header.stamp = self.get_clock().now().to_msg()
         # simulated time covered: up to the end of the newest scored sample (in realtime
         # the controller may skip samples, so this is not count * period)
         msg.duration_s = (self.grid.time(self.grid.tick(self.last_ns) + 1)
                           if self.last_ns is not None else 0.0)
-        tp = (self.telepresence.result() if self.telepresence is not None
+        tp = (self.score.telepresence.result() if self.score.telepresence is not None
               else [{}] * self.n)
-        for m, t in zip(self.score.result(), tp):
+        for m, t in zip(self.score.tracking.result(), tp):
             msg.joints.append(JointScore(
                 name=m.name, xi_max_deg=m.xi_max_deg, xi_rmse_deg=m.xi_rmse_deg,
                 q_imp_max_deg=m.q_imp_max_deg, q_imp_min_deg=m.q_imp_min_deg,
@@ -140,7 +140,7 @@ class EvaluatorNode(Node):
         return msg
 
     def publish_live(self) -> None:
-        if self.grid is not None and not self.final_sent and self.score.count:
+        if self.grid is not None and not self.final_sent and self.score.tracking.count:
             self.pub.publish(self.make_score(final=False))
 
     def publish_final(self) -> None:
@@ -149,8 +149,11 @@ class EvaluatorNode(Node):
         if not self.final_sent:
             self.final_sent = True
             self.pub.publish(self.make_score(final=True))
-            self.get_logger().info(f"final score published ({self.score.count} of "
-                                   f"{self.expected} samples scored)")
+            extra = (f"; {self.score.rejected} rejected by the controller (zero command), "
+                     f"{self.score.unscored} unusable" if self.score.rejected or self.score.unscored
+                     else "")
+            self.get_logger().info(f"final score published ({self.score.tracking.count} of "
+                                   f"{self.expected} samples scored{extra})")
 
 
 def main(args=None) -> int:

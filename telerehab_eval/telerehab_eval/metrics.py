@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["JointMetrics", "TrackingScore", "TelepresenceScore"]
+__all__ = ["JointMetrics", "TrackingScore", "TelepresenceScore", "SampleJoin", "RunScore", "BAD"]
 
 
 @dataclass
@@ -120,7 +120,73 @@ class TelepresenceScore:
             out.append({"name": name,
                         "tp_max_nm": float(self.abs_max[i]) if c else None,
                         "tp_rmse_nm": math.sqrt(self.sum_sq[i] / c) if c else None,
-                        "region_e_start_s": float(self.e_start[i]),
+                        # NaN (None) until the run has reached region E
+                        "region_e_start_s": (None if math.isnan(self.q_imp_at_e[i])
+                                             else float(self.e_start[i])),
                         "region_f_start_s": None if math.isnan(self.f_start[i]) else float(self.f_start[i]),
                         "tp_samples": c})
         return out
+
+
+BAD = None
+"""A part of a sample that arrived but was unusable (non-finite, wrong length)."""
+
+
+class SampleJoin:
+    """The parts of each sample (q, q_d,imp, tau_p, tau_refl), joined by stamp.
+
+    :meth:`add` returns the sample's parts once all of them are in. The first value of a
+    part wins; a part that arrives again for a stamp already complete is counted in
+    ``duplicates`` (two publishers, or two runs merged on one domain) and ignored.
+    """
+
+    def __init__(self, parts: tuple[str, ...]):
+        self.parts = parts
+        self.pending: dict[int, dict] = {}
+        self.done: set[int] = set()
+        self.duplicates = 0
+
+    def add(self, ns: int, part: str, value) -> dict | None:
+        if ns in self.done:
+            self.duplicates += 1
+            return None
+        got = self.pending.setdefault(ns, {})
+        if part in got:
+            self.duplicates += 1
+            return None
+        got[part] = value
+        if len(got) < len(self.parts):
+            return None
+        self.done.add(ns)
+        return self.pending.pop(ns)
+
+
+class RunScore:
+    """Tracking (4.23-4.24) and telepresence (4.25-4.26) scores of one run, fed one
+    complete sample at a time, with the samples that could not be taken as they are.
+
+    ``q_imp`` of a sample is (q_d,imp, rejected): a sample the controller rejected (its
+    command was zero and q_d,imp held) is scored as what happened and counted in
+    ``rejected``; a sample with an unusable part (:data:`BAD`) is counted in ``unscored``.
+    Both count towards :attr:`count`, so a run with bad samples still ends.
+    """
+
+    def __init__(self, names: list[str], telepresence: TelepresenceScore | None = None):
+        self.tracking = TrackingScore(names)
+        self.telepresence = telepresence
+        self.rejected = 0
+        self.unscored = 0
+
+    @property
+    def count(self) -> int:
+        return self.tracking.count + self.unscored
+
+    def update(self, t: float, got: dict) -> None:
+        if any(v is BAD for v in got.values()) or got["q_imp"][0] is BAD:
+            self.unscored += 1
+            return
+        q_imp, rejected = got["q_imp"]
+        self.rejected += int(bool(rejected))
+        self.tracking.update(got["q"], q_imp)
+        if self.telepresence is not None:
+            self.telepresence.update(t, q_imp, got["tau_p"], got["tau_refl"])

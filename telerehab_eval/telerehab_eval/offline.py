@@ -28,7 +28,7 @@ from telerehab_common.timing import SampleGrid
 
 from .bag import Bag, BagError
 from .config import EVAL_PARAMS
-from .metrics import TelepresenceScore, TrackingScore
+from .metrics import BAD, RunScore, SampleJoin, TelepresenceScore
 
 __all__ = ["score_bag", "load_params", "OFFLINE_PARAMS", "STATE", "CONTROLLER_STATE",
            "HUMAN_TORQUE", "TAU_REFL", "START", "SCORE", "JOINT_KEYS"]
@@ -91,21 +91,24 @@ def _none_if_nan(x):
     return None if not math.isfinite(x) else x
 
 
-class _Join:
-    """Parts of each sample by stamp; the first usable value of a part is kept."""
+# |xi~| or |q_d,imp| beyond this is no joint motion: a diverged controller or bad data
+_PHYSICAL_DEG = 360.0
 
-    def __init__(self, parts: tuple[str, ...]):
-        self.parts = parts
-        self.pending: dict[int, dict] = {}
-        self.complete: dict[int, dict] = {}
 
-    def add(self, ns: int, part: str, value) -> None:
-        if value is None or ns in self.complete:
-            return
-        got = self.pending.setdefault(ns, {})
-        got.setdefault(part, value)
-        if len(got) == len(self.parts):
-            self.complete[ns] = self.pending.pop(ns)
+def _warnings(joints: list[dict], duplicates: int) -> list[str]:
+    """What a reader of the scores must know: values no joint can reach, and samples
+    recorded twice (two publishers on a topic, e.g. two runs on one domain)."""
+    out = []
+    for j in joints:
+        for key in ("xi_max_deg", "q_imp_max_deg", "q_imp_min_deg"):
+            x = j.get(key)
+            if x is not None and abs(x) > _PHYSICAL_DEG:
+                out.append(f"{j['name']}: {key} {x:.6g} is not physical (> {_PHYSICAL_DEG:g} "
+                           "deg): the controller diverged or the recorded states are corrupt")
+    if duplicates:
+        out.append(f"{duplicates} messages repeat a stamp already recorded on their topic "
+                   "(a second publisher: the bag may hold two runs); the first of each was scored")
+    return out
 
 
 def score_bag(path: str | Path, params: dict | None = None) -> dict:
@@ -148,12 +151,15 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
             raise BagError(f"{path}: no joint names (give joint_names; the first {STATE} "
                            "message has none)")
         n = len(names)
-        join = _Join(parts)
+        join = SampleJoin(parts)
+        complete: dict[int, dict] = {}
         epoch_ns = None
+        starts: dict[tuple[int, str], None] = {}
         final = None
         last_score = None
         for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE]):
             if topic == START:
+                starts[(stamp_ns(msg.stamp), msg.frame_id)] = None
                 if epoch_ns is None:
                     epoch_ns = stamp_ns(msg.stamp)
                 continue
@@ -172,10 +178,19 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
             try:
                 vector = finite_vector(values, n, what)
             except InputError:
-                continue  # the evaluator rejects it as well: that sample never completes
-            join.add(stamp_ns(msg.header.stamp), part, vector)
+                vector = BAD  # the evaluator rejects it as well: the sample is not scored
+            if part == "q_imp":
+                vector = (vector, bool(getattr(msg, "rejected", False)))  # older bags: no field
+            ns = stamp_ns(msg.header.stamp)
+            got = join.add(ns, part, vector)
+            if got is not None:
+                complete[ns] = got
 
-    stamps = sorted(join.complete)
+    if len(starts) > 1:
+        runs = ", ".join(f"'{rid or '-'}' at {ep} ns" for ep, rid in starts)
+        raise BagError(f"{path}: the bag holds {len(starts)} runs ({START}: {runs}); "
+                       "two graphs shared a ROS domain, the scores would mix them")
+    stamps = sorted(complete)
     if epoch_ns is None:
         if bilateral:
             raise BagError(f"{path}: no messages on {START} (the epoch of region E)")
@@ -183,7 +198,6 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
         epoch_ns = stamps[0] if stamps else 0
     grid = SampleGrid.of(epoch_ns, p["period"])
     expected = grid.steps(p["duration"])
-    score = TrackingScore(names)
     telepresence = None
     if bilateral:
         try:
@@ -191,20 +205,17 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
         except ParamError as exc:
             raise ParamError(f"{_EVALUATOR}.{exc}") from None
         telepresence = TelepresenceScore(names, e_start, p["region_f_threshold"])
+    score = RunScore(names, telepresence)
     last_ns = None
     for ns in stamps:
-        got = join.complete[ns]
         last_ns = ns
-        score.update(got["q"], got["q_imp"])
-        if telepresence is not None:
-            telepresence.update(grid.time(grid.tick(ns)), got["q_imp"], got["tau_p"],
-                                got["tau_refl"])
+        score.update(grid.time(grid.tick(ns)), complete[ns])
         if expected and score.count >= expected:
             break  # the evaluator publishes its final score here
 
     tp = telepresence.result() if telepresence is not None else [{}] * n
     joints = []
-    for m, t in zip(score.result(), tp):
+    for m, t in zip(score.tracking.result(), tp):
         joints.append({
             "name": m.name, "xi_max_deg": _none_if_nan(m.xi_max_deg),
             "xi_rmse_deg": _none_if_nan(m.xi_rmse_deg),
@@ -224,5 +235,8 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
         "seed": int(src.seed) if src is not None else int(p["seed"]),
         "duration_s": grid.time(grid.tick(last_ns) + 1) if last_ns is not None else 0.0,
         "joints": joints,
+        "rejected_samples": score.rejected,
+        "unscored_samples": score.unscored,
+        "warnings": _warnings(joints, join.duplicates),
     }
     return out

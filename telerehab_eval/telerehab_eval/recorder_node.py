@@ -1,8 +1,14 @@
 """Recorder node: writes the topics of a run into a rosbag2 bag (MCAP), like ros2 bag record.
 
-Every ``discover_period`` it looks for the listed topics in the graph and subscribes to
-each one once it appears, with the QoS the graph uses for it (docs/topics.md; relaxed to
-best effort / volatile when a publisher offers only that, as rosbag2 does). Messages
+A listed topic of the graph's fixed table (GRAPH_TYPES, docs/topics.md) is subscribed
+when the node starts, with its type and the QoS the graph uses for it, and is in the bag
+from the start (with 0 messages if nobody publishes it): no sample is lost to discovery
+latency, and a topic whose publisher died early is still there. Every
+``discover_period`` the node looks for the other listed topics in the graph and
+subscribes to each one once it appears, with the QoS of the table or of other topics
+(relaxed to best effort / volatile when a publisher offers only that, as rosbag2 does).
+A topic the graph offers with another type than the table's (or with several types) is
+logged once; only the table's type is recorded. Messages
 are taken raw (CDR bytes, never deserialized) and written from the subscription
 callbacks straight into the bag (telerehab_eval.bag.BagSink). A callback also takes
 whatever else is already waiting on its subscription, so one executor wake-up writes a
@@ -19,9 +25,10 @@ header stamps (and /clock is recorded as well).
 The subscriptions keep up to ``queue_depth`` messages each (at least the graph's
 depth; depth does not take part in QoS matching), so a burst waits in the reader cache
 while the node writes. Each connection carries the offered QoS of the topic's
-publishers as seen in the graph (history and depth, which discovery does not report,
-from the graph's profile) in the rosbag2 metadata format of Jazzy, so a player can
-reuse it.
+publishers in the rosbag2 metadata format of Jazzy, so a player can reuse it: for a
+topic of the table the profile its publishers use (OFFERED_QOS; subscribed before any
+publisher exists), for another topic those of its publishers as seen in the graph
+(history and depth, which discovery does not report, from OTHER_QOS).
 
 Stop with SIGINT (or destroy_node): the messages still waiting are taken, the bag is
 closed and metadata.yaml written. A process killed with SIGKILL leaves an MCAP file
@@ -46,7 +53,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from telerehab_common.node_main import NodeExit, apply_thread_priority
-from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, STATUS_QOS
+from telerehab_common.process import set_normal_scheduler
+from telerehab_common.qos import (CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS,
+                                  STATUS_QOS)
 from telerehab_common.ros_params import declare_params
 from telerehab_common.run_params import COMMON_PARAMS
 from telerehab_common.spec import ParamError, ParamSpec
@@ -74,6 +83,31 @@ GRAPH_QOS: dict[str, QoSProfile] = {
     "/diagnostics": STATUS_QOS,
     "/clock": CLOCK_SUB_QOS,
 }
+# what the graph's publishers offer (the plant publishes /clock reliable, depth 1)
+OFFERED_QOS: dict[str, QoSProfile] = {**GRAPH_QOS, "/clock": CLOCK_QOS}
+_JOINT_TORQUE = "telerehab_msgs/msg/JointTorque"
+_CONTROLLER_STATE = "telerehab_msgs/msg/ControllerState"
+# type of each topic of the table (docs/topics.md): subscribed at start-up
+GRAPH_TYPES: dict[str, str] = {
+    "/master/joint_states": "sensor_msgs/msg/JointState",
+    "/master/human_torque": _JOINT_TORQUE,
+    "/master/command": _JOINT_TORQUE,
+    "/master/controller_state": _CONTROLLER_STATE,
+    "/master/tau_net": _JOINT_TORQUE,
+    "/master/tau_refl": _JOINT_TORQUE,
+    "/slave/joint_states": "sensor_msgs/msg/JointState",
+    "/slave/human_torque": _JOINT_TORQUE,
+    "/slave/command": _JOINT_TORQUE,
+    "/slave/controller_state": _CONTROLLER_STATE,
+    "/slave/therapist_torque": _JOINT_TORQUE,
+    "/slave/reference": "telerehab_msgs/msg/SiteMotion",
+    "/master/reference": "trajectory_msgs/msg/JointTrajectory",
+    "/telerehab/start": "std_msgs/msg/Header",
+    "/eval/score": "telerehab_msgs/msg/Score",
+    "/channel/stats": "telerehab_msgs/msg/ChannelStats",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
 DEFAULT_TOPICS = list(GRAPH_QOS)
 # profile of a listed topic that is not part of the graph's table
 OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -82,8 +116,8 @@ OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 
 RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("output", "", "Bag folder to create (must not exist yet)"),
-    ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (each is "
-              "subscribed once it appears in the graph)"),
+    ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (a topic of "
+              "the graph's table is subscribed at start-up, another once it appears in the graph)"),
     ParamSpec("discover_period", 0.1, "Period of the look for new topics in the graph [s]",
               0.01, 10.0),
     ParamSpec("queue_depth", 10000, "Reader cache of each subscription [messages]: bursts "
@@ -141,6 +175,8 @@ def _message_class(msgtype: str):
 
 
 class RecorderNode(Node):
+    graph_guard = False      # it records whatever is on the domain (a stray publisher too)
+
     def __init__(self, name: str = "recorder", **kwargs):
         super().__init__(name, **kwargs)
         p = declare_params(self, RECORDER_PARAMS)
@@ -161,10 +197,16 @@ class RecorderNode(Node):
         except BagError as exc:
             raise ParamError(f"{self.get_name()}.output: {exc}") from None
         self.subs: dict[str, object] = {}     # topic -> rclpy subscription
+        self.types: dict[str, str] = {}        # topic -> recorded type
         self.skipped: set[str] = set()         # unknown or ambiguous type, logged once
+        self.early: set[str] = set()           # subscribed at start-up from the table
+        self.warned: set[str] = set()          # of those, also offered with another type
         self.failed: BagError | None = None
         self.closed = False
         self.max_lag_ns = 0                   # longest receive-to-write delay seen
+        for topic in self.wanted:
+            if topic in GRAPH_TYPES:
+                self._subscribe_known(topic)
         wall = Clock(clock_type=ClockType.STEADY_TIME)   # discovery runs on /clock-less time
         self.create_timer(p["discover_period"], self.discover, clock=wall)
         self.discover()
@@ -173,9 +215,12 @@ class RecorderNode(Node):
     # ------------------------------------------------------------------ discovery
     def discover(self) -> None:
         missing = [t for t in self.wanted if t not in self.subs and t not in self.skipped]
-        if not missing:
+        watched = [t for t in self.wanted if t in self.early and t not in self.warned]
+        if not missing and not watched:
             return
         graph = dict(self.get_topic_names_and_types())
+        for topic in watched:
+            self._check_type(topic, graph.get(topic, ()))
         for topic in missing:
             types = graph.get(topic)
             if types:
@@ -184,6 +229,29 @@ class RecorderNode(Node):
     def _skip(self, topic: str, why: str) -> None:
         self.skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _check_type(self, topic: str, types) -> None:
+        """A topic subscribed from the table: warn (once) when the graph also has it with
+        another type (a publisher of that type is not recorded)."""
+        other = [t for t in types if t != self.types[topic]]
+        if other:
+            self.warned.add(topic)
+            self.get_logger().warning(
+                f"not recording {topic} as {', '.join(other)}: the graph's type of {topic} is "
+                f"{self.types[topic]} (only that is recorded)")
+
+    def _subscribe_known(self, topic: str) -> None:
+        """Subscribe to a topic of the graph's table before it appears, with the table's
+        type and QoS; its connection (offered QoS of the table) is in the bag at once."""
+        msgtype = GRAPH_TYPES[topic]
+        cls = _message_class(msgtype)
+        if cls is None or msgtype not in self.typestore.fielddefs:
+            return           # not importable here: found by discovery if it appears
+        base = GRAPH_QOS[topic]
+        offered = OFFERED_QOS[topic]
+        self._create(topic, msgtype, cls, subscription_qos(base, [], self.p["queue_depth"]),
+                     [_offered(offered, offered)])
+        self.early.add(topic)
 
     def _subscribe(self, topic: str, types: list[str]) -> None:
         if len(types) != 1:
@@ -195,9 +263,13 @@ class RecorderNode(Node):
         base = GRAPH_QOS.get(topic, OTHER_QOS)
         offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
         qos = subscription_qos(base, offered, self.p["queue_depth"])
+        self._create(topic, msgtype, cls, qos,
+                     [_offered(o, base) for o in offered] or [_offered(base, base)])
+
+    def _create(self, topic: str, msgtype: str, cls, qos: QoSProfile, offered: list) -> None:
+        """The bag connection of ``topic`` and its raw subscription."""
         try:
-            self.sink.add_topic(topic, msgtype, [_offered(o, base) for o in offered]
-                                or [_offered(base, base)])
+            self.sink.add_topic(topic, msgtype, offered)
         except BagError as exc:
             raise NodeExit(1, f"recording stopped: {exc}") from None
         holder: list = []
@@ -207,6 +279,7 @@ class RecorderNode(Node):
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         holder.append(sub)
         self.subs[topic] = sub
+        self.types[topic] = msgtype
         self.get_logger().debug(f"recording {topic} ({msgtype})")
 
     # ------------------------------------------------------------------ writing
@@ -242,7 +315,7 @@ class RecorderNode(Node):
         """Take and write every message still waiting on the subscriptions."""
         n = 0
         for topic, sub in self.subs.items():
-            msgtype = self.sink_type(topic)
+            msgtype = self.types[topic]
             while True:
                 try:
                     taken = self._take(sub)
@@ -267,9 +340,6 @@ class RecorderNode(Node):
             if self.sink.message_count != before:
                 quiet_since = now
 
-    def sink_type(self, topic: str) -> str:
-        return next(t for (name, t) in self.sink.connections if name == topic)
-
     def close(self) -> None:
         """Write what is still waiting, complete the bag and report (once)."""
         if self.closed:
@@ -288,12 +358,12 @@ class RecorderNode(Node):
         except BagError as exc:
             log.error(f"recording stopped: {exc}")
             return
-        never = [t for t in self.wanted if t not in self.subs and t not in self.skipped]
+        silent = [t for t in self.wanted if t not in self.skipped and not self.sink.counts.get(t)]
         lag = (f" (longest wait before writing {self.max_lag_ns * 1e-6:.0f} ms)"
                if self.max_lag_ns else "")
         log.info(f"recorded {self.sink.message_count} messages on {len(self.subs)} topics "
                  f"into {self.output}{lag}"
-                 + (f"; never published: {', '.join(never)}" if never else ""))
+                 + (f"; nothing received on {', '.join(silent)}" if silent else ""))
 
     def destroy_node(self):
         self.close()
@@ -337,6 +407,7 @@ def main(args=None) -> int:
                 node.get_logger().error(done.reason)
                 code = done.code
     finally:
+        set_normal_scheduler()        # closing the bag is long work: off SCHED_FIFO first
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -18,5 +18,8 @@ bool adapting                        # false once the adaptation period is over
 bool saturated
 bool fault
 string fault_reason
+bool rejected                        # an input of this sample was unusable: command zero,
+                                     # the law not stepped, q_d,imp the last one (scored as such)
+string rejected_reason
 string[] estimate_names              # a1..a3 / m,c (ARII) or M_ij, C_ij network outputs (RBFNN-I)
 float64[] estimates

@@ -62,6 +62,11 @@ PLANT_PARAMS = COMMON_PARAMS + (
               1e-3, 1e4),
     ParamSpec("limits.position_min", [-0.349, -1.222], "Mechanical hard stop, low [rad]", -6.3, 6.3),
     ParamSpec("limits.position_max", [2.793, 1.222], "Mechanical hard stop, high [rad]", -6.3, 6.3),
+    ParamSpec("limits.position_tolerance", 0.2, "A joint past a hard stop by more than this is a "
+              "plant fault: the run stops with zero torque [rad]", 1e-3, 6.3),
+    ParamSpec("limits.human_torque_max", [10.0, 5.0], "Slave plant: limit of the therapist torque "
+              "tau_t it applies (the coupling's rating; assumption: the motor limit) [Nm]",
+              1e-3, 1e4),
     # Force sensor (section 4.4.1).
     ParamSpec("noise.enabled", True, "Add the OptoForce noise and quantization to tau_p,meas"),
     ParamSpec("noise.mean", 0.0129, "Sensor noise mean [N]", -10.0, 10.0),
@@ -84,11 +89,13 @@ def _joints(values: dict) -> int:
     return n
 
 
-def _limits(values: dict, n: int) -> JointLimits:
+def _limits(values: dict, n: int, human: bool = False) -> JointLimits:
     low, high = _vec(values, "limits.position_min", n), _vec(values, "limits.position_max", n)
     if np.any(low >= high):
         raise ParamError("limits.position_min must be below limits.position_max")
-    return JointLimits(_vec(values, "limits.torque_max", n), low, high)
+    return JointLimits(_vec(values, "limits.torque_max", n), low, high,
+                       position_tolerance=values["limits.position_tolerance"],
+                       human_torque_max=_vec(values, "limits.human_torque_max", n) if human else None)
 
 
 def _noise(values: dict) -> SensorNoise:
@@ -122,7 +129,7 @@ def build_slave_plant(values: dict, seed: int) -> SlavePlant:
     """Therapist-side plant (4.2) of the same testbed, limits and sensor, starting at the
     patient's rest position; ``seed`` is its own sensor-noise seed."""
     n = _joints(values)
-    common = dict(limits=_limits(values, n), noise=_noise(values), seed=seed,
+    common = dict(limits=_limits(values, n, human=True), noise=_noise(values), seed=seed,
                   substeps=values["substeps"], rest=_vec(values, "patient.rest", n))
     if values["testbed"] == "qube":
         return SlavePlant(qube=_qube(values), **common)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -55,6 +56,11 @@ NODE_PARAMS = PLANT_PARAMS + (
               "seconds [s]", 1e-4, 1.0),
     ParamSpec("expected_nodes", [""], "Node names that must be in the graph before time starts "
               "(empty: only the controller connection is awaited)"),
+    ParamSpec("min_rtf", 0.7, "Realtime: the run stops (zero torque, one line) when the "
+              "real-time factor over the last rtf_window stays below this: the machine cannot "
+              "run the loop at this period (0: never)", 0.0, 1.0),
+    ParamSpec("rtf_window", 2.0, "Realtime: window of the min_rtf check [s]; it starts 1 s "
+              "after the epoch (start-up grace)", 0.1, 600.0),
     ParamSpec("diagnostics_period", 1.0, "Period of the loop statistics on /diagnostics [s]",
               0.01, 60.0),
     ParamSpec("therapist_topic", "/slave/therapist_torque", "Slave plant: topic of the "
@@ -108,6 +114,8 @@ class MasterPlantNode(Node):
         self.watchdog_tripped = False
         self.watchdog_trips = 0
         self.rejected = 0
+        self.future_stamps = 0
+        self.clipped_inputs = 0
         self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.created_wall = time.monotonic()
         self.progress_wall = time.monotonic()
@@ -118,6 +126,7 @@ class MasterPlantNode(Node):
         self.rt_timer = None
         self.wall_epoch = 0.0
         self.last_diag_wall = time.monotonic()
+        self.rtf_marks: deque[tuple[float, int]] = deque()
         self.get_logger().info(
             f"{p['testbed']} plant, {self.n} joint(s), period {p['period'] * 1e3:g} ms, "
             f"{p['mode']}, waiting for peers")
@@ -135,7 +144,7 @@ class MasterPlantNode(Node):
         epoch = 0 if self.lockstep else self.get_clock().now().nanoseconds + int(p["start_lead"] * 1e9)
         msg = Header()
         set_stamp(msg.stamp, epoch)
-        msg.frame_id = p["mode"]
+        msg.frame_id = p["run_id"]         # every node checks it (telerehab_common.identity)
         self.pub_start.publish(msg)
         self._begin(epoch)
 
@@ -191,11 +200,25 @@ class MasterPlantNode(Node):
             self.log_rejected(f"{topic}:{exc.kind}", f"{exc}; applying zero torque")
             return np.zeros(self.n)
 
+    def _future(self, k: int, topic: str, newest: int) -> bool:
+        """A stamp past the newest sample this plant has published is a fault, never torque
+        (it would otherwise count as answered and be held until the run ends)."""
+        if k <= newest:
+            return False
+        self.future_stamps += 1
+        self.log_rejected(f"{topic}:future", f"rejected {topic} stamped for sample {k} "
+                          f"(t = {self.grid.time(k):.3f} s): the plant is at sample {newest}; "
+                          "a stamp from the future (another graph or a stray publisher?)")
+        return True
+
     def on_command(self, msg: JointTorque) -> None:
         if self.grid is None or self.finished:
             return
         u = self._vector(msg, self.command_topic)
         k = self.grid.tick(stamp_ns(msg.header.stamp))
+        # lockstep: only sample self.k is awaited; realtime: samples up to self.k - 1 are out
+        if self._future(k, self.command_topic, self.k if self.lockstep else self.k - 1):
+            return
         if not self.lockstep:
             if k > self.answered:
                 self.answered = k
@@ -213,6 +236,8 @@ class MasterPlantNode(Node):
             return
         tau_t = self._vector(msg, self.therapist_topic)
         k = self.grid.tick(stamp_ns(msg.header.stamp))
+        if self._future(k, self.therapist_topic, self.k if self.lockstep else self.k - 1):
+            return
         if not self.lockstep:
             self.latest_tt = (tau_t, time.monotonic())
             return
@@ -221,6 +246,26 @@ class MasterPlantNode(Node):
         self.therapist[k] = tau_t
         self._try_step()
 
+    def _set_therapist(self, tau_t: np.ndarray) -> None:
+        """The therapist torque of the next step, within limits.human_torque_max."""
+        if self.plant.set_therapist_torque(tau_t):
+            self.clipped_inputs += 1
+            self.log_rejected(f"{self.therapist_topic}:limit",
+                              f"{self.therapist_topic} {np.asarray(tau_t).tolist()} N m exceeds "
+                              f"the plant's limit +-{self.plant.limits.human_torque_max.tolist()} "
+                              "N m: clipped")
+
+    def _check_range(self) -> None:
+        """A joint past its hard stops (by limits.position_tolerance) ends the run."""
+        reason = self.plant.limits.range_fault(self.plant.measure_position())
+        if reason:
+            self.finished = True
+            if self.rt_timer is not None:
+                self.rt_timer.cancel()
+            self.plant.applied = np.zeros(self.n)
+            raise NodeExit(1, f"plant fault at t = {self.grid.time(self.k):.3f} s: {reason}; "
+                              "stopped with zero torque")
+
     def _try_step(self) -> None:
         """Lockstep: integrate sample k once its command (and therapist torque) are in."""
         k = self.k
@@ -228,8 +273,9 @@ class MasterPlantNode(Node):
             return
         u = self.pending_u.pop(k)
         if self.therapist_topic:
-            self.plant.set_therapist_torque(self.therapist.pop(k))
+            self._set_therapist(self.therapist.pop(k))
         self.plant.step(u, self.grid.period)
+        self._check_range()
         self.k += 1
         self.progress_wall = time.monotonic()
         if self.k % self.clock_every == 0 or self.k >= self.n_steps:
@@ -268,9 +314,10 @@ class MasterPlantNode(Node):
         if self.therapist_topic:
             tau_t, at = self.latest_tt
             fresh = wall - at <= self.p["command_timeout"]
-            self.plant.set_therapist_torque(tau_t if fresh else np.zeros(self.n))
+            self._set_therapist(tau_t if fresh else np.zeros(self.n))
         if self.k > 0:
             self.plant.step(np.zeros(self.n) if stale else self.latest_u, self.grid.period)
+            self._check_range()
         self._publish_sample(self.k)
         self.publish_wall[self.k] = wall
         self.publish_wall.pop(self.k - 10_000, None)
@@ -306,9 +353,33 @@ class MasterPlantNode(Node):
                               f"(t = {self.grid.time(self.k):.3f} s) within "
                               f"{self.p['lockstep_timeout']:g} s; is the "
                               f"{'controller' if self.command_topic in missing else 'therapist'} running?")
+        if not self.lockstep:
+            self._check_rtf(wall)
         if not self.lockstep and wall - self.last_diag_wall >= self.p["diagnostics_period"]:
             self.last_diag_wall = wall
             self._publish_diagnostics(final=False)
+
+    def _check_rtf(self, wall: float) -> None:
+        """Realtime: stop when the loop keeps less than min_rtf of real time over a window
+        (the plant says it cannot, instead of running a slowed loop with a human in it)."""
+        self.rtf_marks.append((wall, self.k))
+        window = self.p["rtf_window"]
+        while len(self.rtf_marks) > 2 and wall - self.rtf_marks[1][0] >= window:
+            self.rtf_marks.popleft()
+        then, k_then = self.rtf_marks[0]
+        if self.p["min_rtf"] <= 0 or wall - then < window or then < self.wall_epoch + 1.0:
+            return
+        rtf = (self.k - k_then) * self.grid.period / (wall - then)
+        if rtf < self.p["min_rtf"]:
+            self.finished = True
+            if self.rt_timer is not None:
+                self.rt_timer.cancel()
+            self.plant.applied = np.zeros(self.n)
+            self._publish_diagnostics(final=True)
+            raise NodeExit(1, f"realtime: real-time factor {rtf:.2f} over the last {wall - then:.1f} s "
+                              f"is below min_rtf {self.p['min_rtf']:g}: this machine cannot run the "
+                              f"loop at {self.grid.period * 1e3:g} ms; stopped with zero torque "
+                              "(use lockstep, a longer period, or split the sites over two hosts)")
 
     def _stats(self) -> dict:
         wall = time.monotonic() - (self.run_wall_start or time.monotonic())
@@ -316,7 +387,8 @@ class MasterPlantNode(Node):
         stats = {"samples": self.k, "sim_time_s": sim, "wall_time_s": wall,
                  "real_time_factor": sim / wall if wall > 0 else 0.0,
                  "steps_per_s": self.k / wall if wall > 0 else 0.0,
-                 "rejected_commands": self.rejected, "watchdog_trips": self.watchdog_trips}
+                 "rejected_commands": self.rejected, "future_stamps": self.future_stamps,
+                 "clipped_inputs": self.clipped_inputs, "watchdog_trips": self.watchdog_trips}
         if not self.lockstep:
             stats.update(self.loop.summary())
         return stats

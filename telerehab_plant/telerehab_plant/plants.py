@@ -31,10 +31,25 @@ class JointLimits:
     position_max: np.ndarray
     stop_stiffness: float = 200.0
     stop_damping: float = 2.0
+    position_tolerance: float = 0.2        # beyond a hard stop by this much: a fault [rad]
+    human_torque_max: np.ndarray | None = None   # limit of an external (therapist) torque
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """Clip the motor command to +-torque_max."""
         return np.clip(u, -self.torque_max, self.torque_max)
+
+    def range_fault(self, q: np.ndarray) -> str:
+        """One line when a joint is past a hard stop by more than position_tolerance (the
+        stops can no longer hold it: something drives it harder than any limit allows)."""
+        low = self.position_min - self.position_tolerance
+        high = self.position_max + self.position_tolerance
+        for i, x in enumerate(np.asarray(q, dtype=float)):
+            if not (low[i] <= x <= high[i]):
+                return (f"joint {i + 1} at {np.degrees(x):.1f} deg is beyond its hard stops "
+                        f"[{np.degrees(self.position_min[i]):.1f}, "
+                        f"{np.degrees(self.position_max[i]):.1f}] deg by more than "
+                        f"{np.degrees(self.position_tolerance):.1f} deg")
+        return ""
 
     def stop_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Reaction torque of the end stops (zero inside the range)."""
@@ -89,6 +104,11 @@ class _Plant:
 
     def measure(self) -> Measurement:
         raise NotImplementedError
+
+    def measure_position(self) -> np.ndarray:
+        """Joint positions of the driven body (the first n_joints states), without a
+        sensor reading (no noise drawn: the run's random sequence is unchanged)."""
+        return self.x[:self.n_joints].copy()
 
 
 class QubeMasterPlant(_Plant):
@@ -198,9 +218,17 @@ class SlavePlant(_Plant):
     def initial_state(self) -> np.ndarray:
         return np.concatenate([self.rest, np.zeros(self.n_joints)])
 
-    def set_therapist_torque(self, tau_t) -> None:
+    def set_therapist_torque(self, tau_t) -> bool:
+        """Hold tau_t over the next step, clipped to +-limits.human_torque_max (zero when
+        non-finite). Returns True when it had to be clipped."""
         t = np.asarray(tau_t, dtype=float)
-        self.tau_t = t if np.all(np.isfinite(t)) else np.zeros(self.n_joints)
+        if not np.all(np.isfinite(t)):
+            self.tau_t = np.zeros(self.n_joints)
+            return True
+        limit = self.limits.human_torque_max
+        clipped = t if limit is None else np.clip(t, -limit, limit)
+        self.tau_t = clipped
+        return bool(np.any(clipped != t))
 
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         n = self.n_joints

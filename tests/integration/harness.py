@@ -63,10 +63,17 @@ class ChildProcess:
 
 
 class NodeProcess(ChildProcess):
-    """A node started as its own process, output collected."""
+    """A node started as its own process, output collected.
 
-    def __init__(self, package: str, exe: str, domain_id: int, args: list[str]):
-        super().__init__([executable(package, exe), "--ros-args", *args], node_env(domain_id))
+    The test usually plays all of the node's peers from one test node, which the graph
+    check (telerehab_common.identity) would fault on: it is off unless ``graph_check``.
+    """
+
+    def __init__(self, package: str, exe: str, domain_id: int, args: list[str],
+                 graph_check: bool = False):
+        check = [] if graph_check else ["-p", "graph_check:=false"]
+        super().__init__([executable(package, exe), "--ros-args", *args, *check],
+                         node_env(domain_id))
 
 
 def node_env(domain_id: int) -> dict:

@@ -69,19 +69,24 @@ def test_exo_rbfnn_compose_equals_processes(tmp_path, domain_id):
     assert a["controller"] == "rbfnn"
 
 
+# Realtime at 2 ms: on this 2-core machine five Python nodes at 1 kHz hold both cores
+# and the host guard stops them (test_faults.py::test_realtime_run_never_starves_the_host).
+RT_PERIOD = ("--set", "/**.period:=0.002")
+
+
 def test_realtime_reports_rtf_and_jitter(tmp_path, domain_id):
     m, res = _run(tmp_path, "rt", "exo-single", "--mode", "realtime", "--duration", "3",
-                  domain_id=domain_id)
+                  *RT_PERIOD, domain_id=domain_id)
     plant = m["run"]["plant"]
     assert m["mode"] == "realtime"
     # one sample per wall tick; a loaded machine makes late ticks and an RTF below 1
-    assert 0.5 < plant["real_time_factor"] < 1.05, plant
-    assert plant["samples"] == 3000 and plant["ticks"] == 3000
+    assert 0.7 <= plant["real_time_factor"] < 1.05, plant      # below 0.7 the plant stops
+    assert plant["samples"] == 1500 and plant["ticks"] == 1500
     for key in ("period_mean_ms", "jitter_p99_ms", "jitter_max_ms", "late_ticks"):
         assert key in plant
     # the controller skips samples it is too late for; the evaluator scores the others
-    assert m["run"]["samples_expected"] == 3000
-    assert 1500 <= m["joints"][0]["samples"] <= 3000
+    assert m["run"]["samples_expected"] == 1500
+    assert 750 <= m["joints"][0]["samples"] <= 1500
     assert "jitter p99" in res.stdout
 
 
@@ -166,7 +171,7 @@ def test_dead_node_fails_fast_and_nothing_is_left(tmp_path, domain_id):
     os.kill(ctrl[0], signal.SIGKILL)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0
-    assert "node master_controller exited with code -9" in err
+    assert "node master_controller was killed by SIGKILL" in err          # how it died
     assert _children_of(out) == []
 
 
@@ -185,8 +190,9 @@ def test_realtime_qube_tracks(tmp_path, domain_id):
     so in realtime, with the loop nodes on SCHED_FIFO (the default), it tracks like in
     lockstep even on a loaded machine."""
     m, _ = _run(tmp_path, "rtq", "qube-single", "--mode", "realtime", "--duration", "4",
-                domain_id=domain_id)
-    lock, _ = _run(tmp_path, "lsq", "qube-single", "--duration", "4", domain_id=domain_id)
+                *RT_PERIOD, domain_id=domain_id)
+    lock, _ = _run(tmp_path, "lsq", "qube-single", "--duration", "4", *RT_PERIOD,
+                   domain_id=domain_id)
     assert m["joints"][0]["xi_max_deg"] < 2.0 * lock["joints"][0]["xi_max_deg"], (m, lock)
     assert abs(m["joints"][0]["q_imp_max_deg"] - lock["joints"][0]["q_imp_max_deg"]) < 2.0
 

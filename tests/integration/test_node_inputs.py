@@ -136,6 +136,12 @@ def test_controller_never_turns_bad_input_into_torque(domain_id):
         u = sample(0, [0.01, -0.785])
         assert all(math.isfinite(x) for x in u) and u != [0.0, 0.0]
         assert sample(1, [math.nan, -0.785]) == [0.0, 0.0]
+        # the rejected sample still has its ControllerState: command zero, q_d,imp held
+        t.spin_until(lambda: len(ctrl_states) >= 2, 10, "the state of the rejected sample")
+        held = ctrl_states[1]
+        assert held.rejected and "joint state" in held.rejected_reason
+        assert list(held.command) == [0.0, 0.0]
+        assert list(held.position_impedance) == list(ctrl_states[0].position_impedance)
         assert sample(2, [0.0]) == [0.0, 0.0]
         assert sample(3, [0.0, -0.785], torque=[math.inf, 0.0]) == [0.0, 0.0]
         u = sample(4, [0.02, -0.785], torque=[500.0, -500.0])
@@ -178,7 +184,7 @@ def test_node_refuses_bad_parameters(domain_id, override, message):
 def test_evaluator_rejects_bad_samples_and_scores_the_rest(domain_id):
     ev = NodeProcess("telerehab_eval", "evaluator", domain_id,
                      ["-r", "__node:=evaluator", "--params-file", str(SCENARIO / "exo-single.yaml"),
-                      "-p", "duration:=0.003"])
+                      "-p", "duration:=0.006"])
     t = PeerNode(domain_id)
     try:
         from telerehab_msgs.msg import Score
@@ -198,12 +204,17 @@ def test_evaluator_rejects_bad_samples_and_scores_the_rest(domain_id):
             h.stamp.nanosec = k * 1_000_000
             js.publish(JointState(header=h, name=["elbow", "wrist"], position=q,
                                   velocity=[0.0, 0.0], effort=[0.0, 0.0]))
-            cs.publish(ControllerState(header=h, name=["elbow", "wrist"], position_impedance=q_imp))
+            cs.publish(ControllerState(header=h, name=["elbow", "wrist"], position_impedance=q_imp,
+                                       rejected=k == 5))
         t.spin_until(lambda: scores and scores[-1].final, 30, "the final score")
         final = scores[-1]
-        # samples 1 (NaN q) and 2 (short q_imp) are rejected; 0, 3, 4 complete 3 samples
-        assert [j.samples for j in final.joints] == [3, 3]
+        # samples 1 (NaN q) and 2 (short q_imp) are unusable: counted, not scored; sample 5
+        # was rejected by the controller (zero command): scored as it happened, counted;
+        # the run of 6 samples ends with its final score (issue #12 item 6)
+        assert [j.samples for j in final.joints] == [4, 4]
+        assert (final.unscored_samples, final.rejected_samples) == (2, 1)
         assert final.joints[0].xi_max_deg == pytest.approx(math.degrees(0.1))
+        assert final.joints[1].xi_max_deg == pytest.approx(math.degrees(0.1))
         assert ev.proc.poll() is None
     finally:
         t.close()

@@ -171,11 +171,11 @@ def test_offline_score_equals_the_live_evaluator(domain_id, tmp_path):
 
         def edit(k, topic, m):
             if k == 100 and topic == "/master/joint_states":
-                m.position = [math.nan, 0.0]          # rejected: sample 100 never completes
+                m.position = [math.nan, 0.0]          # unusable: sample 100 counted, not scored
             if k == 200 and topic == "/master/controller_state":
                 return False                          # missing: sample 200 never completes
             if k == 300 and topic == "/master/tau_refl":
-                m.torque = [0.0]                      # wrong length
+                m.torque = [0.0]                      # wrong length: unusable too
             return True
 
         _publish(peer, pubs, [c for c, _ in TOPICS], 0, n + 10, rng, edit)
@@ -197,7 +197,8 @@ def test_offline_score_equals_the_live_evaluator(domain_id, tmp_path):
         "tp_max_nm": num(j.tp_max_nm), "tp_rmse_nm": num(j.tp_rmse_nm),
         "region_e_start_s": num(j.region_e_start_s), "region_f_start_s": num(j.region_f_start_s),
         "samples": int(j.samples)} for j in live.joints]
-    assert got["joints"][0]["samples"] == n and got["joints"][0]["tp_max_nm"] is not None
+    assert got["joints"][0]["samples"] == n - 2 and got["joints"][0]["tp_max_nm"] is not None
+    assert got["unscored_samples"] == live.unscored_samples == 2
     assert got["duration_s"] == live.duration_s
     assert (got["scenario"], got["controller"], got["strategy"], got["mode"], got["seed"]) == (
         "synthetic", "arii", "htr", "lockstep", 5)
@@ -265,3 +266,117 @@ def test_write_error_stops_the_recorder_with_code_1(domain_id, tmp_path):
         node.destroy_node()                 # closes nothing more: the sink has failed
         executor.shutdown()
         rclpy.try_shutdown(context=context)
+
+
+# ----------------------------------------------------------------------- subscribed at start-up
+
+def _wait_for_line(proc: ChildProcess, text: str, timeout: float = 30.0) -> None:
+    """Until ``text`` is in the process's output (it ends: its output is in the message)."""
+    deadline = time.monotonic() + timeout
+    while text not in proc.output:
+        assert proc.proc.poll() is None, proc.output
+        assert time.monotonic() < deadline, f"no '{text}' within {timeout} s: {proc.output}"
+        time.sleep(0.02)
+
+
+def test_graph_table_has_a_type_for_every_topic():
+    """Every default topic is subscribed at start-up: its type is in the table, importable
+    and in the bag's typestore."""
+    from telerehab_eval.bag import make_typestore
+    from telerehab_eval.recorder_node import (DEFAULT_TOPICS, GRAPH_QOS, GRAPH_TYPES, OFFERED_QOS,
+                                              _message_class)
+    assert set(GRAPH_TYPES) == set(GRAPH_QOS) == set(OFFERED_QOS) == set(DEFAULT_TOPICS)
+    store = make_typestore()
+    for topic, msgtype in GRAPH_TYPES.items():
+        assert _message_class(msgtype) is not None, topic
+        assert msgtype in store.fielddefs, topic
+
+
+def test_publisher_started_after_the_recorder_is_recorded(domain_id, tmp_path):
+    """The recorder starts alone, then a node publishes joint states and goes away: every
+    message is in the bag. Discovery is made slow (10 s) so only the subscription the
+    recorder made at start-up can have taken them."""
+    out = tmp_path / "bag"
+    rec = Recorder(domain_id, out, ["/master/joint_states"], "-p", "discover_period:=10.0")
+    peer = None
+    n = 25
+    rng = np.random.default_rng(5)
+    try:
+        _wait_for_line(rec, "recording 1 topics")
+        peer = PeerNode(domain_id)            # starts after the recorder
+        pub, = peer.connect((JointState, "/master/joint_states", SAMPLE_QOS), timeout=5.0,
+                            what="the recorder's start-up subscription")
+        sent = [_message(JointState, k, rng) for k in range(n)]
+        for msg in sent:
+            pub.publish(msg)
+        _acked(peer, [pub])
+        peer.close()                          # the publisher is gone before the recorder stops
+        peer = None
+        assert rec.stop() == 0, rec.output
+    finally:
+        if peer is not None:
+            peer.close()
+        rec.stop()
+    got = read_in_other_process(out)
+    assert got["counts"] == got["meta"] == {"/master/joint_states": n}, rec.output
+    assert got["distinct_stamps"] == {"/master/joint_states": n}
+    assert got["types"] == {"/master/joint_states": "sensor_msgs/msg/JointState"}
+    with Bag(out) as bag:
+        positions = [list(m.position) for _, _, m in bag.messages(["/master/joint_states"])]
+    assert positions == [list(m.position) for m in sent]
+    assert f"recorded {n} messages on 1 topics" in rec.output
+    assert "Traceback" not in rec.output
+
+
+def test_topic_without_publisher_is_in_the_bag_with_0_messages(domain_id, tmp_path):
+    """Topics of the graph's table nobody publishes: in metadata.yaml with their type, the
+    offered QoS of the graph's publishers and 0 messages; the bag reads (rosbags alone)."""
+    out = tmp_path / "bag"
+    topics = ["/master/joint_states", "/clock", "/diagnostics", "/eval/score"]
+    rec = Recorder(domain_id, out, topics)
+    try:
+        _wait_for_line(rec, f"recording {len(topics)} topics")
+        assert rec.stop() == 0, rec.output
+    finally:
+        rec.stop()
+    got = read_in_other_process(out)
+    assert got["counts"] == {}
+    assert got["meta"] == {t: 0 for t in topics}
+    assert got["types"] == {"/master/joint_states": "sensor_msgs/msg/JointState",
+                            "/clock": "rosgraph_msgs/msg/Clock",
+                            "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+                            "/eval/score": "telerehab_msgs/msg/Score"}
+    expect = {"/master/joint_states": ("reliable", "transient_local", "keep_last", 1000),
+              "/clock": ("reliable", "volatile", "keep_last", 1),      # the plant's CLOCK_QOS
+              "/diagnostics": ("reliable", "volatile", "keep_last", 10),
+              "/eval/score": ("reliable", "transient_local", "keep_last", 1)}
+    for topic, want in expect.items():
+        qos, = got["qos"][topic]
+        assert (qos["reliability"], qos["durability"], qos["history"], qos["depth"]) == want, topic
+    with Bag(out) as bag:
+        assert {t: s.count for t, s in bag.topics.items()} == {t: 0 for t in topics}
+    assert "recorded 0 messages on 4 topics" in rec.output
+    assert "nothing received on " + ", ".join(topics) in rec.output
+    assert "Traceback" not in rec.output
+
+
+def test_other_type_on_a_table_topic_is_logged_and_not_recorded(domain_id, tmp_path):
+    """A publisher of another type on a topic of the table: one warning; the bag keeps the
+    table's type (with 0 messages here)."""
+    out = tmp_path / "bag"
+    rec = Recorder(domain_id, out, ["/master/joint_states"], "-p", "discover_period:=0.05")
+    peer = PeerNode(domain_id)
+    try:
+        _wait_for_line(rec, "recording 1 topics")
+        pub = peer.node.create_publisher(Header, "/master/joint_states", SAMPLE_QOS)
+        pub.publish(Header(frame_id="not a joint state"))
+        _wait_for_line(rec, "not recording /master/joint_states as std_msgs/msg/Header")
+        assert rec.stop() == 0, rec.output
+    finally:
+        peer.close()
+        rec.stop()
+    got = read_in_other_process(out)
+    assert got["meta"] == {"/master/joint_states": 0}
+    assert got["types"] == {"/master/joint_states": "sensor_msgs/msg/JointState"}
+    assert rec.output.count("not recording /master/joint_states") == 1
+    assert "Traceback" not in rec.output

@@ -26,8 +26,11 @@ TELEREHAB = str(Path(sys.prefix) / "bin" / "telerehab")
 KEYS = ("xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "tp_max_nm", "tp_rmse_nm",
         "region_f_start_s", "samples")
 LOCKSTEP = ["/**.duration:=3.0", "/**.bilateral_start:=[1.0]", "therapist.gain:=[3.0]"]
-# realtime at 200 Hz: ten node processes at 1 kHz overload a loaded 2-core machine
-REALTIME = ["/**.duration:=10.0", "/**.bilateral_start:=[1.0]", "/**.period:=0.005"]
+# realtime at 200 Hz: ten node processes at 1 kHz overload a loaded 2-core machine; the
+# plants' real-time-factor stop is off: this test is about the link cut, and across the veth
+# with the cut the loop keeps 0.7-0.9 of real time here (the host guard stays on)
+REALTIME = ["/**.duration:=10.0", "/**.bilateral_start:=[1.0]", "/**.period:=0.005",
+            "master_plant.min_rtf:=0.0", "slave_plant.min_rtf:=0.0"]
 
 needs_netns = pytest.mark.skipif(bool(unavailable()), reason=str(unavailable()))
 

@@ -47,7 +47,7 @@ def controller_state(ns, q_imp):
                  velocity_desired=z, acceleration_desired=z, position_impedance=_arr(q_imp),
                  velocity_impedance=z, impedance_error=z, impedance_error_rate=z, sliding_error=z,
                  tau_net=z, command_unsaturated=z, command=z, adapting=True, saturated=False,
-                 fault=False, fault_reason="", estimate_names=[], estimates=_arr([]))
+                 fault=False, fault_reason="", rejected=False, rejected_reason="", estimate_names=[], estimates=_arr([]))
 
 
 def joint_torque(ns, role, tau):
@@ -56,7 +56,7 @@ def joint_torque(ns, role, tau):
 
 def final_score(ns):
     return T[SCORE](header=_header(ns), scenario="exo-tele", controller="arii", strategy="htr",
-                    mode="lockstep", seed=7, duration_s=1.0, final=True, joints=[])
+                    mode="lockstep", seed=7, duration_s=1.0, final=True, rejected_samples=0, unscored_samples=0, joints=[])
 
 
 def cdr(msg):
@@ -74,7 +74,7 @@ class Run:
         self.q = self.q_imp + rng.normal(0.0, 0.01, (n, 2))
         self.tau_p = rng.normal(0.0, 0.5, (n, 2))
         self.tau_refl = -self.tau_p + rng.normal(0.0, 0.05, (n, 2))
-        self.bad_q = {n // 12}        # NaN position: the sample never completes
+        self.bad_q = {n // 12}        # NaN position: the sample is unscored (counted)
         self.bad_refl = {n // 6}      # wrong length
         self.no_ctrl = {n // 4}       # controller state missing
         self.q[n // 12, 1] = np.nan
@@ -108,20 +108,25 @@ class Run:
         """The scores computed directly with the metric classes, in stamp order."""
         period = params["period"]
         expected = int(round(params["duration"] / period))
-        skip = set(self.bad_q) | set(self.no_ctrl) | (set(self.bad_refl) if telepresence else set())
+        unusable = set(self.bad_q) | (set(self.bad_refl) if telepresence else set())
         grid = SampleGrid.of(EPOCH_NS, period)
         track = TrackingScore(NAMES)
         tp = TelepresenceScore(NAMES, params["bilateral_start"],
                                params.get("region_f_threshold", math.radians(0.5)))
         last = None
+        unscored = 0
         for k, ns in enumerate(self.stamps):
-            if k in skip:
+            if k in self.no_ctrl:        # never complete
                 continue
-            track.update(self.q[k], self.q_imp[k])
-            if telepresence:
-                tp.update(grid.time(grid.tick(ns)), self.q_imp[k], self.tau_p[k], self.tau_refl[k])
             last = ns
-            if track.count >= expected:
+            if k in unusable:            # complete, not scored, counted
+                unscored += 1
+            else:
+                track.update(self.q[k], self.q_imp[k])
+                if telepresence:
+                    tp.update(grid.time(grid.tick(ns)), self.q_imp[k], self.tau_p[k],
+                              self.tau_refl[k])
+            if track.count + unscored >= expected:
                 break
         tpr = tp.result() if telepresence else [{}] * 2
         joints = []
@@ -158,7 +163,8 @@ def test_score_bag_equals_the_metric_classes(tmp_path):
     joints, duration = run.expected(PARAMS)
     assert got["joints"] == joints
     assert [list(j) for j in got["joints"]] == [list(JOINT_KEYS)] * 2
-    assert got["joints"][0]["samples"] == 1000          # cut at duration / period
+    assert (got["unscored_samples"], got["rejected_samples"], got["warnings"]) == (2, 0, [])
+    assert got["joints"][0]["samples"] + got["unscored_samples"] == 1000   # cut at duration / period
     assert got["joints"][0]["region_f_start_s"] is not None and got["joints"][0]["tp_max_nm"] > 0
     assert got["duration_s"] == duration
     run_info = {k: got[k] for k in ("scenario", "controller", "strategy", "mode", "seed")}

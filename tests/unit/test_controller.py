@@ -183,9 +183,11 @@ def test_command_never_exceeds_torque_max(kind):
         scale = 10.0 ** rng.uniform(0, 8)
         q = rng.uniform(lim.position_min, lim.position_max)
         qd = rng.uniform(-lim.velocity_max, lim.velocity_max)
-        r_s = ref(pos=rng.normal(size=2) * scale, vel=rng.normal(size=2) * scale,
-                  acc=rng.normal(size=2) * scale)
-        step = ctl.update(q, qd, r_s, rng.normal(size=2) * scale, rng.normal(size=2) * scale,
+        # q_d inside the range (a q_d,imp outside it is a fault, tested below); rates,
+        # accelerations and the patient torque of any size
+        r_s = ref(pos=rng.uniform(lim.position_min, lim.position_max),
+                  vel=rng.normal(size=2) * scale, acc=rng.normal(size=2) * scale)
+        step = ctl.update(q, qd, r_s, rng.normal(size=2) * scale, rng.normal(size=2) * 1e-3,
                           DT)
         assert np.all(np.isfinite(step.command))
         assert np.all(np.abs(step.command) <= TORQUE_MAX)

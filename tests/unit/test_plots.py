@@ -51,7 +51,7 @@ def _control(ns, q_d, q_imp, xi, tau_net, est_names, est, adapting, fault=""):
                  velocity_desired=z, acceleration_desired=z, position_impedance=_a(q_imp),
                  velocity_impedance=z, impedance_error=_a(xi), impedance_error_rate=z,
                  sliding_error=z, tau_net=_a(tau_net), command_unsaturated=z, command=z,
-                 adapting=adapting, saturated=False, fault=bool(fault), fault_reason=fault,
+                 adapting=adapting, saturated=False, fault=bool(fault), fault_reason=fault, rejected=False, rejected_reason="",
                  estimate_names=list(est_names), estimates=_a(est))
 
 
@@ -103,7 +103,7 @@ class Run:
             sink.write("/eval/score", SCORE, _cdr(T[SCORE](
                 header=_header(self.stamps[-1]), scenario="exo-tele", controller="arii",
                 strategy="htr" if bilateral else "none", mode="lockstep", seed=1,
-                duration_s=self.n * 1e-3, final=True, joints=[])), self.stamps[-1] + 10**6)
+                duration_s=self.n * 1e-3, final=True, rejected_samples=0, unscored_samples=0, joints=[])), self.stamps[-1] + 10**6)
         if params is None:
             params = {"/**": {"joint_names": NAMES, "period": 0.001, "duration": self.n * 1e-3}}
             if bilateral:

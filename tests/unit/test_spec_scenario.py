@@ -46,6 +46,31 @@ def test_parse_set():
             parse_set(bad)
 
 
+@pytest.mark.parametrize("text, value", [
+    ("1e-3", 0.001), ("1E-3", 0.001), ("-1e-3", -0.001), ("1e3", 1000.0), ("1.5e3", 1500.0),
+    ("-.5", -0.5), ("+1.5e+3", 1500.0), ("1_000e-3", 1.0), ("[1e-3, 2e-3]", [0.001, 0.002]),
+    ("[8.0, 1e-3]", [8.0, 0.001]),
+    # what YAML reads itself is unchanged; quoted and non-number strings stay strings
+    ("0.002", 0.002), ("5", 5), (".inf", math.inf), ("true", True), ("'1e-3'", "1e-3"),
+    ('"1e-3"', "1e-3"), ("htr", "htr"), ("1e", "1e"), ("e3", "e3"), ("1e-3x", "1e-3x"),
+    ("08", "08"), ("1.2.3", "1.2.3"), ("[a, 1e-3, '2e-3']", ["a", 0.001, "2e-3"]),
+])
+def test_parse_set_reads_float_literals_as_floats(text, value):
+    """YAML 1.1 leaves 1e-3 (no dot) a string: a float literal is a float, also in a list."""
+    got = parse_set(f"/**.period:={text}")[2]
+    assert got == value and type(got) is type(value)
+    if isinstance(value, list):
+        assert [type(x) for x in got] == [type(x) for x in value]
+
+
+def test_set_with_an_exponent_reaches_the_nodes():
+    """--set '/**.period:=1e-3' and a list with exponents validate (ParamSpec wants numbers)."""
+    _, values = prepare(RunOptions(scenario="qube-single", sets=[
+        "/**.period:=1e-3", "master_controller.arii.kp:=[2.5e1]"]))
+    assert values["master_plant"]["period"] == 0.001
+    assert values["master_controller"]["arii.kp"] == [25.0]
+
+
 @pytest.mark.parametrize("name", sorted(available()))
 def test_every_scenario_validates_and_round_trips(name):
     sc, values = prepare(RunOptions(scenario=name))

@@ -116,6 +116,7 @@ slave_plant:
     patient: {stiffness: [0.848], damping: [0.2], rest: [0.0]}
     limits:
       torque_max: [5.0]
+      human_torque_max: [5.0]   # therapist torque the slave plant applies at most
       position_min: [-3.1416]
       position_max: [3.1416]
 

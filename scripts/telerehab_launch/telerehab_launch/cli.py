@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 
@@ -15,6 +16,41 @@ def _error(text, code: int) -> int:
     """Print the one-line error of a subcommand and return its exit code."""
     print(f"telerehab: error: {text}", file=sys.stderr)
     return code
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the command's one-line errors: ``telerehab run: error: ...`` and exit
+    code 2, without the usage block before it (``-h`` shows the usage)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _int_in(low: int, high: int):
+    """argparse type: an integer in [low, high]; out of range is one short line (argparse's
+    ``choices=range(...)`` lists every allowed value)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: '{text}'") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{value} is out of range {low}-{high}")
+        return value
+    return parse
+
+
+def _seconds(text: str) -> float:
+    """argparse type of --duration: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid float value: '{text}'") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds, got {text}")
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 s, got {value:g}")
+    return value
 
 
 def _run_options(args, **extra) -> RunOptions:
@@ -73,6 +109,8 @@ def _cmd_score(args) -> int:
     shown["seed"] = shown.get("seed") if shown.get("seed") is not None else "?"
     shown["duration_s"] = shown.get("duration_s") or 0.0
     print(format_table(shown))
+    for text in result.get("warnings", []):
+        print(f"telerehab score: warning: {text}", file=sys.stderr)
     return 0
 
 
@@ -177,7 +215,7 @@ def _cmd_site(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="telerehab", description=(
+    parser = _Parser(prog="telerehab", description=(
         "Bilateral telerehabilitation node graph (ROS 2 Jazzy): run scenarios, list them."))
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("scenarios", help="list the scenarios, one line each")
@@ -187,19 +225,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("arii", "rbfnn"), help="adaptive impedance method")
     p.add_argument("--strategy", choices=("direct", "scaled", "htr"),
                    help="bilateral scenarios: torque synthesis (5.52 alpha = 1, 5.53 alpha, 5.54 HTR)")
-    p.add_argument("--case", type=int, choices=range(1, 6), metavar="1-5",
+    p.add_argument("--case", type=_int_in(1, 5), metavar="1-5",
                    help="bilateral scenarios: case study of Tables 7.1/7.3")
     p.add_argument("--mode", choices=("lockstep", "realtime"),
                    help="lockstep: simulated /clock, deterministic; realtime: wall clock")
     p.add_argument("--seed", type=int, help="seed of the sensor noise")
-    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--duration", type=_seconds, help="simulated seconds (default: the scenario's)")
     p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<time>)")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE",
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
     p.add_argument("--compose", action="store_true", help="run all nodes in this one process")
-    p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
+    p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID of the run (default: from the pid)")
-    p.add_argument("--rt-priority", type=int, choices=range(0, 100), metavar="0-99",
+    p.add_argument("--rt-priority", type=_int_in(0, 99), metavar="0-99",
                    help="realtime mode: SCHED_FIFO priority of the nodes (their "
                         "thread_priority parameter, default 50; 0: normal scheduler)")
     p.add_argument("--quiet", action="store_true", help="do not echo node output")
@@ -228,15 +266,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the other site is lost after this long without a heartbeat [s]")
     p.add_argument("--controller", choices=("arii", "rbfnn"))
     p.add_argument("--strategy", choices=("direct", "scaled", "htr"))
-    p.add_argument("--case", type=int, choices=range(1, 6), metavar="1-5")
+    p.add_argument("--case", type=_int_in(1, 5), metavar="1-5")
     p.add_argument("--mode", choices=("lockstep", "realtime"))
     p.add_argument("--seed", type=int)
-    p.add_argument("--duration", type=float)
+    p.add_argument("--duration", type=_seconds)
     p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<role>-<time>)")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE")
-    p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
+    p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID, the same on both sites (default 0)")
-    p.add_argument("--rt-priority", type=int, choices=range(0, 100), metavar="0-99")
+    p.add_argument("--rt-priority", type=_int_in(0, 99), metavar="0-99")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-record", action="store_true", help="master: do not record")
@@ -262,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="times the recorded speed; 0: as fast as possible (default 1)")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     p.add_argument("--no-clock", action="store_true", help="do not publish /clock")
-    p.add_argument("--domain-id", type=int, choices=range(0, 233), metavar="0-232",
+    p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID to publish on (default: the environment's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_replay)
@@ -286,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("values", type=float, nargs="+", help="values to run")
     p.add_argument("--strategy", choices=("direct", "scaled", "htr"))
     p.add_argument("--controller", choices=("arii", "rbfnn"))
-    p.add_argument("--duration", type=float, help="simulated seconds per run")
+    p.add_argument("--duration", type=_seconds, help="simulated seconds per run")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
     p.add_argument("--xi-bound", type=float, default=10.0,

@@ -18,10 +18,12 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from telerehab_common.process import die_with_parent, set_fifo_priority
+from telerehab_common.host_guard import HostGuard, guard_priority
+from telerehab_common.process import die_with_parent, set_fifo_priority, set_normal_scheduler
 from telerehab_common.spec import ParamError
 
 from .registry import NODES, check_buildable, node_class, specs_of
@@ -57,6 +59,8 @@ class RunOptions:
     plot: bool = True
     stall_timeout: float = 60.0
     site: object | None = None        # site.SiteOptions: start only that site's nodes (issue #5)
+    # never all digits: a ROS parameter file would read "155047994e70" as a float
+    run_id: str = field(default_factory=lambda: f"run-{uuid.uuid4().hex[:12]}")
 
     @property
     def launcher_node(self) -> str:
@@ -74,6 +78,8 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     if opts.record and RECORDER not in sc.nodes:
         sc.nodes.append(RECORDER)          # its output folder is set by run_scenario
         sc.params.setdefault(RECORDER, {})
+    if RECORDER in sc.nodes and sc.get(RECORDER, "topics") is None:
+        sc.set(RECORDER, "topics", _recorded_topics(sc.nodes))
     sets = list(opts.sets)
     if opts.case is not None:
         cases = sc.launcher.get("cases") or {}
@@ -112,6 +118,8 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set("evaluator", "strategy", sc.get("synthesis", "strategy", "none") if bilateral
                else "none")
         sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
+    if _run_id(opts):
+        sc.set(GLOBAL, "run_id", _run_id(opts))
     others = [n for n in sc.nodes if n != "master_plant"] + [opts.launcher_node]
     sc.set("master_plant", "expected_nodes", others)
     values = sc.validate({n: specs_of(n) for n in sc.nodes})
@@ -123,6 +131,23 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         except ValueError as exc:
             raise ParamError(f"{name}: {exc}") from None
     return sc, values
+
+
+def _recorded_topics(nodes: list[str]) -> list[str]:
+    """The recorder's topics: those of the graph's topic map whose publisher is in the
+    scenario (so a single-system bag holds no empty slave topics)."""
+    from telerehab_common.identity import LOOP_PUBLISHERS
+    from telerehab_eval.recorder_node import DEFAULT_TOPICS
+    publisher = dict(LOOP_PUBLISHERS, **{"/channel/stats": "channel"})
+    return [t for t in DEFAULT_TOPICS if publisher.get(t) is None or publisher[t] in nodes]
+
+
+def _run_id(opts: RunOptions) -> str:
+    """The run id the nodes check /telerehab/start against. A slave site cannot know the
+    master site's id before the master plant announces it: its nodes take the first run
+    and refuse any other (telerehab_common.identity.StartCheck)."""
+    slave = opts.site is not None and opts.site.role == "slave"
+    return "" if slave else opts.run_id
 
 
 def _free_domain_id() -> int:
@@ -157,6 +182,21 @@ class _Child:
             if echo:
                 print(f"[{self.name}] {line}", file=sys.stderr, flush=True)
 
+    def exit_reason(self, rc: int) -> str:
+        """One line of how the node ended: the signal that killed it, or its exit code and
+        its last error line (its last line when it logged no error)."""
+        if rc < 0:
+            try:
+                sig = signal.Signals(-rc).name
+            except ValueError:
+                sig = f"signal {-rc}"
+            return f"node {self.name} was killed by {sig}" + (
+                " (RLIMIT_RTTIME: it ran SCHED_FIFO without blocking)" if sig == "SIGXCPU" else "")
+        lines = [l for l in self.tail if l.strip()]
+        errors = [l for l in lines if l.startswith(("[ERROR]", "[FATAL]", "error:"))]
+        last = (errors or lines or [""])[-1]
+        return f"node {self.name} exited with code {rc}" + (f": {last}" if last else "")
+
     def signal(self, sig) -> None:
         if self.proc.poll() is None:
             try:
@@ -169,11 +209,16 @@ class _Child:
         self.log.close()
 
 
-def _stop_children(children: list[_Child], grace: float = 5.0) -> None:
-    """SIGINT every node, the recorder first: while the publishers are still alive nothing
-    they sent is lost in flight, and the recorder drains its reader cache before it closes
-    the bag (stopping it last lost the final sample under load)."""
-    groups = [[c for c in children if c.name == RECORDER], [c for c in children if c.name != RECORDER]]
+def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = False) -> None:
+    """SIGINT every node. At the end of a run the recorder first: while the publishers are
+    still alive nothing they sent is lost in flight, and the recorder drains its reader
+    cache before it closes the bag (stopping it last lost the final sample under load).
+    After a fault the plants first (zero torque now), the recorder last (it then keeps
+    what the others sent until they stopped)."""
+    recorder = [c for c in children if c.name == RECORDER]
+    plants = [c for c in children if c.name.endswith("_plant")]
+    others = [c for c in children if c not in recorder and c not in plants]
+    groups = [plants, others, recorder] if fault else [recorder, plants + others]
     for group in groups:
         for c in group:
             c.signal(signal.SIGINT)
@@ -351,6 +396,7 @@ def run_scenario(opts: RunOptions) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from telerehab_common.graph_guard import GraphGuard, install_graph_guard
     from telerehab_common.node_main import NodeExit
 
     context = rclpy.Context()
@@ -360,12 +406,20 @@ def run_scenario(opts: RunOptions) -> dict:
     composed = []
     monitor = None
     link = None
+    guard = None
+    finished = False
     progress = _Progress(duration, opts.progress and not opts.quiet)
     wall0 = time.monotonic()
     try:
         slave = site is not None and site.role == "slave"
         monitor = _Monitor(context, mode, opts.launcher_node,
                            "slave_plant" if slave else "master_plant")
+        if values[started[0]].get("graph_check", True):
+            # the run's supervisor checks every topic of the map whose node is in the
+            # scenario, also those no node reads (a stray there spoils the bag)
+            from telerehab_common.identity import LOOP_PUBLISHERS
+            GraphGuard(monitor.node, _run_id(opts),
+                       topics=sorted(t for t, n in LOOP_PUBLISHERS.items() if n in sc.nodes))
         executor.add_node(monitor.node)
         if site is not None:
             from .site import SiteLink, identity, site_banner
@@ -387,11 +441,20 @@ def run_scenario(opts: RunOptions) -> dict:
                 except ParamError as exc:
                     raise RunError(f"node {name}: {exc}") from None
                 composed.append(node)
+                install_graph_guard(node)
                 executor.add_node(node)
             else:
                 children.append(_Child(name, [_executable(kind)] + ros_args, env,
                                        out / "logs" / f"{name}.log", echo=not opts.quiet))
         prio = max((values[n]["thread_priority"] for n in started), default=0)
+        if mode == "realtime" and prio:
+            # before the nodes reach SCHED_FIFO: a process above them that demotes them and
+            # ends the run when they hold the cores (telerehab_common.host_guard)
+            pids = ((lambda: [os.getpid()]) if opts.compose
+                    else (lambda: [c.proc.pid for c in children]))
+            guard = HostGuard(pids, priority=guard_priority(prio)).start()
+            if guard.warning:
+                _say(f"warning: {guard.warning}")
         if site is not None and mode == "realtime" and prio and not opts.compose:
             # the site's heartbeat must not starve behind its own SCHED_FIFO nodes (set after
             # the children were forked, so that they do not inherit it)
@@ -408,6 +471,13 @@ def run_scenario(opts: RunOptions) -> dict:
                   f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose else f'{len(children)} processes'}"
                   f"; output in {out}", file=sys.stderr, flush=True)
         while True:
+            if guard is not None and guard.tripped:
+                for c in children:          # the plants first: zero torque before anything else
+                    if c.name.endswith("_plant"):
+                        c.signal(signal.SIGINT)
+                at = ("" if monitor.started_wall is None else
+                      f" ({guard.tripped_at - monitor.started_wall:.1f} s after the start)")
+                raise RunError(guard.reason + at)
             try:
                 executor.spin_once(timeout_sec=0.1)
             except NodeExit as done:
@@ -416,10 +486,8 @@ def run_scenario(opts: RunOptions) -> dict:
             for c in children:
                 rc = c.proc.poll()
                 if rc is not None:
-                    time.sleep(0.2)  # let the output thread drain the last lines
-                    last = next((l for l in reversed(c.tail) if l.strip()), "")
-                    raise RunError(f"node {c.name} exited with code {rc}"
-                                   + (f": {last}" if last else ""))
+                    c.thread.join(timeout=1.0)  # let the output thread drain the last lines
+                    raise RunError(c.exit_reason(rc))
             if monitor.started_wall is not None:
                 progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
             if slave and monitor.plant_stats is not None:
@@ -440,11 +508,15 @@ def run_scenario(opts: RunOptions) -> dict:
         progress.update(duration, time.monotonic() - monitor.started_wall)
         if link is not None:
             _finish_barrier(executor, link, site)
+        finished = True
     except KeyboardInterrupt:
         raise RunError("interrupted") from None
     finally:
+        set_normal_scheduler()         # (site/compose realtime raised this process itself)
         progress.close()
-        _stop_children(children)
+        _stop_children(children, fault=not finished)   # a tripped guard keeps them demoted
+        if guard is not None:
+            guard.stop()
         for node in composed:
             executor.remove_node(node)
             node.destroy_node()
@@ -473,13 +545,16 @@ def run_scenario(opts: RunOptions) -> dict:
                "strategy": score.strategy,
                "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
                "joints": joints,
-               "run": {"compose": opts.compose, "domain_id": domain,
+               "rejected_samples": int(score.rejected_samples),
+               "unscored_samples": int(score.unscored_samples),
+               "run": {"compose": opts.compose, "domain_id": domain, "run_id": opts.run_id,
                        "samples_expected": int(round(duration / values["master_plant"]["period"])),
                        "plant": monitor.plant_stats or {}},
                "thesis": sc.launcher.get("thesis", "")}
     expected = int(round(duration / values["master_plant"]["period"]))
-    if mode == "lockstep" and joints and joints[0]["samples"] != expected:
-        raise RunError(f"evaluator scored {joints[0]['samples']} samples, expected {expected}")
+    if mode == "lockstep" and joints and joints[0]["samples"] + metrics["unscored_samples"] != expected:
+        raise RunError(f"evaluator scored {joints[0]['samples']} samples"
+                       f" (+{metrics['unscored_samples']} unusable), expected {expected}")
     if link is not None:
         metrics["site"] = link.report()
         (out / "site.json").write_text(json.dumps(metrics["site"], indent=2) + "\n")
@@ -556,6 +631,10 @@ def format_table(m: dict) -> str:
             line += (f"{num(j['tp_max_nm'], '.3f'):>13}{num(j['tp_rmse_nm'], '.3f'):>14}"
                      f"{num(j['region_e_start_s'], '.1f'):>13}{num(j['region_f_start_s'], '.3f'):>13}")
         lines.append(line)
+    if m.get("rejected_samples") or m.get("unscored_samples"):
+        lines.append(f"warning: {m.get('rejected_samples', 0)} samples rejected by the controller "
+                     f"(zero command, scored with q_d,imp held), {m.get('unscored_samples', 0)} "
+                     "unusable (not scored)")
     plant = m.get("run", {}).get("plant", {})
     if plant:
         line = (f"wall {plant.get('wall_time_s', float('nan')):.1f} s, "

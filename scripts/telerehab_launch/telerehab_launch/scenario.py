@@ -8,6 +8,7 @@ are applied on top and the merged file is what the nodes load.
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -137,8 +138,27 @@ def load(name_or_path: str) -> Scenario:
                     {n: flatten(sections.get(n, {})) for n in nodes})
 
 
+_DIGITS = r"[0-9](?:_?[0-9])*"
+# A float literal as Python's float() reads it, with a '.' or an exponent (08 stays a string).
+# YAML 1.1 (PyYAML) leaves 1e-3, 1.5e3 and -.5 as strings: its floats need a dot, and a sign
+# in the exponent.
+_FLOAT_LITERAL = re.compile(
+    rf"^(?=[^.eE]*[.eE])[-+]?(?:(?:{_DIGITS})?\.{_DIGITS}|{_DIGITS}\.?)(?:[eE][-+]?{_DIGITS})?$")
+
+
+class _SetLoader(yaml.SafeLoader):
+    """yaml.safe_load's loader that also reads a plain (unquoted) float literal such as
+    1e-3 as a float, as YAML 1.2 and float() do; a quoted '1e-3' stays a string."""
+
+
+# tried after YAML 1.1's own resolvers, so only what they leave as a string gets here
+_SetLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_LITERAL,
+                                 list("-+0123456789."))
+
+
 def parse_set(text: str) -> tuple[str, str, object]:
-    """'NODE.PARAM:=VALUE' -> (node, param, value); VALUE is read as YAML like ros2 param."""
+    """'NODE.PARAM:=VALUE' -> (node, param, value); VALUE is read as YAML like ros2 param
+    (a float literal such as 1e-3 is a float, also inside a list)."""
     if ":=" not in text:
         raise ScenarioError(f"--set '{text}': expected NODE.PARAM:=VALUE")
     lhs, rhs = text.split(":=", 1)
@@ -151,11 +171,7 @@ def parse_set(text: str) -> tuple[str, str, object]:
     if not node or not param:
         raise ScenarioError(f"--set '{text}': expected NODE.PARAM:=VALUE")
     try:
-        value = yaml.safe_load(rhs) if rhs.strip() else ""
+        value = yaml.load(rhs, Loader=_SetLoader) if rhs.strip() else ""
     except yaml.YAMLError:
         raise ScenarioError(f"--set '{text}': value is not valid YAML") from None
     return node, param, value
-
-
-
-

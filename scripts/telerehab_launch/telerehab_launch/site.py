@@ -37,7 +37,7 @@ SITE_NODES = {
     "slave": ("slave_plant", "slave_controller", "therapist"),
 }
 # parameters that may differ between the hosts (not part of the shared hash)
-_LOCAL = {"thread_priority", "expected_nodes", "output"}
+_LOCAL = {"thread_priority", "expected_nodes", "output", "run_id"}   # run_id: the slave takes the first run
 
 
 class SiteError(RuntimeError):

@@ -1,0 +1,82 @@
+"""The graph-identity checks of telerehab_common.identity, run inside a node.
+
+:func:`install_graph_guard` adds to any of our nodes (from ``run_node`` and from the
+launcher's composed process alike) a subscription to ``/telerehab/start`` checked with
+:class:`~telerehab_common.identity.StartCheck` against the node's ``run_id``, and a
+``period`` timer on the steady clock that compares the publishers of every loop topic the
+node subscribes with :data:`~telerehab_common.identity.LOOP_PUBLISHERS`. A violation is
+logged with the offending node's name and ends the node (NodeExit 1, one line): the plant
+stops (no torque), the launcher names the node and the cause.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock, ClockType
+from std_msgs.msg import Header
+
+from .checks import stamp_ns
+from .endpoints import subscription
+from .identity import LOOP_PUBLISHERS, StartCheck, publisher_fault
+from .node_main import NodeExit
+from .qos import LATCHED_QOS
+
+__all__ = ["install_graph_guard", "GraphGuard"]
+
+NAME_GRACE = 2.0   # s: how long an extra publisher may stay unnamed before the fault
+
+
+class GraphGuard:
+    def __init__(self, node, run_id: str, period: float = 0.5,
+                 topics: list[str] | None = None):
+        self.node = node
+        self.topics = topics      # None: the loop topics the node subscribes
+        self.start = StartCheck(run_id)
+        self.fault: str | None = None
+        self.unnamed_since: dict[str, float] = {}
+        subscription(node, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
+        self.timer = node.create_timer(period, self.check_publishers,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _fail(self, reason: str) -> None:
+        self.fault = reason
+        raise NodeExit(1, f"graph fault: {reason}")
+
+    def on_start(self, msg: Header) -> None:
+        reason = self.start.check(stamp_ns(msg.stamp), msg.frame_id)
+        if reason:
+            self._fail(reason)
+
+    def loop_topics(self) -> list[str]:
+        """The topics checked: those given, else the loop topics this node subscribes."""
+        if self.topics is not None:
+            return self.topics
+        return sorted({s.topic_name for s in self.node.subscriptions
+                       if s.topic_name in LOOP_PUBLISHERS})
+
+    def check_publishers(self) -> None:
+        now = time.monotonic()
+        for topic in self.loop_topics():
+            infos = self.node.get_publishers_info_by_topic(topic)
+            names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+            reason = publisher_fault(topic, names, wait_for_names=True)
+            if reason is None and publisher_fault(topic, names) is not None:
+                # an extra publisher seen before its node's name: wait up to NAME_GRACE so
+                # that the fault can name it
+                if now - self.unnamed_since.setdefault(topic, now) >= NAME_GRACE:
+                    reason = publisher_fault(topic, names)
+            else:
+                self.unnamed_since.pop(topic, None)
+            if reason:
+                self._fail(reason)
+
+
+def install_graph_guard(node) -> GraphGuard | None:
+    """A GraphGuard for ``node`` when it declares ``graph_check`` (on) and ``run_id``."""
+    if not getattr(node, "graph_guard", True):   # e.g. the recorder: it records, never acts
+        return None
+    if not (node.has_parameter("graph_check") and node.has_parameter("run_id")):
+        return None
+    if not node.get_parameter("graph_check").value:
+        return None
+    return GraphGuard(node, node.get_parameter("run_id").value)

@@ -1,0 +1,104 @@
+"""Argument errors of the telerehab command: one line with argparse's prefix, exit code 2,
+before anything is started. No DDS."""
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from telerehab_launch import cli
+
+
+def _refused(capsys, argv) -> str:
+    """The one stderr line of ``telerehab ARGV`` refused by the parser (exit code 2)."""
+    with pytest.raises(SystemExit) as done:
+        cli.build_parser().parse_args(argv)
+    assert done.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["run", "qube-single", "--domain-id", "300"],
+     "telerehab run: error: argument --domain-id: 300 is out of range 0-232"),
+    (["run", "qube-single", "--domain-id", "-1"],
+     "telerehab run: error: argument --domain-id: -1 is out of range 0-232"),
+    (["run", "qube-tele", "--case", "9"],
+     "telerehab run: error: argument --case: 9 is out of range 1-5"),
+    (["run", "qube-tele", "--case", "0"],
+     "telerehab run: error: argument --case: 0 is out of range 1-5"),
+    (["run", "qube-single", "--rt-priority", "100"],
+     "telerehab run: error: argument --rt-priority: 100 is out of range 0-99"),
+    (["site", "master", "qube-tele", "--domain-id", "233"],
+     "telerehab site: error: argument --domain-id: 233 is out of range 0-232"),
+    (["site", "slave", "qube-tele", "--case", "6"],
+     "telerehab site: error: argument --case: 6 is out of range 1-5"),
+    (["site", "master", "qube-tele", "--rt-priority", "-5"],
+     "telerehab site: error: argument --rt-priority: -5 is out of range 0-99"),
+    (["replay", "bag", "--domain-id", "1000"],
+     "telerehab replay: error: argument --domain-id: 1000 is out of range 0-232"),
+    (["run", "qube-single", "--domain-id", "seven"],
+     "telerehab run: error: argument --domain-id: invalid int value: 'seven'"),
+    (["run", "qube-tele", "--case", "1.5"],
+     "telerehab run: error: argument --case: invalid int value: '1.5'"),
+])
+def test_out_of_range_integer_is_one_short_line(capsys, argv, line):
+    assert _refused(capsys, argv) == line
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["run", "qube-single", "--duration", "0"],
+     "telerehab run: error: argument --duration: must be > 0 s, got 0"),
+    (["run", "qube-single", "--duration", "-2.5"],
+     "telerehab run: error: argument --duration: must be > 0 s, got -2.5"),
+    (["run", "qube-single", "--duration", "nan"],
+     "telerehab run: error: argument --duration: must be a finite number of seconds, got nan"),
+    (["run", "qube-single", "--duration", "two"],
+     "telerehab run: error: argument --duration: invalid float value: 'two'"),
+    (["site", "master", "qube-tele", "--duration", "0"],
+     "telerehab site: error: argument --duration: must be > 0 s, got 0"),
+    (["sweep", "qube-tele", "delay", "0.1", "--duration", "0"],
+     "telerehab sweep: error: argument --duration: must be > 0 s, got 0"),
+])
+def test_non_positive_duration_is_refused(capsys, argv, line):
+    assert _refused(capsys, argv) == line
+
+
+def test_duration_0_starts_nothing(capsys, monkeypatch):
+    """`telerehab run qube-single --duration 0` ends in the parser: no run is prepared."""
+    def started(opts):
+        raise AssertionError("run_scenario was called")
+    monkeypatch.setattr(cli, "run_scenario", started)
+    with pytest.raises(SystemExit) as done:
+        cli.main(["run", "qube-single", "--duration", "0"])
+    assert done.value.code == 2
+    assert capsys.readouterr().err.strip() == \
+        "telerehab run: error: argument --duration: must be > 0 s, got 0"
+
+
+def test_values_in_range_are_taken():
+    args = cli.build_parser().parse_args(
+        ["run", "qube-tele", "--domain-id", "232", "--case", "5", "--rt-priority", "0",
+         "--duration", "1e-3"])
+    assert (args.domain_id, args.case, args.rt_priority, args.duration) == (232, 5, 0, 0.001)
+    args = cli.build_parser().parse_args(
+        ["run", "qube-tele", "--domain-id", "0", "--case", "1", "--rt-priority", "99"])
+    assert (args.domain_id, args.case, args.rt_priority, args.duration) == (0, 1, 99, None)
+
+
+def _actions(parser: argparse.ArgumentParser):
+    for action in parser._actions:
+        yield parser.prog, action
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _actions(sub)
+
+
+def test_no_option_lists_a_range_of_choices():
+    """A ``choices=range(...)`` option prints every allowed value when refused."""
+    ranges = [f"{prog} {'/'.join(a.option_strings) or a.dest}" for prog, a in
+              _actions(cli.build_parser()) if isinstance(a.choices, range)]
+    assert ranges == []
