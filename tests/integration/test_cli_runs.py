@@ -69,9 +69,10 @@ def test_exo_rbfnn_compose_equals_processes(tmp_path, domain_id):
     assert a["controller"] == "rbfnn"
 
 
-# Realtime at 2 ms: on this 2-core machine five Python nodes at 1 kHz hold both cores
-# and the host guard stops them (test_faults.py::test_realtime_run_never_starves_the_host).
-RT_PERIOD = ("--set", "/**.period:=0.002")
+# Realtime at 5 ms: on this 2-core machine five Python nodes at 1 kHz hold both cores and
+# the host guard stops them (test_faults.py::test_realtime_run_never_starves_the_host); at
+# 2 ms exo-single is at the edge (a CI run tripped the guard 3.2 s in).
+RT_PERIOD = ("--set", "/**.period:=0.005")
 
 
 def test_realtime_reports_rtf_and_jitter(tmp_path, domain_id):
@@ -81,12 +82,12 @@ def test_realtime_reports_rtf_and_jitter(tmp_path, domain_id):
     assert m["mode"] == "realtime"
     # one sample per wall tick; a loaded machine makes late ticks and an RTF below 1
     assert 0.7 <= plant["real_time_factor"] < 1.05, plant      # below 0.7 the plant stops
-    assert plant["samples"] == 1500 and plant["ticks"] == 1500
+    assert plant["samples"] == 600 and plant["ticks"] == 600
     for key in ("period_mean_ms", "jitter_p99_ms", "jitter_max_ms", "late_ticks"):
         assert key in plant
     # the controller skips samples it is too late for; the evaluator scores the others
-    assert m["run"]["samples_expected"] == 1500
-    assert 750 <= m["joints"][0]["samples"] <= 1500
+    assert m["run"]["samples_expected"] == 600
+    assert 300 <= m["joints"][0]["samples"] <= 600
     assert "jitter p99" in res.stdout
 
 

@@ -32,10 +32,12 @@ _BUSY = textwrap.dedent("""
         print("refused", reason, flush=True); sys.exit(3)
     print(time.monotonic(), flush=True)                # the load starts now
     while time.monotonic() < end:
-        spin = time.monotonic() + 0.01
+        spin = time.monotonic() + 0.3
         while time.monotonic() < spin:
             pass
-        time.sleep(0.0001)     # blocks 0.1 ms every 10 ms: ~99 % of the core, RTTIME never fires
+        time.sleep(0.0001)     # blocks 0.1 ms every 0.3 s: RTTIME (0.5 s) never fires, and the
+                               # normal scheduler starves, as behind a graph that cannot keep
+                               # up (0.1 ms every 10 ms let it run in the gaps: no stall)
 """)
 
 _HEARTBEAT = textwrap.dedent("""
