@@ -32,14 +32,12 @@ class GraphGuard:
         self.node = node
         self.topics = topics      # None: the loop topics the node subscribes
         self.start = StartCheck(run_id)
-        self.fault: str | None = None
         self.unnamed_since: dict[str, float] = {}
         subscription(node, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
         self.timer = node.create_timer(period, self.check_publishers,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _fail(self, reason: str) -> None:
-        self.fault = reason
         raise NodeExit(1, f"graph fault: {reason}")
 
     def on_start(self, msg: Header) -> None:

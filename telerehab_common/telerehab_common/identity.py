@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Iterable
 
-__all__ = ["LOOP_PUBLISHERS", "publisher_fault", "StartCheck"]
+__all__ = ["LOOP_PUBLISHERS", "PUBLISHERS", "publisher_fault", "StartCheck", "topics_of"]
 
 _UNKNOWN = "_NODE_NAME_UNKNOWN_"
 
@@ -39,6 +39,15 @@ LOOP_PUBLISHERS: dict[str, str] = {
     "/slave/therapist_torque": "therapist",
     "/eval/score": "evaluator",
 }
+
+
+# every topic of docs/topics.md with one publishing node (statistics too; /diagnostics has many)
+PUBLISHERS: dict[str, str] = {**LOOP_PUBLISHERS, "/channel/stats": "channel"}
+
+
+def topics_of(nodes, table: dict[str, str] = LOOP_PUBLISHERS) -> list[str]:
+    """The topics of ``table`` whose publishing node is one of ``nodes`` (a scenario's)."""
+    return sorted(t for t, n in table.items() if n in nodes)
 
 
 def publisher_fault(topic: str, publishers: Iterable[str], expected: str | None = None,

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-__all__ = ["die_with_parent", "set_fifo_priority", "limit_rttime", "set_normal_scheduler",
+__all__ = ["die_with_parent", "fifo_allowed", "set_fifo_priority", "limit_rttime", "set_normal_scheduler",
            "RTTIME_EXIT_CODE"]
 
 _PR_SET_PDEATHSIG = 1
@@ -32,6 +32,17 @@ def die_with_parent(sig: int = signal.SIGTERM):
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
     return _set
+
+
+def fifo_allowed() -> bool:
+    """Whether this process may use SCHED_FIFO (tried at priority 1 on the calling thread,
+    then put back on the normal scheduler)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (AttributeError, OSError):
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
 
 
 def set_fifo_priority(priority: int, rttime_soft: float | None = 0.5,

@@ -259,12 +259,17 @@ class MasterPlantNode(Node):
         """A joint past its hard stops (by limits.position_tolerance) ends the run."""
         reason = self.plant.limits.range_fault(self.plant.measure_position())
         if reason:
-            self.finished = True
-            if self.rt_timer is not None:
-                self.rt_timer.cancel()
-            self.plant.applied = np.zeros(self.n)
-            raise NodeExit(1, f"plant fault at t = {self.grid.time(self.k):.3f} s: {reason}; "
-                              "stopped with zero torque")
+            self._stop_on_fault(f"plant fault at t = {self.grid.time(self.k):.3f} s: {reason}; "
+                                "stopped with zero torque")
+
+    def _stop_on_fault(self, reason: str) -> None:
+        """End the run now: no more steps, zero torque, final statistics, one line."""
+        self.finished = True
+        if self.rt_timer is not None:
+            self.rt_timer.cancel()
+        self.plant.applied = np.zeros(self.n)
+        self._publish_diagnostics(final=True)
+        raise NodeExit(1, reason)
 
     def _try_step(self) -> None:
         """Lockstep: integrate sample k once its command (and therapist torque) are in."""
@@ -371,15 +376,11 @@ class MasterPlantNode(Node):
             return
         rtf = (self.k - k_then) * self.grid.period / (wall - then)
         if rtf < self.p["min_rtf"]:
-            self.finished = True
-            if self.rt_timer is not None:
-                self.rt_timer.cancel()
-            self.plant.applied = np.zeros(self.n)
-            self._publish_diagnostics(final=True)
-            raise NodeExit(1, f"realtime: real-time factor {rtf:.2f} over the last {wall - then:.1f} s "
-                              f"is below min_rtf {self.p['min_rtf']:g}: this machine cannot run the "
-                              f"loop at {self.grid.period * 1e3:g} ms; stopped with zero torque "
-                              "(use lockstep, a longer period, or split the sites over two hosts)")
+            self._stop_on_fault(
+                f"realtime: real-time factor {rtf:.2f} over the last {wall - then:.1f} s is below "
+                f"min_rtf {self.p['min_rtf']:g}: this machine cannot run the loop at "
+                f"{self.grid.period * 1e3:g} ms; stopped with zero torque (use lockstep, a longer "
+                "period, or split the sites over two hosts)")
 
     def _stats(self) -> dict:
         wall = time.monotonic() - (self.run_wall_start or time.monotonic())

@@ -16,6 +16,8 @@ import time
 
 import pytest
 
+from telerehab_common.process import fifo_allowed
+
 from telerehab_common.host_guard import HostGuard, guard_priority, read_proc_stat
 
 BUSY_S = 6.0           # hard wall-time limit of each busy child
@@ -63,18 +65,11 @@ _RT_LIGHT = textwrap.dedent("""
 """)
 
 
-def _may_fifo() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except (AttributeError, OSError):
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
 
 
 pytestmark = [
     pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduler and /proc"),
-    pytest.mark.skipif(not _may_fifo(), reason="no privilege for SCHED_FIFO"),
+    pytest.mark.skipif(not fifo_allowed(), reason="no privilege for SCHED_FIFO"),
     pytest.mark.timeout(60),
 ]
 

@@ -11,6 +11,8 @@ import time
 
 import pytest
 
+from telerehab_common.process import fifo_allowed
+
 from telerehab_common import host_guard
 from telerehab_common.host_guard import (CpuShareWindow, HostGuard, ProcStat, guard_priority,
                                          read_proc_stat)
@@ -18,13 +20,6 @@ from telerehab_common.host_guard import (CpuShareWindow, HostGuard, ProcStat, gu
 linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux /proc and scheduler")
 
 
-def _may_fifo() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except (AttributeError, OSError):
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
 
 
 def _feed(w: CpuShareWindow, cores: float, t0: float, t1: float, cpu0: float, dt: float = 0.1):
@@ -278,7 +273,7 @@ def test_on_trip_exception_does_not_kill_the_guard(monkeypatch, capsys):
 # -- the guard thread itself -------------------------------------------------------------
 
 @linux
-@pytest.mark.skipif(not _may_fifo(), reason="no privilege for SCHED_FIFO")
+@pytest.mark.skipif(not fifo_allowed(), reason="no privilege for SCHED_FIFO")
 def test_only_the_guard_thread_goes_fifo_and_stop_joins_it():
     g = HostGuard([], priority=61, process=False).start()
     try:
@@ -308,7 +303,7 @@ def test_guard_thread_without_privilege_warns_and_still_samples(monkeypatch):
 
 
 @linux
-@pytest.mark.skipif(not _may_fifo(), reason="no privilege for SCHED_FIFO")
+@pytest.mark.skipif(not fifo_allowed(), reason="no privilege for SCHED_FIFO")
 def test_the_guard_process_alone_goes_fifo_and_stops_with_the_guard():
     g = HostGuard([], priority=62).start()
     try:
@@ -363,7 +358,7 @@ _RT_CHILD = textwrap.dedent("""
 
 
 @linux
-@pytest.mark.skipif(not _may_fifo(), reason="no privilege for SCHED_FIFO")
+@pytest.mark.skipif(not fifo_allowed(), reason="no privilege for SCHED_FIFO")
 def test_trip_demotes_every_thread_of_a_real_process(monkeypatch):
     child = subprocess.Popen([sys.executable, "-c", _RT_CHILD], stdout=subprocess.PIPE, text=True)
     try:

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from telerehab_common.process import RTTIME_EXIT_CODE, set_normal_scheduler
+from telerehab_common.process import RTTIME_EXIT_CODE, fifo_allowed, set_normal_scheduler
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduler")
 
@@ -35,18 +35,9 @@ def _child(prio: int) -> str:
     return res.stdout.strip()
 
 
-def _may_fifo() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
 def test_every_thread_goes_fifo_or_one_line_reason():
     out = _child(10)
-    if _may_fifo():
+    if fifo_allowed():
         assert out == "ok True"
     else:
         assert "refused" in out and "\n" not in out
@@ -113,7 +104,7 @@ def _spin(body: str, seconds: float = 3.0, setup: str = ""):
     return res, time.monotonic() - t0
 
 
-needs_fifo = pytest.mark.skipif(not _may_fifo(), reason="no privilege for SCHED_FIFO")
+needs_fifo = pytest.mark.skipif(not fifo_allowed(), reason="no privilege for SCHED_FIFO")
 
 
 @needs_fifo

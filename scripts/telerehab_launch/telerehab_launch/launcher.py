@@ -136,10 +136,10 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
 def _recorded_topics(nodes: list[str]) -> list[str]:
     """The recorder's topics: those of the graph's topic map whose publisher is in the
     scenario (so a single-system bag holds no empty slave topics)."""
-    from telerehab_common.identity import LOOP_PUBLISHERS
+    from telerehab_common.identity import PUBLISHERS, topics_of
     from telerehab_eval.recorder_node import DEFAULT_TOPICS
-    publisher = dict(LOOP_PUBLISHERS, **{"/channel/stats": "channel"})
-    return [t for t in DEFAULT_TOPICS if publisher.get(t) is None or publisher[t] in nodes]
+    ours = set(topics_of(nodes, PUBLISHERS))
+    return [t for t in DEFAULT_TOPICS if t not in PUBLISHERS or t in ours]
 
 
 def _run_id(opts: RunOptions) -> str:
@@ -417,9 +417,8 @@ def run_scenario(opts: RunOptions) -> dict:
         if values[started[0]].get("graph_check", True):
             # the run's supervisor checks every topic of the map whose node is in the
             # scenario, also those no node reads (a stray there spoils the bag)
-            from telerehab_common.identity import LOOP_PUBLISHERS
-            GraphGuard(monitor.node, _run_id(opts),
-                       topics=sorted(t for t, n in LOOP_PUBLISHERS.items() if n in sc.nodes))
+            from telerehab_common.identity import topics_of
+            GraphGuard(monitor.node, _run_id(opts), topics=topics_of(sc.nodes))
         executor.add_node(monitor.node)
         if site is not None:
             from .site import SiteLink, identity, site_banner
