@@ -30,17 +30,19 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def _pingpong_child(role: str, count: int) -> int:
+def _pingpong_child(role: str, count: int, executor: str) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
+
+    from telerehab_common.executor import make_executor
 
     from telerehab_common.endpoints import publisher, subscription
     from telerehab_common.qos import SAMPLE_QOS
 
     rclpy.init()
     node = rclpy.create_node(f"bench_{role}")
-    ex = SingleThreadedExecutor()
+    ex = make_executor("waitset" if executor == "raw" else executor)
     ex.add_node(node)
     out_topic, in_topic = ("/bench/ping", "/bench/pong") if role == "ping" else ("/bench/pong", "/bench/ping")
     pub = publisher(node, JointState, out_topic, SAMPLE_QOS)
@@ -58,7 +60,7 @@ def _pingpong_child(role: str, count: int) -> int:
             state["sent"] = time.perf_counter()
             pub.publish(msg)
 
-    subscription(node, JointState, in_topic, on_msg, SAMPLE_QOS)
+    sub = subscription(node, JointState, in_topic, on_msg, SAMPLE_QOS)
     try:
         if role == "ping":
             while pub.get_subscription_count() < 1 or node.count_publishers(in_topic) < 1:
@@ -67,6 +69,8 @@ def _pingpong_child(role: str, count: int) -> int:
             t0 = time.perf_counter()
             state["sent"] = t0
             pub.publish(msg)
+            if executor == "raw":
+                _raw_loop(node, sub, on_msg, state, count)
             while state["n"] < count:
                 ex.spin_once(timeout_sec=1.0)
             wall = time.perf_counter() - t0
@@ -74,6 +78,8 @@ def _pingpong_child(role: str, count: int) -> int:
             print(json.dumps({"round_trips_per_s": count / wall,
                               "rtt_p50_ms": rtt[len(rtt) // 2] * 1e3,
                               "rtt_p99_ms": rtt[int(len(rtt) * 0.99)] * 1e3}), flush=True)
+        elif executor == "raw":
+            _raw_loop(node, sub, on_msg, state, None)
         else:
             while rclpy.ok():
                 ex.spin_once(timeout_sec=0.1)
@@ -85,12 +91,35 @@ def _pingpong_child(role: str, count: int) -> int:
     return 0
 
 
-def pingpong(count: int, domain: int) -> dict:
+def _raw_loop(node, sub, on_msg, state, count) -> None:
+    """The ceiling: one rcl wait set built once, no executor; take from the ready
+    subscription and answer (what any executor adds is measured against this)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    ctx = node.context
+    with ctx.handle:
+        ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, ctx.handle)
+    h = sub.handle
+    while (state["n"] < count) if count is not None else ctx.ok():
+        ws.clear_entities()
+        ws.add_subscription(h)
+        ws.wait(1_000_000_000)
+        if ws.get_ready_entities("subscription"):
+            taken = h.take_message(sub.msg_type, sub.raw)
+            if taken is not None:
+                on_msg(taken[0])
+
+
+EXECUTOR_CANDIDATES = ("raw", "waitset", "events", "single")
+
+
+def pingpong(count: int, domain: int, executor: str = "waitset") -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     me = [sys.executable, str(Path(__file__).resolve())]
-    pong = subprocess.Popen(me + ["--child", "pong"], env=env)
+    ex = ["--executor", executor]
+    pong = subprocess.Popen(me + ["--child", "pong"] + ex, env=env)
     try:
-        res = subprocess.run(me + ["--child", "ping", "--round-trips", str(count)], env=env,
+        res = subprocess.run(me + ["--child", "ping", "--round-trips", str(count)] + ex, env=env,
                              capture_output=True, text=True, timeout=600, check=True)
     finally:
         pong.terminate()
@@ -132,9 +161,13 @@ def main() -> int:
     ap.add_argument("--rt-duration", type=float, default=5.0, help="seconds per realtime run")
     ap.add_argument("--json", help="also write the results to this file")
     ap.add_argument("--child", choices=("ping", "pong"), help=argparse.SUPPRESS)
+    ap.add_argument("--executor", choices=EXECUTOR_CANDIDATES, default="waitset",
+                    help=argparse.SUPPRESS)
+    ap.add_argument("--pingpong-only", action="store_true",
+                    help="only the ping-pong of every executor candidate")
     args = ap.parse_args()
     if args.child:
-        return _pingpong_child(args.child, args.round_trips)
+        return _pingpong_child(args.child, args.round_trips, args.executor)
     base = 220 + os.getpid() % 10   # DDS domain ids end at 232
     results = {"machine": {"cpus": os.cpu_count()}, "duration_s": args.duration}
     results["pingpong"] = pingpong(args.round_trips, base)

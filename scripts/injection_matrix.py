@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Header
 
+from telerehab_common.executor import make_executor
 from telerehab_common.identity import LOOP_PUBLISHERS
 from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
 
@@ -96,7 +96,7 @@ def one(topic: str, args, domain: int, out: Path) -> dict:
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("stray_injector", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    ex = make_executor(context=ctx)
     ex.add_node(node)
     started: list = []
     node.create_subscription(Header, "/telerehab/start", started.append, LATCHED_QOS)

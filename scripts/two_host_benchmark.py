@@ -34,15 +34,15 @@ TELEREHAB = str(Path(sys.prefix) / "bin" / "telerehab")
 def _probe_child(role: str, count: int) -> int:
     """ping: publishes stamped headers, collects the echoes; pong: echoes, records one-way."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Header
 
     from telerehab_common.checks import set_stamp, stamp_ns
+    from telerehab_common.executor import make_executor
     from telerehab_common.qos import SAMPLE_QOS
 
     rclpy.init()
     node = rclpy.create_node(f"probe_{role}")
-    ex = SingleThreadedExecutor()
+    ex = make_executor()
     ex.add_node(node)
     out_t, in_t = ("/probe/ping", "/probe/pong") if role == "ping" else ("/probe/pong", "/probe/ping")
     pub = node.create_publisher(Header, out_t, SAMPLE_QOS)

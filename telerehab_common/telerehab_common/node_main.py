@@ -5,12 +5,14 @@ import sys
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+
+from .executor import DEFAULT_EXECUTOR, make_executor
 
 from .process import set_fifo_priority, set_normal_scheduler
 from .spec import ParamError
 
-__all__ = ["run_node", "NodeExit", "apply_thread_priority"]
+__all__ = ["run_node", "NodeExit", "apply_thread_priority", "executor_of"]
 
 
 class NodeExit(Exception):
@@ -51,6 +53,12 @@ def apply_thread_priority(node) -> None:
         node.get_logger().info(f"SCHED_FIFO priority {prio}")
 
 
+def executor_of(node) -> str:
+    """The ``executor`` parameter of a node (the default if it has none)."""
+    return (node.get_parameter("executor").value if node.has_parameter("executor")
+            else DEFAULT_EXECUTOR)
+
+
 def run_node(make: Callable[[], object], args=None) -> int:
     """Create the node from ``make``, spin it and return the process exit code.
 
@@ -68,7 +76,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
         apply_thread_priority(node)
         from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         install_graph_guard(node)
-        executor = SingleThreadedExecutor()
+        executor = make_executor(executor_of(node))
         executor.add_node(node)
         code = spin_until_exit(executor, node.get_logger())
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -26,6 +26,10 @@ COMMON_PARAMS = (
     ParamSpec("graph_check", True, "Fault when a loop topic this node subscribes has a "
               "publisher other than its one node of docs/topics.md (a second graph or a stray "
               "tool on the domain); off only for tests that play a node's peers"),
+    ParamSpec("executor", "waitset", "Executor of the node's process (telerehab_common."
+              "executor): 'waitset' (one cached rcl wait set, the fastest here), 'single' "
+              "(rclpy's SingleThreadedExecutor) or 'events' (rclpy's experimental "
+              "EventsExecutor); docs/design.md \"Executors\"", choices=("waitset", "single", "events")),
     # All nodes alike, the recorder and evaluator too: on a CPU-bound machine observers on
     # the normal scheduler starve and lose the record of the run (docs/results.md).
     ParamSpec("thread_priority", 50, "Realtime mode only: SCHED_FIFO priority of the node's "

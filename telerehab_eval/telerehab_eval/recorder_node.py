@@ -47,12 +47,12 @@ from pathlib import Path
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from telerehab_common.node_main import NodeExit, apply_thread_priority
+from telerehab_common.executor import make_executor
+from telerehab_common.node_main import NodeExit, apply_thread_priority, executor_of
 from telerehab_common.process import set_normal_scheduler
 from telerehab_common.qos import (CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS,
                                   STATUS_QOS)
@@ -390,7 +390,7 @@ def main(args=None) -> int:
             print(f"error: {done.reason}", file=sys.stderr, flush=True)
             return done.code
         apply_thread_priority(node)
-        executor = SingleThreadedExecutor()
+        executor = make_executor(executor_of(node))
         executor.add_node(node)
         while not stop and rclpy.ok():
             try:

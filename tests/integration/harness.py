@@ -12,8 +12,8 @@ from pathlib import Path
 
 import rclpy
 
+from telerehab_common.executor import make_executor
 from telerehab_common.process import die_with_parent
-from rclpy.executors import SingleThreadedExecutor
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -89,7 +89,7 @@ class PeerNode:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(context=self.context)
         self.executor.add_node(self.node)
 
     def collect(self, msg_type, topic: str, qos) -> list:

@@ -85,3 +85,23 @@ def test_case_and_strategy_options(tmp_path, domain_id):
     metrics, out = _run(tmp_path, domain_id, "--case", "4", "--duration", "1", sets=[])
     params = (out / "params.yaml").read_text()
     assert "mean: 0.3" in params and metrics["case"] == 4
+
+
+def test_site_layout_equals_in_process(tmp_path, domain_id):
+    """--compose site: one process per site (telerehab_launch.container), every node still
+    its own ROS node on DDS; the digits are the in-process loop's and the bag is whole."""
+    metrics, out = _run(tmp_path, domain_id, "--strategy", "direct", "--compose", "site")
+    assert metrics["run"]["compose"] == "site"
+    ref = _in_process("direct")
+    assert [{k: j[k] for k in KEYS} for j in metrics["joints"]] == [
+        {k: j[k] for k in KEYS} for j in ref]
+    assert metrics["joints"][0]["tp_max_nm"] > 0.1          # alpha = 1: the therapist is felt
+    logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
+    assert set(logs) == {"master_site", "slave_site"}
+    # each node logs under its own name in the shared process
+    assert "[therapist]" in logs["slave_site"] and "[master_plant]" in logs["master_site"]
+    assert not any("Traceback" in text for text in logs.values())
+    assert set(metrics["run"]["cpu_us_per_sample"]) == {"launcher", "master_site", "slave_site"}
+    seen = read_in_other_process(out / "bag")
+    assert seen["counts"] == seen["meta"]
+    assert seen["counts"]["/master/joint_states"] == seen["counts"]["/slave/joint_states"] == 8000

@@ -234,8 +234,7 @@ class _FullDisk:
 def test_write_error_stops_the_recorder_with_code_1(domain_id, tmp_path):
     """A full disk while recording (the node in-process, its sink failing): the node ends with
     NodeExit(1) and one line naming the error."""
-    from rclpy.executors import SingleThreadedExecutor
-
+    from telerehab_common.executor import make_executor
     from telerehab_common.node_main import NodeExit
     from telerehab_eval.bag import BagSink
     from telerehab_eval.recorder_node import RecorderNode
@@ -246,7 +245,7 @@ def test_write_error_stops_the_recorder_with_code_1(domain_id, tmp_path):
         "--ros-args", "-p", f"output:={tmp_path / 'bag'}", "-p", "topics:=[/master/human_torque]"])
     node.sink.abort()
     node.sink = BagSink(tmp_path / "full", node.typestore, writer=_FullDisk())
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     executor.add_node(node)
     peer = PeerNode(domain_id)
     try:

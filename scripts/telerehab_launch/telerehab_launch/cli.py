@@ -6,7 +6,7 @@ import math
 import os
 import sys
 
-from .launcher import RunError, RunOptions, format_table, run_scenario
+from .launcher import LAYOUTS, RunError, RunOptions, format_table, run_scenario
 from .scenario import ScenarioError, available, load
 
 __all__ = ["main"]
@@ -195,7 +195,7 @@ def _cmd_site(args) -> int:
         site.check()
     except SiteError as exc:
         return _error(exc, 2)
-    opts = _run_options(args, site=site)
+    opts = _run_options(args, site=site, compose=args.compose)
     try:
         result = run_scenario(opts)
     except RunError as exc:
@@ -234,7 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<time>)")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE",
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
-    p.add_argument("--compose", action="store_true", help="run all nodes in this one process")
+    p.add_argument("--compose", nargs="?", const="all", default="none", choices=LAYOUTS,
+                   help="process layout: none (default: one process per node), site (one "
+                        "process per site, its nodes on one executor), all (every node in "
+                        "this process; the bare flag)")
     p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID of the run (default: from the pid)")
     p.add_argument("--rt-priority", type=_int_in(0, 99), metavar="0-99",
@@ -278,6 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-record", action="store_true", help="master: do not record")
+    p.add_argument("--compose", nargs="?", const="site", default="none", choices=("none", "site"),
+                   help="none (default): one process per node; site (the bare flag): this "
+                        "site's nodes in one process on one executor")
     p.set_defaults(func=_cmd_site)
     p = sub.add_parser("score", help="recompute a run's metrics from its recorded bag")
     p.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3) or .mcap file")

@@ -1,7 +1,8 @@
 """Starts a scenario's node set, follows the run and collects its results.
 
-Each node is a separate OS process (or, with ``compose``, all nodes share this process
-and one executor) on the run's own ROS_DOMAIN_ID with discovery kept on this host. The
+The layout (``compose``): ``none``, each node a separate OS process; ``site``, one process
+per site (telerehab_launch.container: the site's nodes on one executor, still one ROS node
+each); ``all``, every node in this process on its executor. The nodes run on the run's own ROS_DOMAIN_ID with discovery kept on this host. The
 launcher is itself a small ROS node (``telerehab_launcher``): the plant waits until it
 and every other node of the scenario are in the graph before time starts. The launcher
 prints each node's output with a ``[node]`` prefix, fails fast naming a node that exits,
@@ -22,17 +23,35 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from telerehab_common.host_guard import HostGuard, guard_priority
+from telerehab_common.host_guard import HostGuard, guard_priority, read_proc_stat
 from telerehab_common.process import die_with_parent, set_fifo_priority, set_normal_scheduler
 from telerehab_common.spec import ParamError
 
-from .registry import NODES, check_buildable, node_class, specs_of
+from .registry import NODES, check_buildable, node_class, ros_args, specs_of
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
 __all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
 
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
+LAYOUTS = ("none", "site", "all")
+
+
+def process_groups(started: list[str], compose: str, channel_site: str = "master"):
+    """(process name, its nodes) of every child process of a layout (``all``: none)."""
+    if compose == "all":
+        return []
+    if compose == "none":
+        return [(n, [n]) for n in started]
+    from .site import SITE_NODES
+    groups = []
+    for role in ("master", "slave"):
+        mine = set(SITE_NODES[role]) | ({"channel"} if channel_site == role else set())
+        names = [n for n in started if n in mine]
+        if names:
+            groups.append((f"{role}_site", names))
+    placed = {n for _, g in groups for n in g}
+    return groups + [(n, [n]) for n in started if n not in placed]
 
 
 class RunError(RuntimeError):
@@ -50,7 +69,7 @@ class RunOptions:
     duration: float | None = None
     out: str | None = None
     sets: list[str] = field(default_factory=list)
-    compose: bool = False
+    compose: str = "none"             # none | site | all (LAYOUTS)
     domain_id: int | None = None
     quiet: bool = False
     progress: bool = True
@@ -164,8 +183,10 @@ def _jsonable(x):
 class _Child:
     """One node process with a prefixed, logged output stream."""
 
-    def __init__(self, name: str, argv: list[str], env: dict, log_path: Path, echo: bool):
+    def __init__(self, name: str, argv: list[str], env: dict, log_path: Path, echo: bool,
+                 members: tuple = ()):
         self.name = name
+        self.members = tuple(members) or (name,)    # the nodes of this process
         self.log = open(log_path, "w", buffering=1)
         self.tail: deque[str] = deque(maxlen=10)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -197,6 +218,10 @@ class _Child:
         last = (errors or lines or [""])[-1]
         return f"node {self.name} exited with code {rc}" + (f": {last}" if last else "")
 
+    @property
+    def has_plant(self) -> bool:
+        return any(n.endswith("_plant") for n in self.members)
+
     def signal(self, sig) -> None:
         if self.proc.poll() is None:
             try:
@@ -215,10 +240,13 @@ def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = Fal
     cache before it closes the bag (stopping it last lost the final sample under load).
     After a fault the plants first (zero torque now), the recorder last (it then keeps
     what the others sent until they stopped)."""
-    recorder = [c for c in children if c.name == RECORDER]
-    plants = [c for c in children if c.name.endswith("_plant")]
-    others = [c for c in children if c not in recorder and c not in plants]
-    groups = [plants, others, recorder] if fault else [recorder, plants + others]
+    if fault:      # (a site process with a plant and the recorder: with the plants)
+        plants = [c for c in children if c.has_plant]
+        recorder = [c for c in children if RECORDER in c.members and c not in plants]
+        groups = [plants, [c for c in children if c not in plants + recorder], recorder]
+    else:
+        recorder = [c for c in children if RECORDER in c.members]
+        groups = [recorder, [c for c in children if c not in recorder]]
     for group in groups:
         for c in group:
             c.signal(signal.SIGINT)
@@ -231,6 +259,25 @@ def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = Fal
                 c.proc.wait()
     for c in children:
         c.close()
+
+
+def _cpu_seconds(children: list[_Child]) -> dict:
+    """CPU seconds (user + system, all threads) so far of every child process, and of this
+    one under ``launcher`` (with ``--compose all`` it runs the nodes)."""
+    out = {"launcher": sum(os.times()[:2])}
+    for c in children:
+        st = read_proc_stat(c.proc.pid)
+        if st is not None:
+            out[c.name] = st.cpu_seconds
+    return out
+
+
+def _cpu_per_sample(before, after, plant_stats) -> dict:
+    """CPU microseconds per sample of each process over the run (start to the last sample)."""
+    steps = (plant_stats or {}).get("samples")
+    if not before or not after or not steps:
+        return {}
+    return {k: round((after[k] - before[k]) / steps * 1e6, 1) for k in after if k in before}
 
 
 def _executable(kind) -> str:
@@ -394,20 +441,21 @@ def run_scenario(opts: RunOptions) -> dict:
                RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] {message}")
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
+    from telerehab_common.executor import make_executor
     from telerehab_common.graph_guard import GraphGuard, install_graph_guard
     from telerehab_common.node_main import NodeExit
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(values[started[0]].get("executor", "waitset"), context=context)
     children: list[_Child] = []
     composed = []
     monitor = None
     link = None
     guard = None
     finished = False
+    cpu0 = cpu = None
     progress = _Progress(duration, opts.progress and not opts.quiet)
     wall0 = time.monotonic()
     try:
@@ -429,32 +477,37 @@ def run_scenario(opts: RunOptions) -> dict:
             _handshake(executor, link, site, sc.name)
             _say(f"peer ok: the {site.peer_role} site agrees on {sc.name} "
                  f"(parameters {link.ident['params_hash']}); starting {', '.join(started)}")
-        for name in started:
-            kind = NODES[name]
-            ros_args = ["--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
-            if kind.sim_time and mode == "lockstep":
-                ros_args += ["-p", "use_sim_time:=true"]
-            if opts.compose:
+        if opts.compose == "all":
+            for name in started:
                 try:
-                    node = node_class(name)(name, context=context, cli_args=ros_args)
+                    node = node_class(name)(name, context=context,
+                                            cli_args=ros_args(name, params_file, mode))
                 except ParamError as exc:
                     raise RunError(f"node {name}: {exc}") from None
                 composed.append(node)
                 install_graph_guard(node)
                 executor.add_node(node)
+        channel_site = site.channel if site is not None else "master"
+        for proc_name, names in process_groups(started, opts.compose, channel_site):
+            if len(names) == 1 and proc_name == names[0]:
+                argv = [_executable(NODES[proc_name])] + ros_args(proc_name, params_file, mode)
+                child_env = env
             else:
-                children.append(_Child(name, [_executable(kind)] + ros_args, env,
-                                       out / "logs" / f"{name}.log", echo=not opts.quiet))
+                from .container import container_argv
+                argv = container_argv(names, params_file, mode)
+                child_env = dict(env, RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}] {message}")
+            children.append(_Child(proc_name, argv, child_env, out / "logs" / f"{proc_name}.log",
+                                   echo=not opts.quiet, members=names))
         prio = max((values[n]["thread_priority"] for n in started), default=0)
         if mode == "realtime" and prio:
             # before the nodes reach SCHED_FIFO: a process above them that demotes them and
             # ends the run when they hold the cores (telerehab_common.host_guard)
-            pids = ((lambda: [os.getpid()]) if opts.compose
+            pids = ((lambda: [os.getpid()]) if opts.compose == "all"
                     else (lambda: [c.proc.pid for c in children]))
             guard = HostGuard(pids, priority=guard_priority(prio)).start()
             if guard.warning:
                 _say(f"warning: {guard.warning}")
-        if site is not None and mode == "realtime" and prio and not opts.compose:
+        if site is not None and mode == "realtime" and prio and opts.compose != "all":
             # the site's heartbeat must not starve behind its own SCHED_FIFO nodes (set after
             # the children were forked, so that they do not inherit it)
             reason = set_fifo_priority(prio)
@@ -467,12 +520,12 @@ def run_scenario(opts: RunOptions) -> dict:
                 print(f"telerehab: warning: {reason}", file=sys.stderr, flush=True)
         if not opts.quiet:
             print(f"telerehab: {sc.name} ({controller}, {mode}, seed {seed}, {duration:g} s) "
-                  f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose else f'{len(children)} processes'}"
+                  f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose == 'all' else f'{len(children)} processes'}"
                   f"; output in {out}", file=sys.stderr, flush=True)
         while True:
             if guard is not None and guard.tripped:
                 for c in children:          # the plants first: zero torque before anything else
-                    if c.name.endswith("_plant"):
+                    if c.has_plant:
                         c.signal(signal.SIGINT)
                 at = ("" if monitor.started_wall is None else
                       f" ({guard.tripped_at - monitor.started_wall:.1f} s after the start)")
@@ -488,6 +541,8 @@ def run_scenario(opts: RunOptions) -> dict:
                     c.thread.join(timeout=1.0)  # let the output thread drain the last lines
                     raise RunError(c.exit_reason(rc))
             if monitor.started_wall is not None:
+                if cpu0 is None:
+                    cpu0 = _cpu_seconds(children)
                 progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
             if slave and monitor.plant_stats is not None:
                 break
@@ -507,6 +562,7 @@ def run_scenario(opts: RunOptions) -> dict:
         progress.update(duration, time.monotonic() - monitor.started_wall)
         if link is not None:
             _finish_barrier(executor, link, site)
+        cpu = _cpu_seconds(children)
         finished = True
     except KeyboardInterrupt:
         raise RunError("interrupted") from None
@@ -548,7 +604,8 @@ def run_scenario(opts: RunOptions) -> dict:
                "unscored_samples": int(score.unscored_samples),
                "run": {"compose": opts.compose, "domain_id": domain, "run_id": opts.run_id,
                        "samples_expected": int(round(duration / values["master_plant"]["period"])),
-                       "plant": monitor.plant_stats or {}},
+                       "plant": monitor.plant_stats or {},
+                       "cpu_us_per_sample": _cpu_per_sample(cpu0, cpu, monitor.plant_stats)},
                "thesis": sc.launcher.get("thesis", "")}
     expected = int(round(duration / values["master_plant"]["period"]))
     if mode == "lockstep" and joints and joints[0]["samples"] + metrics["unscored_samples"] != expected:

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import import_module
 
-__all__ = ["NodeKind", "NODES", "specs_of", "node_class", "check_buildable"]
+__all__ = ["NodeKind", "NODES", "specs_of", "node_class", "check_buildable", "ros_args"]
 
 
 @dataclass(frozen=True)
@@ -70,3 +70,12 @@ def check_buildable(name: str, values: dict) -> None:
 def node_class(name: str):
     kind = NODES[name]
     return getattr(import_module(kind.module), kind.cls)
+
+
+def ros_args(name: str, params_file, mode: str) -> list[str]:
+    """The ROS arguments of node ``name`` in a run: its name, the run's parameter file and,
+    for a sim-time node in lockstep, use_sim_time."""
+    args = ["--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
+    if NODES[name].sim_time and mode == "lockstep":
+        args += ["-p", "use_sim_time:=true"]
+    return args

@@ -1,0 +1,283 @@
+"""Executors of every telerehab process: one factory, the choice a ROS parameter.
+
+``make_executor(kind, context)`` gives one of
+  * ``waitset`` (default): :class:`WaitSetExecutor`, a single-threaded loop over one rcl
+    wait set per process, rebuilt only when an entity is added or destroyed;
+  * ``single``: rclpy's SingleThreadedExecutor;
+  * ``events``: rclpy.experimental.EventsExecutor (experimental upstream; see
+    docs/design.md "Executors").
+
+Why our own loop: rclpy's SingleThreadedExecutor rebuilds its wait set for every callback
+it runs (it gathers every entity of every node into Python lists, enters each handle,
+allocates a new rcl wait set and a timeout timer, and wraps each callback in a Task), which
+measured as the largest cost of a lockstep sample (docs/results.md "Executors").
+:class:`WaitSetExecutor` keeps the rclpy Executor's interface (add_node, wake, create_task,
+shutdown, spin_once, spin_until_future_complete) and its guarantees: an exception raised in
+a callback (NodeExit) leaves spin_once; Ctrl-C or rclpy.shutdown() ends it with
+ExternalShutdownException; timers, subscriptions, services, clients, guard conditions,
+waitables (QoS events) and tasks run in the calling thread. It runs every entity that is
+ready after one wait, timers first, then subscriptions (every message waiting, up to DRAIN,
+in order), then guard conditions and clients. Services (each node's parameter and type
+description services) and waitables (QoS events) are off the loop: they join the wait every
+COLD_PERIOD, so `ros2 param` and the graph tools still answer, within 50 ms.
+Callback groups are not consulted: one thread runs every callback to its end.
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+from rclpy.executors import (Executor, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor)
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.exceptions import InvalidHandle
+from rclpy.subscription import Subscription
+
+__all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "WaitSetExecutor"]
+
+EXECUTORS = ("waitset", "single", "events")
+DEFAULT_EXECUTOR = "waitset"
+DRAIN = 64        # messages taken from one ready subscription per wait
+COLD_PERIOD = 0.05   # [s] services and QoS events are waited on this often
+_KINDS_HOT = ("timer", "subscription", "guard_condition", "client")
+_KINDS_COLD = _KINDS_HOT + ("service",)
+
+
+def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
+    """The executor named ``kind`` (one of EXECUTORS) on ``context`` (None: the default)."""
+    if kind == "waitset":
+        return WaitSetExecutor(context=context)
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    raise ValueError(f"executor '{kind}' is not one of {', '.join(EXECUTORS)}")
+
+
+class _Entities:
+    """The entities of the executor's nodes and the rcl wait set sized for them."""
+
+    def __init__(self, executor: "WaitSetExecutor"):
+        self.timers, self.subs, self.guards, self.clients, self.services = [], [], [], [], []
+        self.waitables = []
+        for node in executor.get_nodes():
+            self.timers.extend(node.timers)
+            self.subs.extend(node.subscriptions)
+            self.guards.extend(node.guards)
+            self.clients.extend(node.clients)
+            self.services.extend(node.services)
+            self.waitables.extend(node.waitables)
+        self.guards.extend(g for g in (executor._guard, executor._sigint_gc) if g is not None)
+        events = sum(w.get_num_entities().num_events for w in self.waitables)
+        extra = [w.get_num_entities() for w in self.waitables]
+        with executor.context.handle:
+            self.wait_set = _rclpy.WaitSet(
+                len(self.subs) + sum(e.num_subscriptions for e in extra),
+                len(self.guards) + sum(e.num_guard_conditions for e in extra),
+                len(self.timers) + sum(e.num_timers for e in extra),
+                len(self.clients) + sum(e.num_clients for e in extra),
+                len(self.services) + sum(e.num_services for e in extra),
+                events, executor.context.handle)
+        # hot: waited on at every spin; cold: services (parameters, type descriptions) and
+        # waitables (QoS events), added every COLD_PERIOD only (a wait with Fast DDS costs
+        # more per entity, and every node brings ~7 services)
+        self.hot = [(self.wait_set.add_subscription, [s.handle for s in self.subs]),
+                    (self.wait_set.add_timer, [t.handle for t in self.timers]),
+                    (self.wait_set.add_guard_condition, [g.handle for g in self.guards]),
+                    (self.wait_set.add_client, [c.handle for c in self.clients])]
+        self.cold = [s.handle for s in self.services]
+        self.by_ptr = {kind: {e.handle.pointer: e for e in group} for kind, group in (
+            ("timer", self.timers), ("subscription", self.subs), ("guard_condition", self.guards),
+            ("client", self.clients), ("service", self.services))}
+
+    def fill(self, cold: bool) -> None:
+        ws = self.wait_set
+        ws.clear_entities()
+        for add, handles in self.hot:
+            for h in handles:
+                add(h)
+        if cold:
+            for h in self.cold:
+                ws.add_service(h)
+            for w in self.waitables:
+                w.add_to_wait_set(ws)
+
+
+class WaitSetExecutor(Executor):
+    """Single-threaded executor over one cached rcl wait set (see the module docstring)."""
+
+    def __init__(self, *, context=None) -> None:
+        super().__init__(context=context)
+        self._entities: Optional[_Entities] = None
+        self._next_cold = 0.0
+
+    # Anything that changes the entity set comes through wake() (rclpy's nodes call it on
+    # every create_*/destroy_*) or add/remove_node: the wait set is rebuilt before the next wait.
+    def wake(self) -> None:
+        self._entities = None
+        super().wake()
+
+    def add_node(self, node) -> bool:
+        self._entities = None
+        return super().add_node(node)
+
+    def remove_node(self, node) -> None:
+        self._entities = None
+        super().remove_node(node)
+
+    def shutdown(self, timeout_sec: Optional[float] = None) -> bool:
+        self._entities = None
+        return super().shutdown(timeout_sec)
+
+    def spin(self) -> None:
+        while self._context.ok() and not self._is_shutdown:
+            self.spin_once()
+
+    def spin_until_future_complete(self, future, timeout_sec: Optional[float] = None) -> None:
+        future.add_done_callback(lambda _f: self.wake())
+        if timeout_sec is None or timeout_sec < 0:
+            while self._context.ok() and not future.done() and not self._is_shutdown:
+                self.spin_once()
+            return
+        end = self._clock.now().nanoseconds + int(timeout_sec * 1e9)
+        while self._context.ok() and not future.done() and not self._is_shutdown:
+            left = end - self._clock.now().nanoseconds
+            if left <= 0:
+                return
+            self.spin_once(left * 1e-9)
+
+    def spin_once_until_future_complete(self, future, timeout_sec=None) -> None:
+        future.add_done_callback(lambda _f: self.wake())
+        self.spin_once(timeout_sec)
+
+    def spin_once(self, timeout_sec: Optional[float] = None) -> None:
+        """Wait up to ``timeout_sec`` (None: forever) and run everything that is ready."""
+        if self._is_shutdown:
+            return
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        if self._run_tasks():
+            timeout_sec = 0.0
+        ents = self._entities
+        if ents is None:
+            ents = self._entities = self._build()
+        now = time.monotonic()
+        cold = now >= self._next_cold
+        if cold:
+            self._next_cold = now + COLD_PERIOD
+        try:
+            ents.fill(cold)
+        except InvalidHandle:            # destroyed between the wake and this wait
+            self._entities = None
+            return
+        if not cold and (timeout_sec is None or timeout_sec < 0
+                         or timeout_sec > self._next_cold - now):
+            timeout_sec = max(0.0, self._next_cold - now)   # a service waits COLD_PERIOD at most
+        timeout_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9)
+        ents.wait_set.wait(timeout_ns)
+        if self._is_shutdown:
+            raise ShutdownException()
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        self._dispatch(ents, cold)
+
+    def _build(self) -> _Entities:
+        with self._nodes_lock:
+            return _Entities(self)
+
+    def _dispatch(self, ents: _Entities, cold: bool) -> None:
+        ws = ents.wait_set
+        ready_waitables = [w for w in ents.waitables if w.is_ready(ws)] if cold else ()
+        for kind in (_KINDS_COLD if cold else _KINDS_HOT):
+            ready = ws.get_ready_entities(kind)
+            if not ready:
+                continue
+            table = ents.by_ptr[kind]
+            for ptr in ready:
+                entity = table.get(ptr)
+                if entity is not None:
+                    getattr(self, "_run_" + kind)(entity)
+        for w in ready_waitables:
+            self.create_task(w.execute(w.take_data()))   # rare (QoS events): next spin
+
+    # -- one callback each; an exception leaves spin_once, as with rclpy's executors --
+    @staticmethod
+    def _run_timer(tmr) -> None:
+        try:
+            with tmr.handle:
+                if not tmr.handle.is_timer_ready():     # cancelled since the wait
+                    return
+                tmr.handle.call_timer()
+        except InvalidHandle:
+            return
+        tmr.callback()
+
+    @staticmethod
+    def _run_subscription(sub) -> None:
+        """Every message waiting on a ready subscription (up to DRAIN), in order: one wait
+        for a burst instead of one each (a wait costs ~0.1 ms with Fast DDS here)."""
+        callback, msg_type, raw = sub.callback, sub.msg_type, sub.raw
+        whole = sub._callback_type is not Subscription.CallbackType.MessageOnly
+        for _ in range(DRAIN):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(msg_type, raw)
+            except InvalidHandle:
+                return
+            if taken is None:
+                return
+            if whole:
+                callback(*taken)
+            else:
+                callback(taken[0])
+
+    @staticmethod
+    def _run_guard_condition(gc) -> None:
+        if gc.callback is not None:
+            gc.callback()
+
+    def _run_client(self, client) -> None:
+        try:
+            with client.handle:
+                header, response = client.handle.take_response(client.srv_type.Response)
+        except InvalidHandle:
+            return
+        if header is None:
+            return
+        try:
+            future = client.get_pending_request(header.request_id.sequence_number)
+        except KeyError:                 # the request was cancelled
+            return
+        future._set_executor(self)
+        future.set_result(response)
+
+    @staticmethod
+    def _run_service(srv) -> None:
+        try:
+            with srv.handle:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+        except InvalidHandle:
+            return
+        if header is None:
+            return
+        response = srv.callback(request, srv.srv_type.Response())
+        srv.send_response(response, header)
+
+    def _run_tasks(self) -> bool:
+        """Step the tasks of create_task(); True if any is still pending."""
+        with self._tasks_lock:
+            tasks = list(self._tasks)
+        if not tasks:
+            return False
+        for task, _entity, _node in tasks:
+            if not task.executing() and not task.done():
+                task()
+                if task.exception() is not None:
+                    with self._tasks_lock:
+                        self._tasks = [t for t in self._tasks if not t[0].done()]
+                    raise task.exception()
+        with self._tasks_lock:
+            self._tasks = [t for t in self._tasks if not t[0].done()]
+            return bool(self._tasks)
+
