@@ -1,20 +1,25 @@
 #!/usr/bin/env python3
-"""Lockstep graph speed next to the middleware's ceiling, measured side by side in one run.
+"""The node graph next to the middleware's ceiling, measured side by side in one run.
 
-    scripts/benchmark.py [--duration 10] [--round-trips 5000] [--rt-duration 5] [--json FILE]
+    scripts/benchmark.py [--duration 10] [--round-trips 5000] [--rt-duration 10] [--json FILE]
+                         [--pingpong-only] [--scenarios A,B] [--layouts none,site,all]
 
 Reports, in one run on this machine:
   * DDS ping-pong: round trips/s of two bare rclpy processes exchanging a 2-joint
-    sensor_msgs/JointState (SingleThreadedExecutor, reliable, same QoS as the graph);
-  * lockstep steps/s of `telerehab run` for the single-system scenarios (4 nodes) and the
-    bilateral ones (qube-tele, exo-tele: 9 nodes), each with the recorder the launcher adds
-    (as in every run), as separate processes and --compose,
-    read from the master plant's own loop statistics;
-  * the same loops in-process without middleware (telerehab_launch.simulate, bilateral_sim);
-  * the realtime loop at the default 1 ms period, single system vs bilateral graph: the
-    plant's tick jitter and real-time factor;
-and the graph rates as fractions of the ping-pong rate. Run it with the venv's Python
-(scripts/bootstrap.sh first) or via `scripts/telerehab`'s environment.
+    sensor_msgs/JointState (reliable, the graph's QoS), with every executor candidate:
+    `raw` (a loop over one rcl wait set, no executor: the ceiling), `waitset`
+    (telerehab_common.executor.WaitSetExecutor), `events` (rclpy's experimental
+    EventsExecutor), `single` (rclpy's SingleThreadedExecutor); before and after the graphs;
+  * lockstep steps/s of `telerehab run` for every scenario in every layout (`--compose
+    none|site|all`, each with the recorder as in every run), read from the master plant's
+    own loop statistics, and the same loops in-process without middleware;
+  * per run: messages published and deliveries (message x subscriber) per sample, from the
+    bag's counts and the graph's subscriber counts, and CPU microseconds per sample of every
+    process (from /proc, start to the last sample);
+  * realtime at the default 1 ms period in the default layout: real-time factor, tick
+    jitter p99 against the wall clock, late ticks, watchdog trips (or the reason it stopped);
+and the graph rates as fractions of the ceiling. Run it with the venv's Python
+(scripts/bootstrap.sh first).
 """
 from __future__ import annotations
 
@@ -127,17 +132,38 @@ def pingpong(count: int, domain: int, executor: str = "waitset") -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def graph(scenario: str, duration: float, domain: int, compose: bool, mode: str = "lockstep") -> dict:
+def graph(scenario: str, duration: float, domain: int, compose: str, mode: str = "lockstep",
+          sets=()) -> dict:
+    """One `telerehab run`; its plant statistics, CPU and message counts per sample."""
+    import yaml
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(Path(sys.prefix) / "bin" / "telerehab"), "run", scenario, "--duration", str(duration),
-               "--out", tmp, "--domain-id", str(domain), "--quiet", "--no-progress", "--mode", mode]
-        if compose:
-            cmd.append("--compose")
-        subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=3600)
-        plant = json.loads((Path(tmp) / "metrics.json").read_text())["run"]["plant"]
+               "--out", tmp, "--domain-id", str(domain), "--quiet", "--no-progress", "--no-plot",
+               "--mode", mode, "--compose", compose]
+        for s in sets:
+            cmd += ["--set", s]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+        if res.returncode != 0:
+            lines = [l for l in res.stderr.splitlines() if l.startswith("telerehab: error")]
+            return {"stopped": (lines or res.stderr.splitlines()[-1:] or ["?"])[-1]}
+        metrics = json.loads((Path(tmp) / "metrics.json").read_text())
+        meta = yaml.safe_load((Path(tmp) / "bag" / "metadata.yaml").read_text())
+    run = metrics["run"]
+    plant = run["plant"]
     keys = ("steps_per_s", "wall_time_s", "real_time_factor", "period_mean_ms", "jitter_p99_ms",
-            "jitter_max_ms", "late_ticks")
-    return {k: plant[k] for k in keys if k in plant}
+            "jitter_max_ms", "late_ticks", "ticks", "watchdog_trips", "samples", "lateness_p50_ms",
+            "lateness_p99_ms", "lateness_max_ms", "slipped_samples")
+    out = {k: plant[k] for k in keys if k in plant}
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    n = max(1, plant.get("samples", 1))
+    subs = run.get("subscribers", {})
+    out["messages_per_sample"] = sum(counts.get(t, 0) for t in subs) / n
+    out["deliveries_per_sample"] = sum(counts.get(t, 0) * k for t, k in subs.items()) / n
+    out["cpu_us_per_sample"] = run.get("cpu_us_per_sample", {})
+    out["layout"] = run.get("compose")
+    out["joints"] = [{k: j.get(k) for k in ("xi_max_deg", "tp_rmse_nm")} for j in metrics["joints"]]
+    return out
 
 
 def in_process(scenario: str, duration: float) -> dict:
@@ -154,53 +180,134 @@ def in_process(scenario: str, duration: float) -> dict:
     return {"steps_per_s": steps / wall, "wall_time_s": wall}
 
 
+SCENARIOS = ("qube-single", "exo-single", "qube-tele", "exo-tele")
+
+_WAKE = """
+import os, sys, time
+fifo = int(sys.argv[2])
+if fifo:
+    from telerehab_common.process import set_fifo_priority
+    set_fifo_priority(fifo)
+T, n = float(sys.argv[1]), int(sys.argv[3])
+t0 = time.monotonic() + 0.01
+late = []
+for k in range(n):
+    d = t0 + k * T
+    now = time.monotonic()
+    if d > now:
+        time.sleep(d - now)          # CPython: clock_nanosleep to an absolute deadline
+    late.append(time.monotonic() - d)
+late.sort()
+print(late[len(late) // 2] * 1e3, late[int(len(late) * 0.99)] * 1e3, late[-1] * 1e3)
+"""
+
+
+def wake_floor(period: float = 0.001, priority: int = 50, samples: int = 5000) -> dict:
+    """The platform's floor for tick lateness: a bare Python loop that sleeps to absolute
+    deadlines at ``period`` on SCHED_FIFO (no ROS, no work)."""
+    res = subprocess.run([sys.executable, "-c", _WAKE, str(period), str(priority), str(samples)],
+                         capture_output=True, text=True, timeout=120, check=True)
+    p50, p99, mx = (float(x) for x in res.stdout.split())
+    return {"lateness_p50_ms": p50, "lateness_p99_ms": p99, "lateness_max_ms": mx}
+
+
+def _pingpongs(count: int, domain: int, rounds: int = 3) -> dict:
+    """Every candidate ``rounds`` times, interleaved; the round with the median rate."""
+    runs = {kind: [] for kind in EXECUTOR_CANDIDATES}
+    for _ in range(rounds):
+        for kind in EXECUTOR_CANDIDATES:
+            runs[kind].append(pingpong(count, domain, kind))
+    return {kind: sorted(r, key=lambda x: x["round_trips_per_s"])[len(r) // 2]
+            for kind, r in runs.items()}
+
+
+def _cpu_text(cpu: dict) -> str:
+    return ", ".join(f"{k} {v:.0f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]) if v >= 1)
+
+
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per graph run")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per lockstep run")
     ap.add_argument("--round-trips", type=int, default=5000, help="ping-pong round trips")
-    ap.add_argument("--rt-duration", type=float, default=5.0, help="seconds per realtime run")
+    ap.add_argument("--rt-duration", type=float, default=10.0, help="seconds per realtime run")
+    ap.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenarios")
+    ap.add_argument("--layouts", default="none,site,all", help="comma-separated --compose layouts")
+    ap.add_argument("--rt-layout", default="auto", help="--compose layout of the realtime runs")
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep runs")
+    ap.add_argument("--pingpong-only", action="store_true",
+                    help="only the ping-pong of every executor candidate")
     ap.add_argument("--child", choices=("ping", "pong"), help=argparse.SUPPRESS)
     ap.add_argument("--executor", choices=EXECUTOR_CANDIDATES, default="waitset",
                     help=argparse.SUPPRESS)
-    ap.add_argument("--pingpong-only", action="store_true",
-                    help="only the ping-pong of every executor candidate")
     args = ap.parse_args()
     if args.child:
         return _pingpong_child(args.child, args.round_trips, args.executor)
     base = 220 + os.getpid() % 10   # DDS domain ids end at 232
+    scenarios = [s for s in args.scenarios.split(",") if s]
+    layouts = [l for l in args.layouts.split(",") if l]
     results = {"machine": {"cpus": os.cpu_count()}, "duration_s": args.duration}
-    results["pingpong"] = pingpong(args.round_trips, base)
-    rows = []
-    for scenario in ("qube-single", "exo-single", "qube-tele", "exo-tele"):
-        nodes = 9 if scenario.endswith("tele") else 4
-        for compose in (False, True):
-            r = graph(scenario, args.duration, base, compose)
-            rows.append((scenario, "1 process (--compose)" if compose
-                         else f"{nodes} processes + recorder", r))
-        rows.append((scenario, "in-process, no DDS", in_process(scenario, args.duration)))
-    results["realtime"] = [{"scenario": s, **graph(s, args.rt_duration, base, False, "realtime")}
-                           for s in ("qube-single", "qube-tele")]
-    results["pingpong_after"] = pingpong(args.round_trips, base)
-    ceiling = 0.5 * (results["pingpong"]["round_trips_per_s"] + results["pingpong_after"]["round_trips_per_s"])
-    results["runs"] = [{"scenario": s, "layout": l, **r, "fraction_of_pingpong": r["steps_per_s"] / ceiling}
-                       for s, l, r in rows]
-    print(f"DDS ping-pong (2 rclpy processes, JointState): {results['pingpong']['round_trips_per_s']:.0f} "
-          f"round trips/s before, {results['pingpong_after']['round_trips_per_s']:.0f} after "
-          f"(rtt p50 {results['pingpong']['rtt_p50_ms']:.2f} ms, p99 {results['pingpong']['rtt_p99_ms']:.2f} ms)")
-    print("| scenario | layout | lockstep steps/s | fraction of ping-pong |")
+    results["pingpong"] = _pingpongs(args.round_trips, base)
+    if not args.pingpong_only:
+        rows = []
+        for scenario in ([] if args.no_lockstep else scenarios):
+            for layout in layouts:
+                rows.append((scenario, f"--compose {layout}", graph(scenario, args.duration, base, layout)))
+            rows.append((scenario, "in-process, no DDS", in_process(scenario, args.duration)))
+        results["lockstep"] = [{"scenario": s, "layout": l, **r} for s, l, r in rows]
+        results["wake_floor"] = wake_floor()
+        results["realtime"] = [{"scenario": s, "layout": args.rt_layout,
+                                **graph(s, args.rt_duration, base, args.rt_layout, "realtime")}
+                               for s in scenarios]
+        results["pingpong_after"] = _pingpongs(args.round_trips, base)
+    both = [results["pingpong"]] + ([results["pingpong_after"]] if "pingpong_after" in results else [])
+    rate = {k: sum(p[k]["round_trips_per_s"] for p in both) / len(both) for k in EXECUTOR_CANDIDATES}
+    ceiling = max(rate.values())
+    results["ceiling_round_trips_per_s"] = ceiling
+    print("DDS ping-pong, 2 rclpy processes, JointState (median of 3 interleaved rounds; mean of before/after):")
+    print("| executor | round trips/s | rtt p50 [ms] | fraction of the ceiling |")
     print("|---|---|---|---|")
-    for r in results["runs"]:
-        print(f"| {r['scenario']} | {r['layout']} | {r['steps_per_s']:.0f} | {r['fraction_of_pingpong']:.2f} |")
-    print(f"realtime, {args.rt_duration:g} s at the default 1 ms period (master plant's timer):")
-    print("| scenario | real-time factor | period mean [ms] | jitter p99 [ms] | jitter max [ms] | late ticks |")
-    print("|---|---|---|---|---|---|")
+    for k in EXECUTOR_CANDIDATES:
+        print(f"| {k} | {rate[k]:.0f} | {results['pingpong'][k]['rtt_p50_ms']:.3f} | {rate[k] / ceiling:.2f} |")
+    if args.pingpong_only:
+        _dump(args, results)
+        return 0
+    print(f"lockstep, {args.duration:g} s simulated (ceiling {ceiling:.0f} round trips/s):")
+    print("| scenario | layout | steps/s | fraction of ceiling | messages/sample | deliveries/sample | CPU us/sample per process |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results["lockstep"]:
+        if "stopped" in r:
+            print(f"| {r['scenario']} | {r['layout']} | stopped: {r['stopped']} | | | | |")
+            continue
+        r["fraction_of_ceiling"] = r["steps_per_s"] / ceiling
+        extra = (f"{r['messages_per_sample']:.1f} | {r['deliveries_per_sample']:.1f} | {_cpu_text(r['cpu_us_per_sample'])}"
+                 if "messages_per_sample" in r else " | | ")
+        print(f"| {r['scenario']} | {r['layout']} | {r['steps_per_s']:.0f} | {r['fraction_of_ceiling']:.2f} | {extra} |")
+    w = results["wake_floor"]
+    print(f"realtime, {args.rt_duration:g} s at the default 1 ms period, --compose {args.rt_layout}; "
+          f"lateness = start of sample k - its deadline. Platform floor (bare Python loop sleeping "
+          f"to 1 ms deadlines, SCHED_FIFO 50): p50 {w['lateness_p50_ms']:.3f} ms, p99 "
+          f"{w['lateness_p99_ms']:.3f} ms, max {w['lateness_max_ms']:.2f} ms")
+    print("| scenario | layout | RTF | lateness p50 / p99 / max [ms] | late ticks | slipped samples | watchdog trips | xi_max [deg] | CPU us/sample per process |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in results["realtime"]:
-        print(f"| {r['scenario']} | {r.get('real_time_factor', 0):.2f} | {r.get('period_mean_ms', 0):.3f} | "
-              f"{r.get('jitter_p99_ms', 0):.3f} | {r.get('jitter_max_ms', 0):.2f} | {r.get('late_ticks', 0)} |")
+        if "stopped" in r:
+            print(f"| {r['scenario']} | {r['layout']} | stopped: {r['stopped']} | | | | | | |")
+            continue
+        late = r.get("late_ticks", 0) / max(1, r.get("ticks", 1))
+        xi = "/".join(f"{j['xi_max_deg']:.2f}" for j in r["joints"])
+        print(f"| {r['scenario']} | {r.get('layout')} | {r.get('real_time_factor', 0):.3f} | "
+              f"{r.get('lateness_p50_ms', 0):.2f} / {r.get('lateness_p99_ms', 0):.2f} / "
+              f"{r.get('lateness_max_ms', 0):.1f} | {r.get('late_ticks', 0)} ({late:.1%}) | "
+              f"{r.get('slipped_samples', 0)} | {r.get('watchdog_trips', 0)} | {xi} | "
+              f"{_cpu_text(r['cpu_us_per_sample'])} |")
+    _dump(args, results)
+    return 0
+
+
+def _dump(args, results) -> None:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
-    return 0
 
 
 if __name__ == "__main__":

@@ -105,7 +105,8 @@ def _probe(prefix_a, prefix_b, env: dict, count: int) -> dict:
 def _plant(metrics: dict) -> dict:
     p = metrics["run"]["plant"]
     return {k: p.get(k) for k in ("real_time_factor", "jitter_p99_ms", "jitter_max_ms", "late_ticks",
-                                  "watchdog_trips")}
+                                  "watchdog_trips", "lateness_p50_ms", "lateness_p99_ms",
+                                  "slipped_samples", "ticks")}
 
 
 def _realtime(hosts, out: Path, duration: float, period: float, domain: int) -> dict:

@@ -24,6 +24,22 @@ from .qos import LATCHED_QOS
 __all__ = ["install_graph_guard", "GraphGuard"]
 
 NAME_GRACE = 2.0   # s: how long an extra publisher may stay unnamed before the fault
+SHARED_FOR = 0.25  # s: nodes of one process (a site container) share a topic's answer this long
+
+# (context, topic) -> (monotonic time, publisher names): one graph query per topic and
+# process every SHARED_FOR, however many nodes of the process read the topic
+_answers: dict[tuple[int, str], tuple[float, list[str]]] = {}
+
+
+def _publisher_names(node, topic: str, now: float) -> list[str]:
+    key = (id(node.context), topic)
+    hit = _answers.get(key)
+    if hit is not None and now - hit[0] < SHARED_FOR:
+        return hit[1]
+    infos = node.get_publishers_info_by_topic(topic)
+    names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+    _answers[key] = (now, names)
+    return names
 
 
 class GraphGuard:
@@ -55,8 +71,7 @@ class GraphGuard:
     def check_publishers(self) -> None:
         now = time.monotonic()
         for topic in self.loop_topics():
-            infos = self.node.get_publishers_info_by_topic(topic)
-            names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+            names = _publisher_names(self.node, topic, now)
             reason = publisher_fault(topic, names, wait_for_names=True)
             if reason is None and publisher_fault(topic, names) is not None:
                 # an extra publisher seen before its node's name: wait up to NAME_GRACE so

@@ -1,8 +1,9 @@
 """The main() of every telerehab node: init, spin, clean shutdown, exit code."""
 from __future__ import annotations
 
+import signal
 import sys
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -12,7 +13,7 @@ from .executor import DEFAULT_EXECUTOR, make_executor
 from .process import set_fifo_priority, set_normal_scheduler
 from .spec import ParamError
 
-__all__ = ["run_node", "NodeExit", "apply_thread_priority", "executor_of"]
+__all__ = ["run_node", "run_nodes", "NodeExit", "apply_thread_priority", "executor_of"]
 
 
 class NodeExit(Exception):
@@ -86,4 +87,79 @@ def run_node(make: Callable[[], object], args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return code
+
+
+def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None) -> int:
+    """Several nodes in this process on one executor (a site container; the recorder alone);
+    returns the process exit code.
+
+    Unlike :func:`run_node`, SIGINT/SIGTERM only set a flag: the nodes stop between two
+    callbacks (never half-way through a bag write), the plants are destroyed first, the
+    other nodes stay alive but stop running while a node with ``settle(executor)`` (the
+    recorder) takes what is still in flight, then everything is destroyed. A node that ends
+    (NodeExit) ends the process with its code and its line; a bad parameter is one line
+    and exit code 2.
+    """
+    from rclpy.logging import get_logger
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    nodes: dict = {}
+    code = 0
+    executor = None
+    try:
+        for name, make in makers:
+            try:
+                nodes[name] = make()
+            except ParamError as exc:
+                where = f"node {name}: " if len(makers) > 1 else ""
+                print(f"error: {where}{exc}", file=sys.stderr, flush=True)
+                return 2
+            except NodeExit as done:
+                print(f"error: {done.reason}", file=sys.stderr, flush=True)
+                return done.code
+        first = next(iter(nodes.values()))
+        log = first.get_logger() if len(nodes) == 1 else get_logger("container")
+        apply_thread_priority(first)          # the process's one thread runs every node
+        from .graph_guard import install_graph_guard   # (imports NodeExit from here)
+        for node in nodes.values():
+            install_graph_guard(node)
+        executor = make_executor(executor_of(first))
+        for node in nodes.values():
+            executor.add_node(node)
+        try:
+            while not stop and rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        except NodeExit as done:
+            if done.reason:
+                (log.error if done.code else log.info)(done.reason)
+            code = done.code
+        set_normal_scheduler()     # shutting down is no loop: never under RLIMIT_RTTIME
+        for name in [n for n in nodes if n.endswith("_plant")]:
+            executor.remove_node(nodes[name])
+            nodes.pop(name).destroy_node()
+        settling = [n for n in nodes.values() if hasattr(n, "settle")]
+        for node in nodes.values():
+            if node not in settling:
+                executor.remove_node(node)
+        for node in settling:
+            if stop and getattr(node, "failed", None) is None and rclpy.ok():
+                try:
+                    node.settle(executor)
+                except NodeExit as done:
+                    log.error(done.reason)
+                    code = code or done.code
+    finally:
+        set_normal_scheduler()
+        for name in sorted(nodes, key=lambda n: hasattr(nodes[n], "settle")):
+            nodes[name].destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return code

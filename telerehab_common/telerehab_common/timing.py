@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SampleGrid", "LoopTimer"]
+__all__ = ["SampleGrid", "LoopTimer", "DeadlineSchedule"]
 
 
 @dataclass(frozen=True)
@@ -43,19 +43,64 @@ class SampleGrid:
         return int(round(duration_s / self.period))
 
 
+class DeadlineSchedule:
+    """Absolute deadlines of a realtime loop, as 1 kHz control stacks keep them.
+
+    Sample k is due at ``start + k * period`` (plus the slip so far) on the wall clock. At
+    each wake-up :meth:`due` says how many samples are due now; a loop that was late runs
+    them back to back (up to ``max_burst``), so the simulated time does not drift behind
+    the wall clock because of one late wake-up. When more than ``max_burst`` are due, the
+    surplus is never run: the schedule slips by it (``slipped`` counts those samples) and
+    the real-time factor falls below 1; a loop that cannot keep up on average slips
+    steadily. ``max_burst`` 1: one sample per wake-up, every late wake-up slips.
+    """
+
+    def __init__(self, start: float, period: float, max_burst: int = 1):
+        if period <= 0 or max_burst < 1:
+            raise ValueError("period must be > 0 and max_burst >= 1")
+        self.start = float(start)
+        self.period = float(period)
+        self.max_burst = int(max_burst)
+        self.slip = 0.0
+        self.slipped = 0
+
+    def deadline(self, k: int) -> float:
+        """Wall time sample k is due at."""
+        return self.start + self.slip + k * self.period
+
+    def due(self, now: float, k: int) -> int:
+        """Samples to run now, the next being sample k."""
+        late = now - self.deadline(k)
+        if late < 0:
+            return 0
+        n = int(late // self.period) + 1
+        if n > self.max_burst:
+            surplus = n - self.max_burst
+            self.slip += surplus * self.period
+            self.slipped += surplus
+            n = self.max_burst
+        return n
+
+
 class LoopTimer:
     """Collects wall-clock tick instants of a periodic loop; reports period and jitter.
 
     A tick is *late* when it comes more than 1.5 periods after the previous one (a missed
-    deadline); jitter is |measured period - nominal period|.
+    deadline); jitter is |measured period - nominal period|. Given each tick's deadline
+    (``tick(wall, deadline)``, :class:`DeadlineSchedule`), it also reports the lateness
+    against the wall clock (start of the sample minus its deadline), and a tick is late
+    when it started more than one period after its deadline.
     """
 
     def __init__(self, nominal_period: float):
         self.nominal = nominal_period
         self.instants: list[float] = []
+        self.lateness: list[float] = []
 
-    def tick(self, wall_s: float) -> None:
+    def tick(self, wall_s: float, deadline_s: float | None = None) -> None:
         self.instants.append(wall_s)
+        if deadline_s is not None:
+            self.lateness.append(wall_s - deadline_s)
 
     def summary(self) -> dict:
         """Mean/std/max of the measured periods, jitter statistics and late ticks."""
@@ -64,7 +109,7 @@ class LoopTimer:
             return {"ticks": int(t.size)}
         dt = np.diff(t)
         jitter = np.abs(dt - self.nominal)
-        return {
+        out = {
             "ticks": int(t.size),
             "period_mean_ms": float(dt.mean() * 1e3),
             "period_std_ms": float(dt.std() * 1e3),
@@ -74,3 +119,12 @@ class LoopTimer:
             "jitter_max_ms": float(jitter.max() * 1e3),
             "late_ticks": int(np.count_nonzero(dt > 1.5 * self.nominal)),
         }
+        if len(self.lateness) == t.size:
+            late = np.asarray(self.lateness)
+            out.update({
+                "lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
+                "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
+                "lateness_max_ms": float(late.max() * 1e3),
+                "late_ticks": int(np.count_nonzero(late > self.nominal)),
+            })
+        return out

@@ -39,21 +39,15 @@ code 1.
 from __future__ import annotations
 
 import importlib
-import signal
-import sys
 import time
 from pathlib import Path
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
-from telerehab_common.executor import make_executor
-from telerehab_common.node_main import NodeExit, apply_thread_priority, executor_of
-from telerehab_common.process import set_normal_scheduler
+from telerehab_common.node_main import NodeExit, run_nodes
 from telerehab_common.qos import (CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS,
                                   STATUS_QOS)
 from telerehab_common.ros_params import declare_params
@@ -371,49 +365,10 @@ class RecorderNode(Node):
 
 
 def main(args=None) -> int:
-    """Like telerehab_common.node_main.run_node, but SIGINT/SIGTERM only set a flag: the
-    node stops between two callbacks, so no message is lost half-way through a write,
-    then takes what is still waiting and closes the bag."""
-    stop: list[int] = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    code = 0
-    try:
-        try:
-            node = RecorderNode()
-        except ParamError as exc:
-            print(f"error: {exc}", file=sys.stderr, flush=True)
-            return 2
-        except NodeExit as done:
-            print(f"error: {done.reason}", file=sys.stderr, flush=True)
-            return done.code
-        apply_thread_priority(node)
-        executor = make_executor(executor_of(node))
-        executor.add_node(node)
-        while not stop and rclpy.ok():
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except NodeExit as done:
-                if done.reason:
-                    (node.get_logger().error if done.code else node.get_logger().info)(done.reason)
-                code = done.code
-                break
-        if stop and node.failed is None and rclpy.ok():
-            try:
-                node.settle(executor)
-            except NodeExit as done:
-                node.get_logger().error(done.reason)
-                code = done.code
-    finally:
-        set_normal_scheduler()        # closing the bag is long work: off SCHED_FIFO first
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return code
+    """The recorder alone in its process (telerehab_common.node_main.run_nodes): SIGINT and
+    SIGTERM only set a flag, so no message is lost half-way through a write; it then takes
+    what is still waiting and closes the bag."""
+    return run_nodes([("recorder", RecorderNode)], args=args)
 
 
 if __name__ == "__main__":

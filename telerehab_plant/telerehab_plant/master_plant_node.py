@@ -38,7 +38,7 @@ from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
 from telerehab_common.spec import ParamSpec
-from telerehab_common.timing import LoopTimer, SampleGrid
+from telerehab_common.timing import DeadlineSchedule, LoopTimer, SampleGrid
 from telerehab_msgs.msg import JointTorque
 
 from .config import PLANT_PARAMS, build_master_plant, build_slave_plant
@@ -61,6 +61,11 @@ NODE_PARAMS = PLANT_PARAMS + (
               "run the loop at this period (0: never)", 0.0, 1.0),
     ParamSpec("rtf_window", 2.0, "Realtime: window of the min_rtf check [s]; it starts 1 s "
               "after the epoch (start-up grace)", 0.1, 600.0),
+    ParamSpec("max_catch_up", 0.0, "Realtime: a late loop runs the samples that came due "
+              "back to back (each on the latest command, so with up to this much more loop "
+              "delay), up to this long a stretch of them; beyond it the schedule slips (those "
+              "samples are never run, the real-time factor falls below 1) [s] (0: never catch "
+              "up; keep it within the loop delay the plant tolerates)", 0.0, 1.0),
     ParamSpec("diagnostics_period", 1.0, "Period of the loop statistics on /diagnostics [s]",
               0.01, 60.0),
     ParamSpec("therapist_topic", "/slave/therapist_torque", "Slave plant: topic of the "
@@ -125,6 +130,7 @@ class MasterPlantNode(Node):
         self.monitor = self.create_timer(0.05, self.on_monitor, clock=self.steady)
         self.rt_timer = None
         self.wall_epoch = 0.0
+        self.schedule: DeadlineSchedule | None = None
         self.last_diag_wall = time.monotonic()
         self.rtf_marks: deque[tuple[float, int]] = deque()
         self.get_logger().info(
@@ -166,7 +172,12 @@ class MasterPlantNode(Node):
             self._publish_clock(0)
             self._publish_sample(0)
         else:
-            self.rt_timer = self.create_timer(p["period"], self.on_realtime_tick)
+            burst = 1 + int(round(p["max_catch_up"] / p["period"]))
+            self.schedule = DeadlineSchedule(self.wall_epoch, p["period"], burst)
+            # the steady clock is time.monotonic()'s: the timer's ticks and the deadlines
+            # cannot drift apart
+            self.rt_timer = self.create_timer(p["period"], self.on_realtime_tick, clock=self.steady)
+            self.phased = False
 
     # -- samples --------------------------------------------------------------
     def _publish_sample(self, k: int) -> None:
@@ -291,17 +302,40 @@ class MasterPlantNode(Node):
         self._publish_sample(self.k)
 
     def on_realtime_tick(self) -> None:
-        """One sample per timer tick, integrated with the latest command (zero-order hold).
+        """The samples due on the wall clock (DeadlineSchedule), each integrated with the
+        latest command (zero-order hold).
 
-        A late tick is not caught up: the simulated plant then runs slower than the wall
-        clock (real-time factor < 1, counted as late ticks) instead of integrating many
-        periods open-loop with a stale command.
+        Sample k is due at its absolute deadline; a late wake-up runs the samples that came
+        due back to back, up to ``max_catch_up`` of them, so one late wake-up does not make
+        the plant drift behind the wall clock. Within such a burst a sample runs on the
+        command of an earlier one: ``max_catch_up`` is bounded by the loop delay the plant
+        tolerates (the scenarios: 10 ms on the QUBE, one sample on the exoskeleton). A
+        longer stall is not caught up (the schedule slips, the real-time factor falls
+        below 1): the plant never integrates a long stretch open-loop.
         """
         if self.finished:
             return
         wall = time.monotonic()
         if wall < self.wall_epoch:
             return
+        self._run_due(wall)
+        if not self.phased and not self.finished:
+            # once: the timer's ticks onto the deadlines (its phase was its creation time)
+            self.phased = True
+            wait = self.schedule.deadline(self.k) - time.monotonic()
+            if 0.0 < wait <= self.grid.period:
+                time.sleep(wait)
+            self.rt_timer.reset()
+            self._run_due(time.monotonic())
+
+    def _run_due(self, wall: float) -> None:
+        for _ in range(self.schedule.due(wall, self.k)):
+            self._realtime_sample(wall)
+            if self.finished:
+                return
+            wall = time.monotonic()
+
+    def _realtime_sample(self, wall: float) -> None:
         # The watchdog measures from the first sample the controller has not answered:
         # a stall of the plant itself is not a missing command.
         unanswered = self.publish_wall.get(self.answered + 1)
@@ -326,7 +360,7 @@ class MasterPlantNode(Node):
         self._publish_sample(self.k)
         self.publish_wall[self.k] = wall
         self.publish_wall.pop(self.k - 10_000, None)
-        self.loop.tick(wall)
+        self.loop.tick(wall, self.schedule.deadline(self.k))
         self.k += 1
         if self.k >= self.n_steps:
             self._finish()
@@ -392,6 +426,7 @@ class MasterPlantNode(Node):
                  "clipped_inputs": self.clipped_inputs, "watchdog_trips": self.watchdog_trips}
         if not self.lockstep:
             stats.update(self.loop.summary())
+            stats["slipped_samples"] = self.schedule.slipped if self.schedule else 0
         return stats
 
     def _publish_diagnostics(self, final: bool) -> None:

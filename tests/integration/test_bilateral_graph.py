@@ -48,8 +48,9 @@ def _in_process(strategy: str, sets=SHORT, scenario="qube-tele"):
 
 @pytest.mark.parametrize("scenario, sets", [("qube-tele", SHORT), ("exo-tele", SHORT_EXO)])
 def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, scenario, sets):
-    metrics, out = _run(tmp_path, domain_id, "--strategy", "htr", sets=sets, scenario=scenario)
-    assert metrics["strategy"] == "htr"
+    metrics, out = _run(tmp_path, domain_id, "--strategy", "htr", "--compose", "none", sets=sets,
+                        scenario=scenario)
+    assert metrics["strategy"] == "htr" and metrics["run"]["compose"] == "none"
     ref = _in_process("htr", sets, scenario)
     assert len(metrics["joints"]) == len(ref)
     for got, want, start in zip(metrics["joints"], ref, (4.0, 5.0)):

@@ -60,11 +60,13 @@ def test_other_seed_changes_the_noise(tmp_path, domain_id):
     assert _joints(a) != _joints(b)
 
 
-def test_exo_rbfnn_compose_equals_processes(tmp_path, domain_id):
+def test_exo_rbfnn_every_layout_gives_the_same_digits(tmp_path, domain_id):
     args = ("exo-single", "--controller", "rbfnn", "--duration", "1.5")
-    a, _ = _run(tmp_path, "procs", *args, domain_id=domain_id)
+    a, _ = _run(tmp_path, "procs", *args, "--compose", "none", domain_id=domain_id)
     b, _ = _run(tmp_path, "compose", *args, "--compose", domain_id=domain_id)
-    assert _joints(a) == _joints(b)
+    c, _ = _run(tmp_path, "default", *args, domain_id=domain_id)
+    assert (a["run"]["compose"], b["run"]["compose"], c["run"]["compose"]) == ("none", "all", "one")
+    assert _joints(a) == _joints(b) == _joints(c)
     assert [j["name"] for j in a["joints"]] == ["elbow", "wrist"]
     assert a["controller"] == "rbfnn"
 
@@ -145,10 +147,11 @@ def _no_launcher_left():
             proc.wait(timeout=10)
 
 
-def _start_launcher(out: Path, domain_id: int):
+def _start_launcher(out: Path, domain_id: int, layout: str = "none"):
+    """A 600 s lockstep exo-single run, one process per node unless ``layout`` says."""
     exe = str(Path(sys.prefix) / "bin" / "telerehab")
     proc = subprocess.Popen([exe, "run", "exo-single", "--duration", "600", "--out", str(out),
-                             "--domain-id", str(domain_id), "--no-progress"],
+                             "--domain-id", str(domain_id), "--no-progress", "--compose", layout],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _launched.append(proc)
     # wait until the plant reports that time started (its log line, echoed with a prefix)
@@ -176,14 +179,33 @@ def test_dead_node_fails_fast_and_nothing_is_left(tmp_path, domain_id):
     assert _children_of(out) == []
 
 
-def test_ctrl_c_stops_everything(tmp_path, domain_id):
+@pytest.mark.parametrize("layout, processes", [("none", NODES_OF_RUN), ("site", 1)])
+def test_ctrl_c_stops_everything(tmp_path, domain_id, layout, processes):
     out = tmp_path / "int"
-    proc, _ = _start_launcher(out, domain_id)
-    assert len(_children_of(out)) == NODES_OF_RUN
+    proc, _ = _start_launcher(out, domain_id, layout)
+    assert len(_children_of(out)) == processes
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "interrupted" in err
     assert _children_of(out) == []
+    if layout == "site":    # the container let its recorder close the bag: it reads whole
+        res = telerehab("score", str(out / "bag"), "--json")
+        assert res.returncode == 0, res.stderr
+
+
+def test_dead_site_process_fails_fast_and_nothing_is_left(tmp_path, domain_id):
+    """--compose site: the site's process killed is named as such; nothing is left."""
+    out = tmp_path / "killsite"
+    proc, _ = _start_launcher(out, domain_id, "site")
+    pids = _children_of(out)
+    assert len(pids) == 1
+    os.kill(pids[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert "node master_site was killed by SIGKILL" in err
+    assert _children_of(out) == []
+    subprocess.run([str(Path(sys.prefix) / "bin" / "fastdds"), "shm", "clean"],
+                   capture_output=True, timeout=30)
 
 
 def test_realtime_qube_tracks(tmp_path, domain_id):

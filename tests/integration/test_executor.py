@@ -29,6 +29,14 @@ def ctx(domain_id):
     rclpy.try_shutdown(context=context)
 
 
+def _spinning(ctx, kind, name):
+    """A fresh node on a fresh executor of ``kind``."""
+    node = rclpy.create_node(name, context=ctx)
+    ex = make_executor(kind, context=ctx)
+    ex.add_node(node)
+    return node, ex
+
+
 def _spin_until(ex, predicate, timeout=10.0):
     end = time.monotonic() + timeout
     while not predicate():
@@ -48,9 +56,7 @@ def test_factory_names_every_choice(ctx):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_messages_arrive_in_order_and_all(ctx, kind):
-    node = rclpy.create_node("order", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "order")
     got = []
     node.create_subscription(Header, "/order", lambda m: got.append(int(m.frame_id)), 200)
     pub = node.create_publisher(Header, "/order", 200)
@@ -65,9 +71,7 @@ def test_messages_arrive_in_order_and_all(ctx, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_timer_period_and_nodeexit_leaves_spin_once(ctx, kind):
-    node = rclpy.create_node("timers", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "timers")
     ticks = []
 
     def tick():
@@ -86,9 +90,7 @@ def test_timer_period_and_nodeexit_leaves_spin_once(ctx, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_cancelled_timer_never_fires_and_a_new_one_does(ctx, kind):
-    node = rclpy.create_node("cancel", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "cancel")
     fired = {"a": 0, "b": 0}
     a = node.create_timer(0.005, lambda: fired.__setitem__("a", fired["a"] + 1))
     a.cancel()
@@ -102,9 +104,7 @@ def test_cancelled_timer_never_fires_and_a_new_one_does(ctx, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_service_answers_a_client_of_another_process_context(ctx, kind, domain_id):
-    node = rclpy.create_node("server", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "server")
     node.create_service(Trigger, "/exec_test/trigger",
                         lambda req, res: (setattr(res, "success", True),
                                           setattr(res, "message", "yes"), res)[-1])
@@ -137,9 +137,7 @@ def test_service_answers_a_client_of_another_process_context(ctx, kind, domain_i
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_guard_condition_and_task(ctx, kind):
-    node = rclpy.create_node("guards", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "guards")
     hits = []
     gc = node.create_guard_condition(lambda: hits.append("gc"))
     gc.trigger()
@@ -156,9 +154,7 @@ def test_guard_condition_and_task(ctx, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_subscription_destroyed_while_spinning(ctx, kind):
-    node = rclpy.create_node("destroy", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "destroy")
     got = []
     sub = node.create_subscription(Header, "/gone", got.append, 10)
     pub = node.create_publisher(Header, "/gone", 10)
@@ -179,9 +175,7 @@ def test_shutdown_of_the_context_ends_spinning(ctx, kind):
     """rclpy.shutdown() (what Ctrl-C does) inside a callback: the nodes' loop
     ``while rclpy.ok(): spin_once()`` ends; spinning on afterwards raises
     ExternalShutdownException (ours; rclpy's executor fails creating its timeout timer)."""
-    node = rclpy.create_node("shut", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "shut")
     node.create_timer(0.01, lambda: rclpy.shutdown(context=ctx))
     end = time.monotonic() + 10
     while rclpy.ok(context=ctx):
@@ -198,9 +192,7 @@ def test_shutdown_of_the_context_ends_spinning(ctx, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_spin_until_future_complete_times_out(ctx, kind):
-    node = rclpy.create_node("future", context=ctx)
-    ex = make_executor(kind, context=ctx)
-    ex.add_node(node)
+    node, ex = _spinning(ctx, kind, "future")
     from rclpy.task import Future
     t0 = time.monotonic()
     ex.spin_until_future_complete(Future(), timeout_sec=0.2)

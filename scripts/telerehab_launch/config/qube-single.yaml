@@ -17,6 +17,9 @@ telerehab:
 
 master_plant:
   ros__parameters:
+    # realtime: the QUBE loop tolerates tens of samples of delay (loop_delay_study.py),
+    # so a late loop may catch up 10 ms of samples back to back (exo: none, the default)
+    max_catch_up: 0.01
     seed: 1
     qube: {c1: 10.0, c2: 0.5, c3_ccw: 0.13, c3_cw: 0.15, coulomb_velocity: 0.01}
     patient: {stiffness: [0.848], damping: [0.2], rest: [0.0]}

@@ -234,10 +234,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<time>)")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE",
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
-    p.add_argument("--compose", nargs="?", const="all", default="none", choices=LAYOUTS,
-                   help="process layout: none (default: one process per node), site (one "
-                        "process per site, its nodes on one executor), all (every node in "
-                        "this process; the bare flag)")
+    p.add_argument("--compose", nargs="?", const="all", default="auto", choices=LAYOUTS,
+                   help="process layout: none (one process per node), site (one process "
+                        "per site, its nodes on one executor), one (every node in one such "
+                        "process), all (every node in this process; the bare flag); auto "
+                        "(default): one in lockstep, realtime site (bilateral) or none")
     p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID of the run (default: from the pid)")
     p.add_argument("--rt-priority", type=_int_in(0, 99), metavar="0-99",
@@ -281,9 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-record", action="store_true", help="master: do not record")
-    p.add_argument("--compose", nargs="?", const="site", default="none", choices=("none", "site"),
-                   help="none (default): one process per node; site (the bare flag): this "
-                        "site's nodes in one process on one executor")
+    p.add_argument("--compose", nargs="?", const="site", default="site", choices=("none", "site"),
+                   help="site (default, the bare flag): this site's nodes in one process on "
+                        "one executor; none: one process per node")
     p.set_defaults(func=_cmd_site)
     p = sub.add_parser("score", help="recompute a run's metrics from its recorded bag")
     p.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3) or .mcap file")

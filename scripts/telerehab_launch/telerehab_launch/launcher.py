@@ -2,7 +2,8 @@
 
 The layout (``compose``): ``none``, each node a separate OS process; ``site``, one process
 per site (telerehab_launch.container: the site's nodes on one executor, still one ROS node
-each); ``all``, every node in this process on its executor. The nodes run on the run's own ROS_DOMAIN_ID with discovery kept on this host. The
+each); ``one``, every node in one such container; ``all``, every node in this process on
+its executor; ``auto`` (default_layout) picks one of them for the time mode. The nodes run on the run's own ROS_DOMAIN_ID with discovery kept on this host. The
 launcher is itself a small ROS node (``telerehab_launcher``): the plant waits until it
 and every other node of the scenario are in the graph before time starts. The launcher
 prints each node's output with a ``[node]`` prefix, fails fast naming a node that exits,
@@ -34,7 +35,19 @@ __all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
 
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
-LAYOUTS = ("none", "site", "all")
+LAYOUTS = ("auto", "none", "site", "one", "all")
+
+
+def default_layout(compose: str, mode: str, bilateral: bool) -> str:
+    """The layout ``auto`` stands for (docs/design.md "Executors, layouts and the realtime
+    loop"): lockstep is one chain of samples, fastest in one process (``one``); realtime
+    needs the cores in parallel: one process per site for a bilateral graph, one per node
+    for a single system (its one site process would hold one core)."""
+    if compose != "auto":
+        return compose
+    if mode == "lockstep":
+        return "one"
+    return "site" if bilateral else "none"
 
 
 def process_groups(started: list[str], compose: str, channel_site: str = "master"):
@@ -43,6 +56,8 @@ def process_groups(started: list[str], compose: str, channel_site: str = "master
         return []
     if compose == "none":
         return [(n, [n]) for n in started]
+    if compose == "one":
+        return [("graph", list(started))]
     from .site import SITE_NODES
     groups = []
     for role in ("master", "slave"):
@@ -69,7 +84,7 @@ class RunOptions:
     duration: float | None = None
     out: str | None = None
     sets: list[str] = field(default_factory=list)
-    compose: str = "none"             # none | site | all (LAYOUTS)
+    compose: str = "auto"             # auto | none | site | all (LAYOUTS, default_layout)
     domain_id: int | None = None
     quiet: bool = False
     progress: bool = True
@@ -180,6 +195,9 @@ def _jsonable(x):
     return x
 
 
+_ERROR_LINES = ("[ERROR]", "[FATAL]", "error:")
+
+
 class _Child:
     """One node process with a prefixed, logged output stream."""
 
@@ -189,6 +207,7 @@ class _Child:
         self.members = tuple(members) or (name,)    # the nodes of this process
         self.log = open(log_path, "w", buffering=1)
         self.tail: deque[str] = deque(maxlen=10)
+        self.last_error = ""       # (a traceback after it can push it out of the tail)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=env, text=True, bufsize=1,
                                      start_new_session=True, preexec_fn=die_with_parent())
@@ -200,6 +219,8 @@ class _Child:
             line = line.rstrip("\n")
             self.log.write(line + "\n")
             self.tail.append(line)
+            if line.startswith(_ERROR_LINES):
+                self.last_error = line
             if echo:
                 print(f"[{self.name}] {line}", file=sys.stderr, flush=True)
 
@@ -214,8 +235,7 @@ class _Child:
             return f"node {self.name} was killed by {sig}" + (
                 " (RLIMIT_RTTIME: it ran SCHED_FIFO without blocking)" if sig == "SIGXCPU" else "")
         lines = [l for l in self.tail if l.strip()]
-        errors = [l for l in lines if l.startswith(("[ERROR]", "[FATAL]", "error:"))]
-        last = (errors or lines or [""])[-1]
+        last = self.last_error or (lines or [""])[-1]
         return f"node {self.name} exited with code {rc}" + (f": {last}" if last else "")
 
     @property
@@ -408,6 +428,7 @@ def run_scenario(opts: RunOptions) -> dict:
     controller = values.get("master_controller", {}).get("controller", "")
     seed = values["master_plant"]["seed"]
     site = opts.site
+    layout = default_layout(opts.compose, mode, "slave_plant" in sc.nodes)
     if site is not None and "slave_plant" not in sc.nodes:
         raise RunError(f"site: scenario '{sc.name}' is not bilateral (no slave_plant)")
     started = site.nodes(sc.nodes) if site is not None else list(sc.nodes)
@@ -456,6 +477,7 @@ def run_scenario(opts: RunOptions) -> dict:
     guard = None
     finished = False
     cpu0 = cpu = None
+    subscribers: dict = {}
     progress = _Progress(duration, opts.progress and not opts.quiet)
     wall0 = time.monotonic()
     try:
@@ -477,7 +499,7 @@ def run_scenario(opts: RunOptions) -> dict:
             _handshake(executor, link, site, sc.name)
             _say(f"peer ok: the {site.peer_role} site agrees on {sc.name} "
                  f"(parameters {link.ident['params_hash']}); starting {', '.join(started)}")
-        if opts.compose == "all":
+        if layout == "all":
             for name in started:
                 try:
                     node = node_class(name)(name, context=context,
@@ -488,7 +510,7 @@ def run_scenario(opts: RunOptions) -> dict:
                 install_graph_guard(node)
                 executor.add_node(node)
         channel_site = site.channel if site is not None else "master"
-        for proc_name, names in process_groups(started, opts.compose, channel_site):
+        for proc_name, names in process_groups(started, layout, channel_site):
             if len(names) == 1 and proc_name == names[0]:
                 argv = [_executable(NODES[proc_name])] + ros_args(proc_name, params_file, mode)
                 child_env = env
@@ -502,12 +524,12 @@ def run_scenario(opts: RunOptions) -> dict:
         if mode == "realtime" and prio:
             # before the nodes reach SCHED_FIFO: a process above them that demotes them and
             # ends the run when they hold the cores (telerehab_common.host_guard)
-            pids = ((lambda: [os.getpid()]) if opts.compose == "all"
+            pids = ((lambda: [os.getpid()]) if layout == "all"
                     else (lambda: [c.proc.pid for c in children]))
             guard = HostGuard(pids, priority=guard_priority(prio)).start()
             if guard.warning:
                 _say(f"warning: {guard.warning}")
-        if site is not None and mode == "realtime" and prio and opts.compose != "all":
+        if site is not None and mode == "realtime" and prio and layout != "all":
             # the site's heartbeat must not starve behind its own SCHED_FIFO nodes (set after
             # the children were forked, so that they do not inherit it)
             reason = set_fifo_priority(prio)
@@ -520,7 +542,7 @@ def run_scenario(opts: RunOptions) -> dict:
                 print(f"telerehab: warning: {reason}", file=sys.stderr, flush=True)
         if not opts.quiet:
             print(f"telerehab: {sc.name} ({controller}, {mode}, seed {seed}, {duration:g} s) "
-                  f"on ROS_DOMAIN_ID={domain}, {'one process' if opts.compose == 'all' else f'{len(children)} processes'}"
+                  f"on ROS_DOMAIN_ID={domain}, {'one process' if layout == 'all' else f'{len(children)} processes'}"
                   f"; output in {out}", file=sys.stderr, flush=True)
         while True:
             if guard is not None and guard.tripped:
@@ -563,6 +585,9 @@ def run_scenario(opts: RunOptions) -> dict:
         if link is not None:
             _finish_barrier(executor, link, site)
         cpu = _cpu_seconds(children)
+        from telerehab_common.identity import PUBLISHERS, topics_of
+        subscribers = {t: monitor.node.count_subscribers(t)      # (for scripts/benchmark.py)
+                       for t in topics_of(sc.nodes, PUBLISHERS)}
         finished = True
     except KeyboardInterrupt:
         raise RunError("interrupted") from None
@@ -602,10 +627,11 @@ def run_scenario(opts: RunOptions) -> dict:
                "joints": joints,
                "rejected_samples": int(score.rejected_samples),
                "unscored_samples": int(score.unscored_samples),
-               "run": {"compose": opts.compose, "domain_id": domain, "run_id": opts.run_id,
+               "run": {"compose": layout, "domain_id": domain, "run_id": opts.run_id,
                        "samples_expected": int(round(duration / values["master_plant"]["period"])),
                        "plant": monitor.plant_stats or {},
-                       "cpu_us_per_sample": _cpu_per_sample(cpu0, cpu, monitor.plant_stats)},
+                       "cpu_us_per_sample": _cpu_per_sample(cpu0, cpu, monitor.plant_stats),
+                       "subscribers": subscribers},
                "thesis": sc.launcher.get("thesis", "")}
     expected = int(round(duration / values["master_plant"]["period"]))
     if mode == "lockstep" and joints and joints[0]["samples"] + metrics["unscored_samples"] != expected:
