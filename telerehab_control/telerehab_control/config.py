@@ -39,6 +39,10 @@ CONTROLLER_PARAMS = COMMON_PARAMS + (
               choices=CONTROLLERS),
     ParamSpec("adaptation_end", 48.0, "Estimates are held after this time (end of region A) [s]",
               0.0, 1e9),
+    ParamSpec("max_integration_step", 0.01, "Longest step of the adaptation law and of the "
+              "integral of r per update [s]: a longer gap since the previous sample (realtime, a "
+              "stalled process) is not integrated as one Euler step of this sample's error", 1e-4,
+              1.0),
     ParamSpec("site", "master", "Which exoskeleton this controller drives: 'master' (tracks "
               "/master/reference) or 'slave' (tracks the delayed master motion, /slave/reference)",
               choices=("master", "slave")),
@@ -126,7 +130,10 @@ def build_controller(values: dict) -> AdaptiveImpedanceController:
         estimator = make_estimator("rbfnn", n, m_centers=m_centers, c_centers=c_centers,
                                    width=values["rbfnn.width"], gamma_m=gamma_m,
                                    gamma_c=values["rbfnn.gamma_c"])
-    return AdaptiveImpedanceController(method, estimator, impedance, gains, limits)
+    return AdaptiveImpedanceController(method, estimator, impedance, gains, limits,
+                                       # never shorter than one sample: lockstep unchanged
+                                       max_step=max(values["max_integration_step"],
+                                                    values["period"]))
 
 
 def build_trajectory(values: dict) -> Trajectory:

@@ -74,8 +74,12 @@ class AdaptiveImpedanceController:
     """One controller instance; call :meth:`update` once per control period."""
 
     def __init__(self, name: str, estimator, impedance: ImpedanceModel, gains: Gains,
-                 limits: SafetyLimits):
+                 limits: SafetyLimits, max_step: float = 0.01):
         self.name = name
+        # the adaptation (5.44)/(6.35-6.36) and int r dt are Euler steps of this sample's
+        # error: over a gap longer than max_step (a stalled process in realtime) they take
+        # max_step, not the gap (a 0.3 s step of the estimates drove the QUBE unstable)
+        self.max_step = float(max_step)
         self.estimator = estimator
         self.impedance = impedance
         self.gains = gains
@@ -141,10 +145,11 @@ class AdaptiveImpedanceController:
             u = np.clip(u_raw, -self.limits.torque_max, self.limits.torque_max)
         saturated = bool(np.any(np.abs(u_raw) > self.limits.torque_max))
         estimates = self.estimator.values()
+        h = min(dt, self.max_step)
         if adapt:
-            self.estimator.adapt(q, qd, a, b, r, dt)                            # (5.44)/(6.35-6.36)
+            self.estimator.adapt(q, qd, a, b, r, h)                             # (5.44)/(6.35-6.36)
         if not self.fault:
-            self.integral = self.integral + r * dt
+            self.integral = self.integral + r * h
             # Anti-windup: the integral term alone never asks for more than the motor limit.
             bound = self.limits.torque_max / np.maximum(g.ki, 1e-12)
             self.integral = np.clip(self.integral, -bound, bound)

@@ -280,3 +280,19 @@ def test_non_finite_input_gives_zero_and_fault(kind, where):
     after = ctl.update(IN_RANGE_Q, ZERO, ref(), ZERO, ZERO, DT)
     assert after.fault == ""
     assert np.all(np.isfinite(after.command)) and np.any(after.command != 0.0)
+
+
+@pytest.mark.parametrize("kind", ["arii", "rbfnn"])
+def test_a_long_gap_is_not_one_long_euler_step_of_the_estimates(kind):
+    """A step of dt = 0.3 s (a stalled realtime process) moves the estimates and the
+    integral of r exactly as a max_step (0.01 s) step does; the impedance model still
+    advances by the whole gap."""
+    q, qd, r0 = np.array([0.6, 0.1]), np.array([0.2, -0.1]), ref((0.5, 0.0), (0.1, 0.0))
+    long, short = make_controller(kind, ki=0.5), make_controller(kind, ki=0.5)
+    assert long.max_step == 0.01
+    long.update(q, qd, r0, ZERO, np.array([0.3, 0.0]), 0.3)
+    short.update(q, qd, r0, ZERO, np.array([0.3, 0.0]), 0.01)
+    assert np.array_equal(long.estimator.values(), short.estimator.values())
+    assert np.array_equal(long.integral, short.integral)
+    assert np.any(long.integral != 0.0)
+    assert not np.allclose(long.impedance.position, short.impedance.position)
