@@ -115,18 +115,21 @@ def _realtime(hosts, out: Path, duration: float, period: float, domain: int) -> 
               "--no-progress", "--no-record", *sets]
     res = subprocess.run([TELEREHAB, "run", *common, "--out", str(out / "one"),
                           "--domain-id", str(domain)], capture_output=True, text=True, timeout=600)
-    if res.returncode:
-        raise SystemExit(f"one-host run failed: {res.stderr.strip().splitlines()[-1]}")
-    one = _plant(json.loads((out / "one" / "metrics.json").read_text()))
+    # a run that stopped itself (host guard, RLIMIT_RTTIME, min_rtf) is a result too
+    one = ({"stopped": res.stderr.strip().splitlines()[-1]} if res.returncode else
+           _plant(json.loads((out / "one" / "metrics.json").read_text())))
     procs = []
     for role, ns, peer in (("master", hosts.a, hosts.addr_b), ("slave", hosts.b, hosts.addr_a)):
         procs.append(subprocess.Popen(hosts.prefix(ns) + [TELEREHAB, "site", role, *common, "--out",
                                       str(out / role), "--peer", peer, "--domain-id", str(domain + 1)],
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    failed = []
     for p in procs:
         _, err = p.communicate(timeout=600)
         if p.returncode:
-            raise SystemExit(f"site run failed: {err.strip().splitlines()[-1]}")
+            failed.append(err.strip().splitlines()[-1])
+    if failed:
+        return {"one_host": one, "two_hosts": {"stopped": failed[0]}}
     m = json.loads((out / "master" / "metrics.json").read_text())
     two = dict(_plant(m), **{f"heartbeat_{k}": v for k, v in m["site"]["clock"].items()})
     return {"one_host": one, "two_hosts": two}
