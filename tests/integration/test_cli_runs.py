@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from harness import telerehab
+from harness import read_in_other_process, telerehab
 from telerehab_launch.scenario import load
 from telerehab_launch.simulate import simulate_single
 
@@ -189,8 +189,9 @@ def test_ctrl_c_stops_everything(tmp_path, domain_id, layout, processes):
     assert proc.returncode != 0 and "interrupted" in err
     assert _children_of(out) == []
     if layout == "site":    # the container let its recorder close the bag: it reads whole
-        res = telerehab("score", str(out / "bag"), "--json")
-        assert res.returncode == 0, res.stderr
+        seen = read_in_other_process(out / "bag")
+        assert seen["counts"] == {t: n for t, n in seen["meta"].items() if n}
+        assert seen["counts"]["/telerehab/start"] == 1
 
 
 def test_dead_site_process_fails_fast_and_nothing_is_left(tmp_path, domain_id):
