@@ -69,7 +69,6 @@ class _Entities:
             self.services.extend(node.services)
             self.waitables.extend(node.waitables)
         self.guards.extend(g for g in (executor._guard, executor._sigint_gc) if g is not None)
-        events = sum(w.get_num_entities().num_events for w in self.waitables)
         extra = [w.get_num_entities() for w in self.waitables]
         with executor.context.handle:
             self.wait_set = _rclpy.WaitSet(
@@ -78,7 +77,7 @@ class _Entities:
                 len(self.timers) + sum(e.num_timers for e in extra),
                 len(self.clients) + sum(e.num_clients for e in extra),
                 len(self.services) + sum(e.num_services for e in extra),
-                events, executor.context.handle)
+                sum(e.num_events for e in extra), executor.context.handle)
         # hot: waited on at every spin; cold: services (parameters, type descriptions) and
         # waitables (QoS events), added every COLD_PERIOD only (a wait with Fast DDS costs
         # more per entity, and every node brings ~7 services)
@@ -111,6 +110,7 @@ class WaitSetExecutor(Executor):
         super().__init__(context=context)
         self._entities: Optional[_Entities] = None
         self._next_cold = 0.0
+        self._runners = {kind: getattr(self, "_run_" + kind) for kind in _KINDS_COLD}
 
     # Anything that changes the entity set comes through wake() (rclpy's nodes call it on
     # every create_*/destroy_*) or add/remove_node: the wait set is rebuilt before the next wait.
@@ -193,11 +193,11 @@ class WaitSetExecutor(Executor):
             ready = ws.get_ready_entities(kind)
             if not ready:
                 continue
-            table = ents.by_ptr[kind]
+            table, run = ents.by_ptr[kind], self._runners[kind]
             for ptr in ready:
                 entity = table.get(ptr)
                 if entity is not None:
-                    getattr(self, "_run_" + kind)(entity)
+                    run(entity)
         for w in ready_waitables:
             self.create_task(w.execute(w.take_data()))   # rare (QoS events): next spin
 

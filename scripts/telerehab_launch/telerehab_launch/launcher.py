@@ -25,9 +25,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from telerehab_common.host_guard import HostGuard, guard_priority, read_proc_stat
+from telerehab_common.identity import PUBLISHERS, topics_of
 from telerehab_common.process import die_with_parent, set_fifo_priority, set_normal_scheduler
 from telerehab_common.spec import ParamError
 
+from .container import container_argv
 from .registry import NODES, check_buildable, node_class, ros_args, specs_of
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
@@ -170,7 +172,6 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
 def _recorded_topics(nodes: list[str]) -> list[str]:
     """The recorder's topics: those of the graph's topic map whose publisher is in the
     scenario (so a single-system bag holds no empty slave topics)."""
-    from telerehab_common.identity import PUBLISHERS, topics_of
     from telerehab_eval.recorder_node import DEFAULT_TOPICS
     ours = set(topics_of(nodes, PUBLISHERS))
     return [t for t in DEFAULT_TOPICS if t not in PUBLISHERS or t in ours]
@@ -487,7 +488,6 @@ def run_scenario(opts: RunOptions) -> dict:
         if values[started[0]].get("graph_check", True):
             # the run's supervisor checks every topic of the map whose node is in the
             # scenario, also those no node reads (a stray there spoils the bag)
-            from telerehab_common.identity import topics_of
             GraphGuard(monitor.node, _run_id(opts), topics=topics_of(sc.nodes))
         executor.add_node(monitor.node)
         if site is not None:
@@ -515,7 +515,6 @@ def run_scenario(opts: RunOptions) -> dict:
                 argv = [_executable(NODES[proc_name])] + ros_args(proc_name, params_file, mode)
                 child_env = env
             else:
-                from .container import container_argv
                 argv = container_argv(names, params_file, mode)
                 child_env = dict(env, RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}] {message}")
             children.append(_Child(proc_name, argv, child_env, out / "logs" / f"{proc_name}.log",
@@ -585,7 +584,6 @@ def run_scenario(opts: RunOptions) -> dict:
         if link is not None:
             _finish_barrier(executor, link, site)
         cpu = _cpu_seconds(children)
-        from telerehab_common.identity import PUBLISHERS, topics_of
         subscribers = {t: monitor.node.count_subscribers(t)      # (for scripts/benchmark.py)
                        for t in topics_of(sc.nodes, PUBLISHERS)}
         finished = True
