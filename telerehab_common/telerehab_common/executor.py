@@ -110,7 +110,6 @@ class WaitSetExecutor(Executor):
         super().__init__(context=context)
         self._entities: Optional[_Entities] = None
         self._next_cold = 0.0
-        self._runners = {kind: getattr(self, "_run_" + kind) for kind in _KINDS_COLD}
 
     # Anything that changes the entity set comes through wake() (rclpy's nodes call it on
     # every create_*/destroy_*) or add/remove_node: the wait set is rebuilt before the next wait.
@@ -193,17 +192,16 @@ class WaitSetExecutor(Executor):
             ready = ws.get_ready_entities(kind)
             if not ready:
                 continue
-            table, run = ents.by_ptr[kind], self._runners[kind]
+            table, run = ents.by_ptr[kind], _RUNNERS[kind]
             for ptr in ready:
                 entity = table.get(ptr)
                 if entity is not None:
-                    run(entity)
+                    run(self, entity)
         for w in ready_waitables:
             self.create_task(w.execute(w.take_data()))   # rare (QoS events): next spin
 
     # -- one callback each; an exception leaves spin_once, as with rclpy's executors --
-    @staticmethod
-    def _run_timer(tmr) -> None:
+    def _run_timer(self, tmr) -> None:
         try:
             with tmr.handle:
                 if not tmr.handle.is_timer_ready():     # cancelled since the wait
@@ -213,8 +211,7 @@ class WaitSetExecutor(Executor):
             return
         tmr.callback()
 
-    @staticmethod
-    def _run_subscription(sub) -> None:
+    def _run_subscription(self, sub) -> None:
         """Every message waiting on a ready subscription (up to DRAIN), in order: one wait
         for a burst instead of one each (a wait costs ~0.1 ms with Fast DDS here)."""
         callback, msg_type, raw = sub.callback, sub.msg_type, sub.raw
@@ -232,8 +229,7 @@ class WaitSetExecutor(Executor):
             else:
                 callback(taken[0])
 
-    @staticmethod
-    def _run_guard_condition(gc) -> None:
+    def _run_guard_condition(self, gc) -> None:
         if gc.callback is not None:
             gc.callback()
 
@@ -252,8 +248,7 @@ class WaitSetExecutor(Executor):
         future._set_executor(self)
         future.set_result(response)
 
-    @staticmethod
-    def _run_service(srv) -> None:
+    def _run_service(self, srv) -> None:
         try:
             with srv.handle:
                 request, header = srv.handle.service_take_request(srv.srv_type.Request)
@@ -281,3 +276,9 @@ class WaitSetExecutor(Executor):
             self._tasks = [t for t in self._tasks if not t[0].done()]
             return bool(self._tasks)
 
+
+
+# per kind, the function run(executor, entity): plain functions, not bound methods, so the
+# table holds no reference to an executor (a cycle would leave it to the collector at exit,
+# where rclpy's Executor.__del__ fails once the context is gone)
+_RUNNERS = {kind: getattr(WaitSetExecutor, "_run_" + kind) for kind in _KINDS_COLD}

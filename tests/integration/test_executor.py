@@ -214,3 +214,22 @@ def test_node_parameter_chooses_the_executor(ctx):
     desc = node.describe_parameter("executor")
     assert "waitset" in desc.description
     node.destroy_node()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_executor_is_freed_without_the_cycle_collector(ctx, kind):
+    """No reference cycle through the executor: it is freed when its last name goes, while
+    its context lives (left to the collector at exit, rclpy's __del__ raises)."""
+    import gc
+    import weakref
+    node, ex = _spinning(ctx, kind, "freed")
+    ex.spin_once(timeout_sec=0.01)
+    ex.remove_node(node)
+    ref = weakref.ref(ex)
+    gc.disable()
+    try:
+        del ex
+        assert ref() is None
+    finally:
+        gc.enable()
+    node.destroy_node()
