@@ -56,6 +56,12 @@ NODE_PARAMS = PLANT_PARAMS + (
               "seconds [s]", 1e-4, 1.0),
     ParamSpec("expected_nodes", [""], "Node names that must be in the graph before time starts "
               "(empty: only the controller connection is awaited)"),
+    ParamSpec("recorder_node", "", "Node that records the run: time starts only once it is "
+              "subscribed to every topic of recorded_topics, so the bag misses no sample to "
+              "discovery (empty: do not wait for a recorder)"),
+    ParamSpec("recorded_topics", [""], "Topics recorder_node must be subscribed to before "
+              "time starts (the master plant: both plants' samples; the graph is global, so "
+              "a recorder on the other host counts)"),
     ParamSpec("min_rtf", 0.7, "Realtime: the run stops (zero torque, one line) when the "
               "real-time factor over the last rtf_window stays below this: the machine cannot "
               "run the loop at this period (0: never)", 0.0, 1.0),
@@ -86,6 +92,8 @@ class MasterPlantNode(Node):
         self.n = len(self.names)
         self.lockstep = p["mode"] == "lockstep"
         self.expected = [x for x in p["expected_nodes"] if x]
+        self.recorder = p["recorder_node"]
+        self.recorded = [x for x in p["recorded_topics"] if x] if self.recorder else []
         site = f"/{self.SITE}"
         self.command_topic = f"{site}/command"
         self.role = "patient" if self.owner else "therapist"
@@ -110,6 +118,7 @@ class MasterPlantNode(Node):
             subscription(self, JointTorque, self.therapist_topic, self.on_therapist, loop)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.grid: SampleGrid | None = None
+        self.start_epoch: int | None = None   # slave: the announced epoch, before time starts
         self.k = 0
         self.n_steps = 0
         self.finished = False
@@ -142,7 +151,15 @@ class MasterPlantNode(Node):
         if self.pub_state.get_subscription_count() < 1 or self.count_publishers(self.command_topic) < 1:
             return False
         present = {n for n, _ in self.get_node_names_and_namespaces()}
-        return all(name in present for name in self.expected)
+        return all(name in present for name in self.expected) and not self._unrecorded()
+
+    def _unrecorded(self) -> list[str]:
+        """The recorded topics the recorder is not subscribed to yet. A node's name is in
+        the graph before its subscriptions are: waiting for the name alone lost the first
+        joint state of a lockstep run to discovery now and then."""
+        return [topic for topic in self.recorded
+                if not any(info.node_name == self.recorder
+                           for info in self.get_subscriptions_info_by_topic(topic))]
 
     def _start(self) -> None:
         """Master: choose the epoch, announce it and publish sample 0."""
@@ -155,9 +172,11 @@ class MasterPlantNode(Node):
         self._begin(epoch)
 
     def on_start_signal(self, msg: Header) -> None:
-        """Slave: the master's epoch."""
+        """Slave: the master's epoch (time starts here once the recorder listens)."""
         if self.grid is None:
-            self._begin(stamp_ns(msg.stamp))
+            self.start_epoch = stamp_ns(msg.stamp)
+            if not self._unrecorded():
+                self._begin(self.start_epoch)
 
     def _begin(self, epoch: int) -> None:
         p = self.p
@@ -370,17 +389,23 @@ class MasterPlantNode(Node):
         wall = time.monotonic()
         if self.grid is None:
             if not self.owner:
-                if wall - self.created_wall > self.p["start_timeout"]:
-                    raise NodeExit(1, f"start timeout after {self.p['start_timeout']:g} s: "
-                                      "no /telerehab/start from the master plant")
+                if self.start_epoch is not None and not self._unrecorded():
+                    self._begin(self.start_epoch)
+                elif wall - self.created_wall > self.p["start_timeout"]:
+                    unrecorded = self._unrecorded() if self.start_epoch is not None else []
+                    raise NodeExit(1, f"start timeout after {self.p['start_timeout']:g} s: " + (
+                        f"{self.recorder} not subscribed to {', '.join(unrecorded)}" if unrecorded
+                        else "no /telerehab/start from the master plant"))
                 return
             if self._peers_ready():
                 self._start()
             elif wall - self.created_wall > self.p["start_timeout"]:
                 present = {n for n, _ in self.get_node_names_and_namespaces()}
                 missing = [x for x in self.expected if x not in present]
+                unrecorded = self._unrecorded()
                 what = (f"nodes {', '.join(missing)} not up" if missing
-                        else f"no controller connected to {self.command_topic}")
+                        else f"{self.recorder} not subscribed to {', '.join(unrecorded)}"
+                        if unrecorded else f"no controller connected to {self.command_topic}")
                 raise NodeExit(1, f"start timeout after {self.p['start_timeout']:g} s: {what}")
             return
         if self.finished:

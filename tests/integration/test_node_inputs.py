@@ -52,6 +52,44 @@ def test_plant_turns_bad_commands_into_zero_torque(domain_id):
     assert "Traceback" not in plant.output
 
 
+RECORDED = ["-p", "recorder_node:=recorder",
+            "-p", "recorded_topics:=[/master/joint_states,/master/human_torque]"]
+
+
+def test_plant_waits_for_the_recorder_and_names_it(domain_id):
+    """A node's name is in the graph before its subscriptions: the plant starts time only
+    once the recorder is subscribed to its sample topics (before: the recorder's name was
+    enough, and the bag of a run now and then lacked the first joint states), and a
+    recorder that never subscribes is named in the start timeout."""
+    plant = _plant(domain_id, *RECORDED, "-p", "start_timeout:=2.0")
+    t = PeerNode(domain_id, name="master_controller")
+    try:
+        t.node.create_subscription(JointState, "/master/joint_states", lambda m: None, SAMPLE_QOS)
+        t.node.create_publisher(JointTorque, "/master/command", SAMPLE_QOS)
+        t.spin_until(lambda: plant.proc.poll() is not None, 30, "the plant's start timeout")
+    finally:
+        t.close()
+    assert plant.stop() == 1
+    assert ("start timeout after 2 s: recorder not subscribed to /master/joint_states, "
+            "/master/human_torque") in plant.output
+
+    plant = _plant(domain_id, *RECORDED)
+    t = PeerNode(domain_id, name="master_controller")
+    rec = PeerNode(domain_id, name="recorder")
+    try:
+        states = rec.collect(JointState, "/master/joint_states", SAMPLE_QOS)
+        torques = rec.collect(JointTorque, "/master/human_torque", SAMPLE_QOS)
+        t.node.create_subscription(JointState, "/master/joint_states", lambda m: None, SAMPLE_QOS)
+        t.node.create_publisher(JointTorque, "/master/command", SAMPLE_QOS)
+        rec.spin_until(lambda: states and torques, 30, "the plant's first sample")
+        first = states[0].header.stamp
+        assert (first.sec, first.nanosec) == (0, 0)       # sample 0 reached the recorder
+    finally:
+        t.close()
+        rec.close()
+        plant.stop()
+
+
 def test_realtime_watchdog_zeroes_torque_and_recovers(domain_id):
     plant = _plant(domain_id, "-p", "mode:=realtime", "-p", "command_timeout:=0.05",
                    "-p", "start_lead:=0.0")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from telerehab_common.checks import PeerWatch
+from telerehab_launch.launcher import RunOptions, prepare
 from telerehab_launch.site import (ClockProbe, SiteError, SiteOptions, compare,
                                    shared_hash)
 
@@ -70,3 +71,18 @@ def test_peer_watch_lost_and_back():
     assert w.check(2.0) is None                   # reported once
     assert w.heard(3.0) == "back" and not w.lost
     assert [e["event"] for e in w.events] == ["lost", "back"]
+
+
+def test_the_master_plant_awaits_the_recorder_on_every_plant_topic():
+    plants = ["/master/joint_states", "/master/human_torque", "/slave/joint_states",
+              "/slave/human_torque"]
+    for site in (None, SiteOptions("master")):
+        _, v = prepare(RunOptions(scenario="qube-tele", site=site))
+        assert (v["master_plant"]["recorder_node"], v["master_plant"]["recorded_topics"]) == (
+            "recorder", plants)
+        assert v["slave_plant"]["recorded_topics"] == plants[2:]
+    # a slave site cannot know whether the master site records: its plant waits for no one
+    _, v = prepare(RunOptions(scenario="qube-tele", site=SiteOptions("slave")))
+    assert v["slave_plant"]["recorder_node"] == ""
+    _, v = prepare(RunOptions(scenario="qube-single", record=False))
+    assert v["master_plant"]["recorder_node"] == ""

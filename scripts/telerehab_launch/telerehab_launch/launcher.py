@@ -37,6 +37,8 @@ __all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
 
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
+_PLANT_TOPICS = ("/master/joint_states", "/master/human_torque", "/slave/joint_states",
+                 "/slave/human_torque")
 LAYOUTS = ("auto", "none", "site", "one", "all")
 
 
@@ -158,6 +160,17 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set(GLOBAL, "run_id", _run_id(opts))
     others = [n for n in sc.nodes if n != "master_plant"] + [opts.launcher_node]
     sc.set("master_plant", "expected_nodes", others)
+    if RECORDER in sc.nodes:     # time starts once the recorder listens to the plants
+        recorded = [t for t in _PLANT_TOPICS if t in sc.get(RECORDER, "topics")]
+        slave_site = opts.site is not None and opts.site.role == "slave"
+        for plant in ("master_plant",) if slave_site else ("master_plant", "slave_plant"):
+            # (a slave site does not know whether the master site records: its plant
+            # starts on the master's epoch, which the master plant sends once the recorder
+            # listens to every plant topic of the graph)
+            mine = [t for t in recorded if plant == "master_plant" or t.startswith("/slave/")]
+            if plant in sc.nodes and mine:
+                sc.set(plant, "recorder_node", RECORDER)
+                sc.set(plant, "recorded_topics", mine)
     values = sc.validate({n: specs_of(n) for n in sc.nodes})
     for name in sc.nodes:
         try:

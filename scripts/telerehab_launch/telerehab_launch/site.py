@@ -37,7 +37,10 @@ SITE_NODES = {
     "slave": ("slave_plant", "slave_controller", "therapist"),
 }
 # parameters that may differ between the hosts (not part of the shared hash)
-_LOCAL = {"thread_priority", "expected_nodes", "output", "run_id"}   # run_id: the slave takes the first run
+# run_id: the slave takes the first run; the recorder (master site) is awaited by the
+# master plant, which sees the whole graph
+_LOCAL = {"thread_priority", "expected_nodes", "output", "run_id", "recorder_node",
+          "recorded_topics"}
 
 
 class SiteError(RuntimeError):
