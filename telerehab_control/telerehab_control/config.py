@@ -12,7 +12,8 @@ import numpy as np
 from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
 from telerehab_common.spec import ParamError, ParamSpec, joint_vector as _vec
 
-from .controller import CONTROLLERS, AdaptiveImpedanceController, Gains, SafetyLimits, make_estimator
+from .controller import (CONTROLLERS, TAU_NET_SOURCES, AdaptiveImpedanceController, Gains,
+                         SafetyLimits, make_estimator)
 from .impedance import ImpedanceModel
 from .reference import JointProfile, Trajectory
 from .synthesis import STRATEGIES, SynthesisConfig, TorqueSynthesis
@@ -49,7 +50,7 @@ CONTROLLER_PARAMS = COMMON_PARAMS + (
     ParamSpec("tau_net_source", "patient", "tau_net of the impedance model: 'patient' (measured "
               "tau_p of the same sample, single system), 'topic' (/master/tau_net of the same "
               "sample, bilateral master) or 'zero' (no impedance, the slave)",
-              choices=("patient", "topic", "zero")),
+              choices=TAU_NET_SOURCES),
     ParamSpec("input_timeout", 0.5, "Realtime: a state older than this is stale [s]", 1e-3, 60.0),
     ParamSpec("reference_timeout", 0.25, "Realtime slave: a /slave/reference older than this "
               "means the master site is lost; the slave then holds the last master position "

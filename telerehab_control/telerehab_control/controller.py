@@ -20,9 +20,20 @@ from .impedance import ImpedanceModel
 from .reference import Sample
 
 __all__ = ["Gains", "SafetyLimits", "ControlStep", "AdaptiveImpedanceController",
-           "make_estimator", "CONTROLLERS"]
+           "make_estimator", "tau_net_of", "CONTROLLERS", "TAU_NET_SOURCES"]
 
 CONTROLLERS = ("arii", "rbfnn")
+TAU_NET_SOURCES = ("patient", "topic", "zero")
+
+
+def tau_net_of(source: str, tau_p, from_topic=None):
+    """The torque the impedance model is driven by, by ``tau_net_source``: the measured
+    patient torque of the same sample (single system), the synthesis output tau_net
+    (5.52-5.54) from its topic (bilateral master; None when it is missing or refused), or
+    zero (the slave tracks the delayed master motion stiffly)."""
+    if source == "topic":
+        return from_topic
+    return tau_p if source == "patient" else np.zeros_like(tau_p)
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
 
 from .config import CONTROLLER_PARAMS, build_controller
+from .controller import tau_net_of
 from .reference import Sample
 
 _MAX_PENDING = 5000
@@ -226,10 +227,10 @@ class ControllerNode(Node):
         if k <= self.last_k:
             self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
             return
+        topic = None
         if self.source == "topic":
-            tau_net = self.tau_nets.pop(ns, None) if self.lockstep else self.latest_tau_net
-        else:
-            tau_net = tau_p if self.source == "patient" else self.zero
+            topic = self.tau_nets.pop(ns, None) if self.lockstep else self.latest_tau_net
+        tau_net = None if tau_p is None else tau_net_of(self.source, tau_p, topic)
         if tau_p is None or tau_net is None:
             self._publish_zero(header, "human torque" if tau_p is None else "tau_net")
             return

@@ -10,22 +10,37 @@ from harness import read_in_other_process, telerehab
 from telerehab_launch.bilateral_sim import simulate_bilateral
 from telerehab_launch.scenario import load, parse_set
 
-# a short QUBE timeline: adaptation to 2 s, steps from 3 s, bilateral from 4 s with a
-# quick therapist, so that an 8 s run has regions A-F
+# a short QUBE timeline: adaptation to 2 s, two steps from 3 s, bilateral from 4 s with a
+# quicker therapist than the thesis' (K_t 1 instead of 0.2), so that an 8 s run has
+# regions A-F and stays physically sane (no fault, xi~ within a few degrees; with K_t 3 and
+# four steps in 1 s the master's q_d,imp left the software range at 5.7 s)
 SHORT = ["/**.duration:=8.0", "/**.bilateral_start:=[4.0]", "reference.oscillation_end:=2.0",
-         "reference.step_start:=[3.0]", "reference.step_interval:=[0.25]",
-         "reference.step_ramp:=[0.2]", "master_controller.adaptation_end:=2.0",
-         "slave_controller.adaptation_end:=2.0", "therapist.gain:=[3.0]"]
+         "reference.step_start:=[3.0]", "reference.step_count:=[2.0]",
+         "reference.step_interval:=[1.0]", "reference.step_ramp:=[0.5]",
+         "master_controller.adaptation_end:=2.0", "slave_controller.adaptation_end:=2.0",
+         "therapist.gain:=[1.0]"]
 KEYS = ("xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "tp_max_nm", "tp_rmse_nm",
         "region_f_start_s", "samples")
 
 
-# the same on the exoskeleton: the wrist's steps and region E come 1 s after the elbow's
+# the same on the exoskeleton: the wrist's step and region E come 1 s after the elbow's
 SHORT_EXO = ["/**.duration:=8.0", "/**.bilateral_start:=[4.0, 5.0]",
              "reference.oscillation_end:=2.0", "reference.step_start:=[3.0, 4.0]",
-             "reference.step_count:=[1.0, 1.0]", "reference.step_interval:=[0.25, 0.25]",
-             "reference.step_ramp:=[0.2, 0.2]", "master_controller.adaptation_end:=2.0",
-             "slave_controller.adaptation_end:=2.0", "therapist.gain:=[3.0, 3.0]"]
+             "reference.step_count:=[1.0, 1.0]", "reference.step_interval:=[1.0, 1.0]",
+             "reference.step_ramp:=[0.5, 0.5]", "master_controller.adaptation_end:=2.0",
+             "slave_controller.adaptation_end:=2.0", "therapist.gain:=[1.0, 1.0]"]
+
+# channel laws the in-process loop must play as the channel node does (issue #11): a delay
+# that is no whole number of periods (12.5 samples: released at stamp + T, so 13), the
+# two directions unlike, a uniform jitter (samples overtaken and waiting, stamp_order),
+# Gilbert-Elliott bursts of loss
+NON_INTEGER = ["channel.m2s.mean:=0.0125", "channel.s2m.mean:=0.0125"]
+ASYMMETRIC_JITTER = ["channel.m2s.mean:=0.0125", "channel.s2m.mean:=0.05",
+                     "channel.m2s.kind:=uniform", "channel.m2s.jitter:=0.004",
+                     "channel.s2m.kind:=uniform", "channel.s2m.jitter:=0.01"]
+GE_LOSS = ["channel.m2s.loss:=gilbert_elliott", "channel.s2m.loss:=gilbert_elliott",
+           "channel.m2s.p_good_to_bad:=0.02", "channel.s2m.p_good_to_bad:=0.02",
+           "channel.m2s.loss_bad:=0.8", "channel.s2m.loss_bad:=0.8"]
 
 
 def _run(tmp_path, domain_id, *args, sets=SHORT, scenario="qube-tele"):
@@ -39,11 +54,24 @@ def _run(tmp_path, domain_id, *args, sets=SHORT, scenario="qube-tele"):
     return json.loads((out / "metrics.json").read_text()), out
 
 
-def _in_process(strategy: str, sets=SHORT, scenario="qube-tele"):
+def _in_process(strategy: str, sets=SHORT, scenario="qube-tele", full: bool = False):
     sc = load(scenario)
     for s in sets + [f"synthesis.strategy:={strategy}"]:
         sc.set(*parse_set(s))
-    return simulate_bilateral(sc)["joints"]
+    result = simulate_bilateral(sc)
+    # an equivalence is worth only as much as the run it compares: physically sane
+    assert not result["fault_master"] and not result["fault_slave"], result
+    assert all(j["xi_max_deg"] < 10.0 for j in result["joints"]), result["joints"]
+    return result if full else result["joints"]
+
+
+def _same_digits(metrics: dict, ref: list, starts=(4.0, 5.0)):
+    assert len(metrics["joints"]) == len(ref)
+    for got, want, start in zip(metrics["joints"], ref, starts):
+        assert got["samples"] == 8000
+        assert {k: got[k] for k in KEYS} == {k: want[k] for k in KEYS}
+        # the therapist's torque reached the master and moved it (region F was detected)
+        assert got["region_f_start_s"] is not None and got["region_f_start_s"] > start
 
 
 @pytest.mark.parametrize("scenario, sets", [("qube-tele", SHORT), ("exo-tele", SHORT_EXO)])
@@ -51,13 +79,7 @@ def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, scenari
     metrics, out = _run(tmp_path, domain_id, "--strategy", "htr", "--compose", "none", sets=sets,
                         scenario=scenario)
     assert metrics["strategy"] == "htr" and metrics["run"]["compose"] == "none"
-    ref = _in_process("htr", sets, scenario)
-    assert len(metrics["joints"]) == len(ref)
-    for got, want, start in zip(metrics["joints"], ref, (4.0, 5.0)):
-        assert got["samples"] == 8000
-        assert {k: got[k] for k in KEYS} == {k: want[k] for k in KEYS}
-        # the therapist's torque reached the master and moved it (region F was detected)
-        assert got["region_f_start_s"] is not None and got["region_f_start_s"] > start
+    _same_digits(metrics, _in_process("htr", sets, scenario))
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     assert set(logs) >= {"channel", "synthesis", "therapist", "slave_plant", "slave_controller",
                          "recorder"}
@@ -75,6 +97,33 @@ def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, scenari
     assert sorted(p.name for p in (out / "plots").glob("*.png")) == [
         "estimates.png", "impedance_error.png", "positions.png", "telepresence.png",
         "torques.png"]
+
+
+@pytest.mark.parametrize("scenario, strategy, channel", [
+    ("qube-tele", "htr", NON_INTEGER),
+    ("qube-tele", "direct", ASYMMETRIC_JITTER),
+    ("qube-tele", "scaled", GE_LOSS),
+    ("exo-tele", "scaled", NON_INTEGER),
+    ("exo-tele", "direct", ASYMMETRIC_JITTER + GE_LOSS),
+], ids=["qube-htr-12.5-samples", "qube-direct-asymmetric-jitter", "qube-scaled-ge-loss",
+        "exo-scaled-12.5-samples", "exo-direct-jitter-ge-loss"])
+def test_channel_laws_graph_equals_in_process(tmp_path, domain_id, scenario, strategy, channel):
+    """The in-process loop runs the channel node's own streams, so the graph and the loop
+    agree to the last bit on every channel law, not only on a whole number of samples of
+    constant delay (before: round(T / dt) samples in the loop, 12 where the graph took 13)."""
+    sets = (SHORT if scenario == "qube-tele" else SHORT_EXO) + channel
+    metrics, out = _run(tmp_path, domain_id, "--strategy", strategy, "--compose", "one",
+                        sets=sets, scenario=scenario)
+    ref = _in_process(strategy, sets, scenario, full=True)
+    _same_digits(metrics, ref["joints"])
+    # the channel node's final line per stream counts what the loop's streams counted
+    logs = "".join(p.read_text() for p in (out / "logs").glob("*.log"))
+    for prefix, st in ref["channel"].items():
+        line = (f"{prefix} finished: received {st['received']}, delivered {st['delivered']}, "
+                f"lost {st['dropped_loss']}, late {st['dropped_late']}")
+        assert line in logs, (line, logs[-2000:])
+        if "channel.m2s.loss:=gilbert_elliott" in channel:
+            assert st["dropped_loss"] > 0                # the loss law did act
 
 
 def test_case_and_strategy_options(tmp_path, domain_id):

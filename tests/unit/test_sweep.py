@@ -23,6 +23,12 @@ def test_shortcuts_set_every_joint():
     assert sweep_sets("psi", 0.02, 2) == ["synthesis.psi:=[0.02, 0.02]"]
     assert sweep_sets("frequency", 1.5, 2) == ["reference.frequency:=[1.5, 1.5]"]
     assert sweep_sets("therapist.gain", 0.5, 1) == ["therapist.gain:=0.5"]
+    assert sweep_sets("jitter", 0.004, 1) == [
+        "channel.m2s.kind:=uniform", "channel.m2s.jitter:=0.004",
+        "channel.s2m.kind:=uniform", "channel.s2m.jitter:=0.004"]
+    assert sweep_sets("loss", 0.1, 2) == [
+        "channel.m2s.loss:=bernoulli", "channel.m2s.loss_rate:=0.1",
+        "channel.s2m.loss:=bernoulli", "channel.s2m.loss_rate:=0.1"]
     with pytest.raises(ValueError, match="unknown sweep parameter"):
         sweep_sets("speed", 1.0, 1)
 

@@ -6,31 +6,36 @@ follows the graph's data flow sample by sample, so a lockstep graph run gives th
 metrics (tests/integration/test_bilateral_graph.py); it is also the fast path of the
 range sweep. Per sample k (period dt):
 
-  master:   tau_p(k) measured; tau_refl(k) = slave's measured tau_t of sample k - d2 (zero
-            before anything arrived, and before the joint's bilateral start); tau_net from
-            the synthesis law; the master controller tracks q_d with tau_net.
-  channel:  constant delays of d1 = T1/dt and d2 = T2/dt samples (at least one), as the
-            channel node in lockstep.
-  slave:    tracks the master motion of sample k - d1 (q_sd, q_sd'; before the first
-            arrival it holds its first position) with tau_net = 0 and the measured tau_t
-            as feedforward; the therapist (4.19) acts on q_desL = q_d of sample k - d1
-            from the start of region E, and the slave plant integrates with it.
+  master:   tau_p(k) measured; tau_refl(k) = the s2m stream's output for sample k (the
+            slave's measured tau_t that arrived by t_k; zero before anything arrived, and
+            before the joint's bilateral start); tau_net from the synthesis law (or the
+            controller's other ``tau_net_source``); the master controller tracks q_d.
+  channel:  the channel node's own streams (telerehab_channel: delay law with its clip,
+            loss model, reorder policy, floored at one period as in lockstep), so every
+            channel parameter the graph honours is honoured here.
+  slave:    tracks the master motion of the m2s output for sample k (q_sd, q_sd'; before
+            the first arrival it holds its first position) with its tau_net_source and the
+            measured tau_t as feedforward; the therapist (4.19) acts on q_desL = q_d of the
+            arrived sample from the start of region E, and the slave plant integrates with it.
+A therapist source other than ``integral`` (a human on a device) and a slave
+``tau_net_source: topic`` (nobody publishes /slave/tau_net) are refused with one line.
 """
 from __future__ import annotations
-
-from collections import deque
 
 import numpy as np
 
 from telerehab_common.spec import joint_vector, resolve
 from telerehab_common.timing import SampleGrid
+from telerehab_control.controller import tau_net_of
 from telerehab_control.config import (CONTROLLER_PARAMS, REFERENCE_PARAMS, SYNTHESIS_PARAMS,
                                       build_controller, build_synthesis, build_trajectory)
 from telerehab_control.reference import Sample
 from telerehab_eval.metrics import TelepresenceScore, TrackingScore
 from telerehab_plant.config import PLANT_PARAMS, build_master_plant, build_slave_plant
-from telerehab_plant.humans import GatedIntegralTherapist
-from telerehab_plant.input_device import clip_torque
+from telerehab_channel.config import CHANNEL_PARAMS, build_streams
+from telerehab_channel.laws import ChannelStream, LockstepStream
+from telerehab_eval.config import EVAL_PARAMS
+from telerehab_plant.input_device import THERAPIST_PARAMS, clip_torque, therapist_config
 
 __all__ = ["BILATERAL_NODES", "simulate_bilateral", "resolve_bilateral"]
 
@@ -47,9 +52,6 @@ def _section(scenario, node: str, table) -> dict:
 
 
 def resolve_bilateral(scenario) -> dict:
-    from telerehab_channel.config import CHANNEL_PARAMS
-    from telerehab_eval.config import EVAL_PARAMS
-    from telerehab_plant.therapist_node import THERAPIST_PARAMS
     tables = {"master_plant": PLANT_PARAMS, "slave_plant": PLANT_PARAMS,
               "master_controller": CONTROLLER_PARAMS, "slave_controller": CONTROLLER_PARAMS,
               "reference": REFERENCE_PARAMS, "synthesis": SYNTHESIS_PARAMS,
@@ -57,13 +59,21 @@ def resolve_bilateral(scenario) -> dict:
     return {node: _section(scenario, node, table) for node, table in tables.items()}
 
 
-def _samples(values: dict, stream: str, dt: float) -> int:
-    if values[f"{stream}.kind"] != "constant":
-        raise ValueError(f"in-process bilateral runs take constant delays only "
-                         f"(channel.{stream}.kind is '{values[f'{stream}.kind']}')")
-    if values[f"{stream}.loss"] != "none":
-        raise ValueError(f"in-process bilateral runs take no losses (channel.{stream}.loss)")
-    return max(1, int(round(values[f"{stream}.mean"] / dt)))
+def _lockstep_streams(values: dict, grid: SampleGrid, n_steps: int) -> dict:
+    """The channel node's two streams with lockstep timing (delays floored at one period)."""
+    return {prefix: LockstepStream(ChannelStream(m.name, m.law, m.loss, m.policy, grid,
+                                                 grid.period_ns), n_steps)
+            for prefix, m in build_streams(values).items()}
+
+
+def _check_sources(v: dict) -> None:
+    """Refuse what the in-process loop cannot play, with one line."""
+    if v["therapist"]["source"] != "integral":
+        raise ValueError(f"therapist.source '{v['therapist']['source']}': in-process runs "
+                         "take the integral therapist model only (a device needs the graph)")
+    if v["slave_controller"]["tau_net_source"] == "topic":
+        raise ValueError("slave_controller.tau_net_source 'topic': no node of the bilateral "
+                         "graph publishes /slave/tau_net")
 
 
 def simulate_bilateral(scenario, record: bool = False) -> dict:
@@ -76,51 +86,52 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
     synth = build_synthesis(v["synthesis"])
     grid = SampleGrid.of(0, pm["period"])
     dt = grid.period
-    d1, d2 = _samples(v["channel"], "m2s", dt), _samples(v["channel"], "s2m", dt)
-    th = v["therapist"]
-    therapist = GatedIntegralTherapist.of(joint_vector(th, "gain", n),
-                                          joint_vector(th, "bilateral_start", n))
-    th_max = joint_vector(th, "torque_max", n)
+    n_steps = grid.steps(pm["duration"])
+    channel = _lockstep_streams(v["channel"], grid, n_steps)
+    m2s_out = {o.stamp_ns: o for o in channel["m2s"].start()}   # receiver sample -> Output
+    s2m_out = {o.stamp_ns: o for o in channel["s2m"].start()}
+    _check_sources(v)
+    cfg = therapist_config(v["therapist"])
+    therapist = cfg.integral()
     refl_start = joint_vector(v["synthesis"], "bilateral_start", n)
+    src_m, src_s = cm["tau_net_source"], v["slave_controller"]["tau_net_source"]
     ev = v["evaluator"]
     score = TrackingScore(pm["joint_names"])
     telepresence = TelepresenceScore(pm["joint_names"], joint_vector(ev, "bilateral_start", n),
                                      ev["region_f_threshold"])
-    m2s: deque = deque()          # (q_m, q_m', q_d) of master samples in flight
-    s2m: deque = deque()          # measured tau_t of slave samples in flight
     zero = np.zeros(n)
     hold = None
-    motion = None                 # latest master motion delivered to the slave
-    refl = zero                   # latest tau_t delivered to the master
     trace = []
     streak = np.zeros(2, dtype=int)           # consecutive saturated commands, master/slave
     longest = np.zeros(2, dtype=int)
-    for k in range(grid.steps(pm["duration"])):
-        t = grid.time(k)
+    for k in range(n_steps):
+        t, stamp = grid.time(k), grid.stamp(k)
         # --- master site
         mm = master.measure()
         ref = traj.sample(t)
-        if len(s2m) >= d2:
-            refl = s2m.popleft()
+        out = s2m_out.pop(stamp)
+        refl = zero if out.item is None else np.asarray(out.item, dtype=float)
         tau_refl = np.where(t >= refl_start, refl, 0.0)
-        tau_net = synth.update(mm.human_torque, tau_refl, dt)
+        tau_net = tau_net_of(src_m, mm.human_torque, synth.update(mm.human_torque, tau_refl, dt))
         st_m = law_m.update(mm.position, mm.velocity, ref, mm.human_torque, tau_net, dt,
                             adapt=t < cm["adaptation_end"])
         score.update(mm.position, st_m.position_impedance)
         telepresence.update(t, st_m.position_impedance, mm.human_torque, refl)
-        m2s.append((mm.position, mm.velocity, ref.position))
-        # --- slave site: what was sent d1 samples ago arrives now
-        if len(m2s) > d1:
-            motion = m2s.popleft()
+        sent = channel["m2s"].receive(stamp, (mm.position, mm.velocity, ref.position))
+        m2s_out.update((o.stamp_ns, o) for o in sent.outputs)
+        # --- slave site: the newest master sample that arrived by t_k
+        motion = m2s_out.pop(stamp).item
         ms = slave.measure()
         if hold is None:
             hold = ms.position.copy()
         q_sd, qd_sd, q_desl = motion if motion is not None else (hold, zero, ms.position)
         tau_t = therapist.update(t, q_desl, ms.position, dt)                    # (4.19)
-        tau_t = clip_torque(tau_t, th_max)             # as the therapist node publishes it
+        tau_t = clip_torque(tau_t, cfg.torque_max)     # as the therapist node publishes it
         st_s = law_s.update(ms.position, ms.velocity, Sample(q_sd, qd_sd, zero), ms.human_torque,
-                            zero, dt, adapt=t < v["slave_controller"]["adaptation_end"])
-        s2m.append(ms.human_torque)
+                            tau_net_of(src_s, ms.human_torque), dt,
+                            adapt=t < v["slave_controller"]["adaptation_end"])
+        back = channel["s2m"].receive(stamp, ms.human_torque)
+        s2m_out.update((o.stamp_ns, o) for o in back.outputs)
         sat = np.array([st_m.saturated, st_s.saturated])
         streak = np.where(sat, streak + 1, 0)
         longest = np.maximum(longest, streak)
@@ -133,7 +144,8 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
     joints = [{**m.as_dict(), **{k: val for k, val in tp.items() if k != "name"}}
               for m, tp in zip(score.result(), telepresence.result())]
     out = {"joints": joints, "fault_master": law_m.fault, "fault_slave": law_s.fault,
-           "saturated_s": (longest * dt).tolist()}
+           "saturated_s": (longest * dt).tolist(),
+           "channel": {prefix: s.stream.stats.as_dict() for prefix, s in channel.items()}}
     if record:
         out["trace"] = np.array(trace)
     return out

@@ -11,6 +11,7 @@ from collections import deque
 import numpy as np
 
 from telerehab_common.timing import SampleGrid
+from telerehab_control.controller import tau_net_of
 from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
 from telerehab_eval.metrics import TrackingScore
 from telerehab_plant.config import PLANT_PARAMS, build_master_plant
@@ -39,6 +40,9 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
     graph's loop), to study how much loop delay a scenario tolerates.
     """
     pv, cv, rv = resolve_single(scenario)
+    if cv["tau_net_source"] == "topic":
+        raise ValueError("master_controller.tau_net_source 'topic': no node of the "
+                         "single-system graph publishes /master/tau_net")
     plant, law, traj = build_master_plant(pv), build_controller(cv), build_trajectory(rv)
     grid = SampleGrid.of(0, pv["period"])
     dt = grid.period
@@ -49,7 +53,8 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
         t = grid.time(k)
         m = plant.measure()
         ref = traj.sample(t)
-        step = law.update(m.position, m.velocity, ref, m.human_torque, m.human_torque, dt,
+        step = law.update(m.position, m.velocity, ref, m.human_torque,
+                          tau_net_of(cv["tau_net_source"], m.human_torque), dt,
                           adapt=t < cv["adaptation_end"])
         score.update(m.position, step.position_impedance)
         if record:

@@ -2,8 +2,9 @@
 parameter and tabulate stability, tracking and telepresence.
 
 Each value is one in-process run (telerehab_launch.bilateral_sim: the laws of the graph
-with the channel's lockstep semantics, identical metrics to a lockstep graph run), the
-values in parallel processes. A run is **stable** when all of these hold
+and the channel node's own streams, identical metrics to a lockstep graph run, so any
+channel law parameter can be swept: delay, jitter, loss), the values in parallel
+processes. A run is **stable** when all of these hold
 (docs/design.md, "Stability in the sweep"):
 
 * no controller fault on either site (software joint range, velocity limit, non-finite
@@ -27,6 +28,10 @@ SWEEPS = {
     "delay": "delay each way T1 = T2 [s] (channel.m2s.mean, channel.s2m.mean)",
     "psi": "HTR gain psi, every joint (synthesis.psi)",
     "frequency": "harmonic motion frequency w [rad/s], every joint (reference.frequency)",
+    "jitter": "delay jitter each way [s]: uniform delay mean +- jitter (channel.m2s.kind, "
+              "channel.m2s.jitter and the same for s2m)",
+    "loss": "Bernoulli loss rate each way (channel.m2s.loss, channel.m2s.loss_rate and the "
+            "same for s2m)",
 }
 
 
@@ -49,6 +54,12 @@ def sweep_sets(param: str, value: float, n_joints: int) -> list[str]:
         return [f"synthesis.psi:={[value] * n_joints!r}"]
     if param == "frequency":
         return [f"reference.frequency:={[value] * n_joints!r}"]
+    if param == "jitter":
+        return [line for d in ("m2s", "s2m")
+                for line in (f"channel.{d}.kind:=uniform", f"channel.{d}.jitter:={value!r}")]
+    if param == "loss":
+        return [line for d in ("m2s", "s2m")
+                for line in (f"channel.{d}.loss:=bernoulli", f"channel.{d}.loss_rate:={value!r}")]
     if "." not in param:
         raise ValueError(f"unknown sweep parameter '{param}' (use {', '.join(SWEEPS)} or NODE.PARAM)")
     return [f"{param}:={value!r}"]

@@ -1,0 +1,79 @@
+"""The in-process loops (telerehab_launch.simulate, .bilateral_sim): no ROS, the channel
+node's own streams, every source parameter honoured or refused with one line. That they
+equal the graph is tests/integration/test_bilateral_graph.py."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from telerehab_common.timing import SampleGrid
+from telerehab_launch.bilateral_sim import _lockstep_streams, resolve_bilateral, simulate_bilateral
+from telerehab_launch.scenario import load, parse_set
+from telerehab_launch.simulate import simulate_single
+
+SHORT = ["/**.duration:=0.6", "/**.bilateral_start:=[0.2]"]
+
+
+def _scenario(name: str, *sets: str):
+    sc = load(name)
+    for s in (*SHORT, *sets):
+        sc.set(*parse_set(s))
+    return sc
+
+
+def test_engines_run_with_rclpy_unimportable():
+    code = ("import sys\n"
+            "for m in ('rclpy', 'rclpy.node', 'rosidl_runtime_py'): sys.modules[m] = None\n"
+            "from telerehab_launch.scenario import load, parse_set\n"
+            "from telerehab_launch.bilateral_sim import simulate_bilateral\n"
+            "from telerehab_launch.simulate import simulate_single\n"
+            "import telerehab_launch.sweep\n"
+            "for name, run in (('qube-tele', simulate_bilateral), ('qube-single', simulate_single)):\n"
+            "    sc = load(name); sc.set(*parse_set('/**.duration:=0.05')); run(sc)\n"
+            "print('no ROS')\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == "no ROS", res.stderr[-2000:]
+
+
+@pytest.mark.parametrize("delay, samples", [(0.0125, 13), (0.1, 100), (0.0004, 1)])
+def test_channel_releases_at_stamp_plus_delay(delay, samples):
+    """A sample stamped t_j is released at t_j + T (floored at one period in lockstep), so
+    receiver sample k carries master sample k - ceil(T / dt): 12.5 periods are 13."""
+    values = resolve_bilateral(_scenario("qube-tele", f"channel.m2s.mean:={delay}"))["channel"]
+    grid = SampleGrid.of(0, 0.001)
+    m2s = _lockstep_streams(values, grid, 200)["m2s"]
+    outputs = m2s.start()
+    for j in range(199):
+        outputs += m2s.receive(grid.stamp(j), j).outputs
+    assert [o.stamp_ns for o in outputs] == [grid.stamp(k) for k in range(200)]
+    for k, o in enumerate(outputs):
+        want = k - samples
+        assert o.item == (want if want >= 0 else None), k
+
+
+def test_tau_net_source_is_honoured():
+    """With tau_net = 0 the impedance model (5.9) stays at rest, so q_d,imp == q_d to the
+    bit; with the patient's torque it moves away."""
+    zero = simulate_single(_scenario("qube-single", "master_controller.tau_net_source:=zero"),
+                           record=True)["trace"]
+    patient = simulate_single(_scenario("qube-single"), record=True)["trace"]
+    # columns: t, q, q_d,imp, q_d, tau_p, u (one joint)
+    assert np.array_equal(zero[:, 2], zero[:, 3])
+    assert np.max(np.abs(patient[:, 2] - patient[:, 3])) > 1e-4
+
+
+@pytest.mark.parametrize("run, scenario, sets, message", [
+    (simulate_single, "qube-single", ["master_controller.tau_net_source:=topic"],
+     "master_controller.tau_net_source 'topic': no node of the single-system graph"),
+    (simulate_bilateral, "qube-tele", ["slave_controller.tau_net_source:=topic"],
+     "slave_controller.tau_net_source 'topic': no node of the bilateral graph"),
+    (simulate_bilateral, "qube-tele", ["therapist.source:=joy"],
+     "therapist.source 'joy': in-process runs take the integral therapist model only"),
+])
+def test_what_the_loop_cannot_play_is_refused_in_one_line(run, scenario, sets, message):
+    with pytest.raises(ValueError) as exc:
+        run(_scenario(scenario, *sets))
+    assert str(exc.value).startswith(message) and "\n" not in str(exc.value)
