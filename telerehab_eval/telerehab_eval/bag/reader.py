@@ -1,0 +1,160 @@
+"""Reading a bag: :class:`Bag` opens and checks it, lists its topics and iterates its
+messages (raw or decoded)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import ReaderError
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, TypesysError, get_typestore
+
+from .errors import BagError, first_line
+from .typestore import make_typestore
+
+__all__ = ["Bag", "TopicSummary"]
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic of a bag: type, message count (from the metadata) and offered QoS."""
+
+    name: str
+    msgtype: str | None
+    count: int
+    offered_qos: tuple
+
+
+def _check_path(path: Path) -> None:
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    if path.is_file():
+        if path.suffix not in (".mcap", ".db3"):
+            raise BagError(f"{path}: not a rosbag2 bag (expected a folder with metadata.yaml, "
+                           "or a .mcap/.db3 file)")
+        if path.stat().st_size == 0:
+            raise BagError(f"{path}: empty file")
+        return
+    if not (path / "metadata.yaml").is_file():
+        if list(path.glob("*.mcap")):
+            raise BagError(f"{path}: no metadata.yaml (recording interrupted?); "
+                           "repair it first")
+        raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
+
+
+class Bag:
+    """A rosbag2 bag opened for reading (a context manager).
+
+    ``path`` is a bag folder (metadata.yaml plus storage files, MCAP or sqlite3) or a
+    bare .mcap/.db3 file. Message types are taken from the definitions the bag embeds;
+    ``typestore`` (default: Jazzy + telerehab_msgs) is used for bags without any.
+    """
+
+    def __init__(self, path: str | Path, typestore=None):
+        self.path = Path(path)
+        _check_path(self.path)
+        self._default_store = typestore
+        self._reader: AnyReader | None = None
+
+    def open(self) -> "Bag":
+        if self._reader is not None:
+            return self
+        store = self._default_store
+        if store is None:
+            try:
+                store = make_typestore()
+            except BagError:
+                store = get_typestore(Stores.ROS2_JAZZY)
+        try:
+            reader = AnyReader([self.path], default_typestore=store)
+            reader.open()
+        except (AnyReaderError, ReaderError, OSError, TypesysError, KeyError, ValueError) as exc:
+            hint = ""
+            if self.path.is_dir() and list(self.path.glob("*.mcap")):
+                hint = " (truncated? repair it)"
+            raise BagError(f"{self.path}: cannot read bag: {first_line(exc)}{hint}") from None
+        self._reader = reader
+        return self
+
+    def close(self) -> None:
+        if self._reader is not None:
+            reader, self._reader = self._reader, None
+            reader.close()
+
+    def __enter__(self) -> "Bag":
+        return self.open()
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False
+
+    @property
+    def reader(self) -> AnyReader:
+        if self._reader is None:
+            self.open()
+        return self._reader
+
+    @property
+    def topics(self) -> dict[str, TopicSummary]:
+        """Topics by name, with the metadata's message counts."""
+        out = {}
+        for name, info in sorted(self.reader.topics.items()):
+            qos: list = []
+            for c in info.connections:
+                qos.extend(getattr(c.ext, "offered_qos_profiles", []) or [])
+            out[name] = TopicSummary(name, info.msgtype, int(info.msgcount), tuple(qos))
+        return out
+
+    @property
+    def message_count(self) -> int:
+        return int(self.reader.message_count)
+
+    def _connections(self, topics: Iterable[str] | None) -> list:
+        conns = self.reader.connections
+        if topics is None:
+            return list(conns)
+        wanted = set(topics)
+        return [c for c in conns if c.topic in wanted]
+
+    def raw_messages(self, topics: Iterable[str] | None = None
+                     ) -> Iterator[tuple[str, str, int, bytes]]:
+        """(topic, type, receive time [ns], CDR bytes) in receive-time order."""
+        conns = self._connections(topics)
+        if not conns:
+            return
+        try:
+            for conn, t_ns, data in self.reader.messages(connections=conns):
+                yield conn.topic, conn.msgtype, t_ns, data
+        except (AnyReaderError, ReaderError, OSError, ValueError, KeyError) as exc:
+            raise BagError(f"{self.path}: cannot read messages: {first_line(exc)}") from None
+
+    def messages(self, topics: Iterable[str] | None = None
+                 ) -> Iterator[tuple[str, int, object]]:
+        """(topic, receive time [ns], decoded message) in receive-time order."""
+        for topic, msgtype, t_ns, data in self.raw_messages(topics):
+            try:
+                msg = self.reader.deserialize(data, msgtype)
+            except (AnyReaderError, SerdeError, KeyError, ValueError) as exc:
+                raise BagError(f"{self.path}: cannot decode a {msgtype} message on {topic}: "
+                               f"{first_line(exc)}") from None
+            yield topic, t_ns, msg
+
+    def file_counts(self) -> dict[str, int]:
+        """Messages per topic as read from the storage files (not the metadata)."""
+        counts = {name: 0 for name in self.topics}
+        for topic, _, _, _ in self.raw_messages():
+            counts[topic] += 1
+        return counts
+
+    def verify(self) -> dict[str, int]:
+        """Check that every message can be read and that the metadata's counts equal
+        the files'; returns the counts."""
+        meta = {name: t.count for name, t in self.topics.items()}
+        files = self.file_counts()
+        bad = [f"{n} {meta[n]} != {files[n]}" for n in meta if meta[n] != files[n]]
+        if bad:
+            raise BagError(f"{self.path}: metadata counts differ from the files: "
+                           f"{', '.join(bad)}")
+        return files
