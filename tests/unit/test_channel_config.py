@@ -1,5 +1,5 @@
 """Channel parameters -> streams (telerehab_channel/config.py) and the stream timing of
-telerehab_channel/laws.py (ChannelStream, LockstepStream, RealtimeStream, StampJoin), no DDS.
+telerehab_channel.laws (ChannelStream, LockstepStream, RealtimeStream, StampJoin), no DDS.
 
 Expected deliveries are computed here from the delays the laws drew (recorded by a wrapper)
 with the definitions, not with the code under test: arrival a_i = s_i + T_i; stamp_order

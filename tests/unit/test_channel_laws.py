@@ -1,4 +1,4 @@
-"""Delay, loss and reordering math of the channel (telerehab_channel/laws.py, issue 3).
+"""Delay, loss and reordering math of the channel (telerehab_channel.laws, issue 3).
 
 Distribution tests draw N = 20 000 delays and compare the histogram with the requested law by
 a chi-square statistic; the threshold is the 99.9 % chi-square quantile for the degrees of

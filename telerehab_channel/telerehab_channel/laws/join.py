@@ -1,0 +1,46 @@
+"""StampJoin: pairs the messages of several topics that belong to one sample."""
+from __future__ import annotations
+
+from typing import Any, Optional
+
+__all__ = ["StampJoin", "MISSING"]
+
+MISSING = object()   # a StampJoin part that never came
+
+
+class StampJoin:
+    """Pairs the messages of ``parts`` topics that carry the same sample stamp.
+
+    Each topic's stamps must increase (a repeated or older one is refused). A stamp is
+    resolved, in stamp order, when every topic delivered it, or when the others have moved
+    past it: then the absent parts are MISSING. A part value None (refused content) is kept
+    as None. ``max_pending`` bounds the unresolved stamps (the oldest are resolved first).
+    """
+
+    def __init__(self, parts: int = 2, max_pending: int = 10_000):
+        self.parts = parts
+        self.max_pending = max_pending
+        self._last: list[Optional[int]] = [None] * parts
+        self._pending: dict[int, list] = {}
+
+    def add(self, part: int, stamp_ns: int,
+            value: Any) -> tuple[list[tuple[int, tuple]], Optional[str]]:
+        """Add one message; returns the stamps it resolves [(stamp, parts)] and a refusal reason."""
+        stamp_ns = int(stamp_ns)
+        last = self._last[part]
+        if last is not None and stamp_ns <= last:
+            return [], f"stamp {stamp_ns} ns is not after the previous one ({last} ns)"
+        self._last[part] = stamp_ns
+        self._pending.setdefault(stamp_ns, [MISSING] * self.parts)[part] = value
+        return self._resolve(), None
+
+    def _resolve(self) -> list[tuple[int, tuple]]:
+        out = []
+        for stamp in sorted(self._pending):
+            values = self._pending[stamp]
+            done = all(v is not MISSING or (lp is not None and lp > stamp)
+                       for v, lp in zip(values, self._last))
+            if not done and len(self._pending) <= self.max_pending:
+                break
+            out.append((stamp, tuple(self._pending.pop(stamp))))
+        return out
