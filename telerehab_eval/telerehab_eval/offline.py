@@ -18,6 +18,7 @@ or read from the ``params.yaml`` the launcher writes next to the bag folder
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -127,93 +128,164 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
     given = dict(load_params(path) if params is None else params)
     p = _resolve(given)
     bilateral = p["telepresence"]
-    parts = ("q", "q_imp") + (("tau_p", "tau_refl") if bilateral else ())
+    topic_part = _topic_parts(bilateral)
+    with bag:
+        _check_topics(path, bag, list(topic_part) + ([START] if bilateral else []), bilateral)
+        names = _joint_names(path, bag, list(p["joint_names"]) if "joint_names" in given else None)
+        rec = _read_samples(bag, topic_part, len(names))
+    _check_one_run(path, rec.starts)
+    stamps = sorted(rec.complete)
+    grid = _sample_grid(path, p, rec.epoch_ns, stamps, bilateral)
+    expected = grid.steps(p["duration"])
+    score = RunScore(names, _telepresence_score(p, names) if bilateral else None)
+    last_ns = _feed(score, grid, stamps, rec.complete, expected)
+    joints = _joint_results(score, len(names))
+    return {
+        **_run_info(rec.final if rec.final is not None else rec.last_score, p),
+        "duration_s": grid.time(grid.tick(last_ns) + 1) if last_ns is not None else 0.0,
+        "joints": joints,
+        "rejected_samples": score.rejected,
+        "unscored_samples": score.unscored,
+        "warnings": _warnings(joints, rec.duplicates),
+    }
+
+
+def _topic_parts(bilateral: bool) -> dict[str, str]:
+    """The sample part each scored topic carries (telepresence adds the two torques)."""
     topic_part = {STATE: "q", CONTROLLER_STATE: "q_imp"}
     if bilateral:
         topic_part.update({HUMAN_TORQUE: "tau_p", TAU_REFL: "tau_refl"})
-    needed = list(topic_part) + ([START] if bilateral else [])
+    return topic_part
 
-    with bag:
-        topics = bag.topics
-        missing = [t for t in needed if t not in topics or topics[t].count == 0]
-        if missing:
-            why = (" (telepresence is on)"
-                   if bilateral and set(missing) - {STATE, CONTROLLER_STATE} else "")
-            raise BagError(f"{path}: no messages on {', '.join(missing)}{why}")
-        if "joint_names" in given:
-            names = list(p["joint_names"])
-        else:  # the names of the first state message
-            states = bag.messages([STATE])
-            first = next(states, None)
-            states.close()
-            names = list(first[2].name) if first is not None else []
-        if not names:
-            raise BagError(f"{path}: no joint names (give joint_names; the first {STATE} "
-                           "message has none)")
-        n = len(names)
-        join = SampleJoin(parts)
-        complete: dict[int, dict] = {}
-        epoch_ns = None
-        starts: dict[tuple[int, str], None] = {}
-        final = None
-        last_score = None
-        for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE]):
-            if topic == START:
-                starts[(stamp_ns(msg.stamp), msg.frame_id)] = None
-                if epoch_ns is None:
-                    epoch_ns = stamp_ns(msg.stamp)
-                continue
-            if topic == SCORE:
-                last_score = msg
-                if msg.final and final is None:
-                    final = msg
-                continue
-            part = topic_part[topic]
-            if part == "q":
-                values, what = msg.position, f"{STATE} position"
-            elif part == "q_imp":
-                values, what = msg.position_impedance, f"{CONTROLLER_STATE} position_impedance"
-            else:
-                values, what = msg.torque, f"{topic} torque"
-            try:
-                vector = finite_vector(values, n, what)
-            except InputError:
-                vector = BAD  # the evaluator rejects it as well: the sample is not scored
-            if part == "q_imp":
-                vector = (vector, bool(getattr(msg, "rejected", False)))  # older bags: no field
-            ns = stamp_ns(msg.header.stamp)
-            got = join.add(ns, part, vector)
-            if got is not None:
-                complete[ns] = got
 
+def _check_topics(path: Path, bag: Bag, needed: list[str], bilateral: bool) -> None:
+    """BagError naming the needed topics that have no messages in the bag."""
+    topics = bag.topics
+    missing = [t for t in needed if t not in topics or topics[t].count == 0]
+    if missing:
+        why = (" (telepresence is on)"
+               if bilateral and set(missing) - {STATE, CONTROLLER_STATE} else "")
+        raise BagError(f"{path}: no messages on {', '.join(missing)}{why}")
+
+
+def _joint_names(path: Path, bag: Bag, given: list[str] | None) -> list[str]:
+    """The given joint names, else those of the first state message (BagError if none)."""
+    if given is not None:
+        names = given
+    else:
+        states = bag.messages([STATE])
+        first = next(states, None)
+        states.close()
+        names = list(first[2].name) if first is not None else []
+    if not names:
+        raise BagError(f"{path}: no joint names (give joint_names; the first {STATE} "
+                       "message has none)")
+    return names
+
+
+@dataclass
+class _Recorded:
+    """What the bag's messages give the score: the complete samples by stamp, the run
+    starts (epoch, run id), the evaluator's scores and the repeated stamps."""
+
+    complete: dict[int, dict] = field(default_factory=dict)
+    epoch_ns: int | None = None
+    starts: dict[tuple[int, str], None] = field(default_factory=dict)
+    final: object = None
+    last_score: object = None
+    duplicates: int = 0
+
+
+def _read_samples(bag: Bag, topic_part: dict[str, str], n: int) -> _Recorded:
+    """Join the recorded parts by stamp, as the evaluator does, and note the starts and
+    scores."""
+    parts = tuple(topic_part.values())
+    join = SampleJoin(parts)
+    rec = _Recorded()
+    for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE]):
+        if topic == START:
+            rec.starts[(stamp_ns(msg.stamp), msg.frame_id)] = None
+            if rec.epoch_ns is None:
+                rec.epoch_ns = stamp_ns(msg.stamp)
+            continue
+        if topic == SCORE:
+            rec.last_score = msg
+            if msg.final and rec.final is None:
+                rec.final = msg
+            continue
+        part = topic_part[topic]
+        value = _part_value(topic, part, msg, n)
+        ns = stamp_ns(msg.header.stamp)
+        got = join.add(ns, part, value)
+        if got is not None:
+            rec.complete[ns] = got
+    rec.duplicates = join.duplicates
+    return rec
+
+
+def _part_value(topic: str, part: str, msg, n: int):
+    """The value of one part: a finite vector of n joints or BAD; q_imp also carries the
+    controller's rejected flag."""
+    if part == "q":
+        values, what = msg.position, f"{STATE} position"
+    elif part == "q_imp":
+        values, what = msg.position_impedance, f"{CONTROLLER_STATE} position_impedance"
+    else:
+        values, what = msg.torque, f"{topic} torque"
+    try:
+        vector = finite_vector(values, n, what)
+    except InputError:
+        vector = BAD  # the evaluator rejects it as well: the sample is not scored
+    if part == "q_imp":
+        vector = (vector, bool(getattr(msg, "rejected", False)))  # older bags: no field
+    return vector
+
+
+def _check_one_run(path: Path, starts: dict[tuple[int, str], None]) -> None:
+    """BagError when the bag holds the starts of more than one run."""
     if len(starts) > 1:
         runs = ", ".join(f"'{rid or '-'}' at {ep} ns" for ep, rid in starts)
         raise BagError(f"{path}: the bag holds {len(starts)} runs ({START}: {runs}); "
                        "two graphs shared a ROS domain, the scores would mix them")
-    stamps = sorted(complete)
+
+
+def _sample_grid(path: Path, p: dict, epoch_ns: int | None, stamps: list[int],
+                 bilateral: bool) -> SampleGrid:
+    """The run's sample grid: from the /telerehab/start epoch, or (tracking only) from
+    the first complete sample."""
     if epoch_ns is None:
         if bilateral:
             raise BagError(f"{path}: no messages on {START} (the epoch of region E)")
         # tracking scores do not depend on time; the first complete sample is sample 0
         epoch_ns = stamps[0] if stamps else 0
-    grid = SampleGrid.of(epoch_ns, p["period"])
-    expected = grid.steps(p["duration"])
-    telepresence = None
-    if bilateral:
-        try:
-            e_start = joint_vector(p, "bilateral_start", n)
-        except ParamError as exc:
-            raise ParamError(f"{_EVALUATOR}.{exc}") from None
-        telepresence = TelepresenceScore(names, e_start, p["region_f_threshold"])
-    score = RunScore(names, telepresence)
+    return SampleGrid.of(epoch_ns, p["period"])
+
+
+def _telepresence_score(p: dict, names: list[str]) -> TelepresenceScore:
+    """TelepresenceScore (4.25-4.26) with the evaluator's region E start and F threshold."""
+    try:
+        e_start = joint_vector(p, "bilateral_start", len(names))
+    except ParamError as exc:
+        raise ParamError(f"{_EVALUATOR}.{exc}") from None
+    return TelepresenceScore(names, e_start, p["region_f_threshold"])
+
+
+def _feed(score: RunScore, grid: SampleGrid, stamps: list[int], complete: dict[int, dict],
+          expected: int) -> int | None:
+    """Feed the complete samples in stamp order, up to the run's sample count; returns
+    the stamp of the last one fed."""
     last_ns = None
     for ns in stamps:
         last_ns = ns
         score.update(grid.time(grid.tick(ns)), complete[ns])
         if expected and score.count >= expected:
             break  # the evaluator publishes its final score here
+    return last_ns
 
-    tp = telepresence.result() if telepresence is not None else [{}] * n
+
+def _joint_results(score: RunScore, n: int) -> list[dict]:
+    """The scores of each joint, keyed as in metrics.json (JOINT_KEYS), NaN as None."""
+    tp = score.telepresence.result() if score.telepresence is not None else [{}] * n
     joints = []
     for m, t in zip(score.tracking.result(), tp):
         joints.append({
@@ -226,17 +298,16 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
             "region_e_start_s": _none_if_nan(t.get("region_e_start_s")),
             "region_f_start_s": _none_if_nan(t.get("region_f_start_s")),
             "samples": int(m.samples)})
-    src = final if final is not None else last_score
-    out = {
+    return joints
+
+
+def _run_info(src, p: dict) -> dict:
+    """Scenario, controller, strategy, mode and seed: from the evaluator's final (else
+    last) score in the bag, else from the parameters."""
+    return {
         "scenario": src.scenario if src is not None else (p["scenario"] or None),
         "controller": src.controller if src is not None else (p["controller"] or None),
         "strategy": src.strategy if src is not None else (p["strategy"] or None),
         "mode": src.mode if src is not None else p["mode"],
         "seed": int(src.seed) if src is not None else int(p["seed"]),
-        "duration_s": grid.time(grid.tick(last_ns) + 1) if last_ns is not None else 0.0,
-        "joints": joints,
-        "rejected_samples": score.rejected,
-        "unscored_samples": score.unscored,
-        "warnings": _warnings(joints, join.duplicates),
     }
-    return out

@@ -181,6 +181,41 @@ def load_run(bag: str | Path, params: dict | None = None) -> RunData:
     """
     path = Path(bag)
     reader = Bag(path)  # checks the path first
+    given, p = _run_params(path, params)
+    with reader:
+        needed, wanted, bilateral = _topics_to_read(path, reader, p)
+        msgs, epoch_ns, score_msg = _read_messages(path, reader, wanted)
+    missing = [t for t in needed if t not in msgs]
+    if missing:  # counted in the metadata, absent from the files
+        raise BagError(f"{path}: no messages on {', '.join(missing)}; cannot plot this run")
+    names = list(p["joint_names"]) if "joint_names" in given else list(msgs[STATE][0].name)
+    if not names:
+        raise BagError(f"{path}: no joint names (give joint_names; the first "
+                       f"{STATE} message has none)")
+    est_names = list(msgs[CONTROLLER_STATE][0].estimate_names)
+    raw = _decode_topics(msgs, len(names), est_names)
+    adapting = np.array([bool(m.adapting) for m in msgs[CONTROLLER_STATE]])
+    if epoch_ns is None:  # no start message: the first master sample is sample 0
+        epoch_ns = int(raw[STATE][0].min())
+    grid = SampleGrid.of(epoch_ns, p["period"])
+
+    run = RunData(names=names, state=_series(raw[STATE], grid),
+                  control=_series(raw[CONTROLLER_STATE], grid), estimate_names=est_names)
+    if SLAVE_STATE in raw:
+        run.slave = _series(raw[SLAVE_STATE], grid)
+    run.t_end = float(max(run.state.t[-1], run.control.t[-1]))
+    run.adaptation_end = _adaptation_end(raw[CONTROLLER_STATE][0], adapting, grid)
+    run.info = _title_info(score_msg, p)
+    if bilateral:
+        _add_torques(run, raw, grid)
+        if "bilateral_start" in given:
+            run.e_start, run.f_start = _region_starts(path, p, params, len(names))
+    return run
+
+
+def _run_params(path: Path, params: dict | None) -> tuple[dict, dict]:
+    """(given, resolved) evaluator parameters: ``params``, else the params.yaml next to
+    the bag folder if there is one; a bad value is a BagError."""
     if params is None:
         try:
             given = load_params(path)
@@ -196,91 +231,104 @@ def load_run(bag: str | Path, params: dict | None = None) -> RunData:
                     "evaluator", strict=False)
     except ParamError as exc:
         raise BagError(f"{path}: {exc}") from None
+    return given, p
 
-    with reader:
-        topics = reader.topics
-        have = {t for t, s in topics.items() if s.count > 0}
-        bilateral = TAU_REFL in have or bool(p["telepresence"])
-        needed = [STATE, CONTROLLER_STATE] + ([HUMAN_TORQUE, TAU_REFL] if bilateral else [])
-        missing = [t for t in needed if t not in have]
-        if missing:
-            torques = set(missing) - {STATE, CONTROLLER_STATE}
-            why = " (bilateral run)" if bilateral and torques else ""
-            raise BagError(f"{path}: no messages on {', '.join(missing)}{why}; "
-                           "cannot plot this run")
-        wanted = needed + [t for t in (SLAVE_STATE, START, SCORE) if t in have]
-        msgs: dict[str, list] = {}
-        epoch_ns = None
-        score_msg = None
-        topic = ""
-        try:
-            for topic, _t, msg in reader.messages(wanted):
-                if topic in _JOINT_FIELDS:
-                    msgs.setdefault(topic, []).append(msg)
-                elif topic == START:
-                    if epoch_ns is None:
-                        epoch_ns = stamp_ns(msg.stamp)
-                elif score_msg is None or not score_msg.final:
-                    score_msg = msg
-        except (SerdeError, KeyError, ValueError, IndexError) as exc:
-            text = str(exc).strip().splitlines()
-            raise BagError(f"{path}: cannot decode a message on {topic}: "
-                           f"{text[0] if text else type(exc).__name__}") from None
-    missing = [t for t in needed if t not in msgs]
-    if missing:  # counted in the metadata, absent from the files
-        raise BagError(f"{path}: no messages on {', '.join(missing)}; cannot plot this run")
-    names = list(p["joint_names"]) if "joint_names" in given else list(msgs[STATE][0].name)
-    if not names:
-        raise BagError(f"{path}: no joint names (give joint_names; the first "
-                       f"{STATE} message has none)")
-    n = len(names)
-    control = msgs[CONTROLLER_STATE]
-    est_names = list(control[0].estimate_names)
+
+def _topics_to_read(path: Path, reader: Bag, p: dict) -> tuple[list[str], list[str], bool]:
+    """(needed, wanted, bilateral): the topics a plot cannot do without (BagError if one
+    has no messages), those read, and whether the run is bilateral."""
+    have = {t for t, s in reader.topics.items() if s.count > 0}
+    bilateral = TAU_REFL in have or bool(p["telepresence"])
+    needed = [STATE, CONTROLLER_STATE] + ([HUMAN_TORQUE, TAU_REFL] if bilateral else [])
+    missing = [t for t in needed if t not in have]
+    if missing:
+        torques = set(missing) - {STATE, CONTROLLER_STATE}
+        why = " (bilateral run)" if bilateral and torques else ""
+        raise BagError(f"{path}: no messages on {', '.join(missing)}{why}; "
+                       "cannot plot this run")
+    wanted = needed + [t for t in (SLAVE_STATE, START, SCORE) if t in have]
+    return needed, wanted, bilateral
+
+
+def _read_messages(path: Path, reader: Bag, wanted: list[str]):
+    """(messages by joint topic, epoch [ns] of the first start or None, the final score
+    or else the first score) of the wanted topics."""
+    msgs: dict[str, list] = {}
+    epoch_ns = None
+    score_msg = None
+    topic = ""
+    try:
+        for topic, _t, msg in reader.messages(wanted):
+            if topic in _JOINT_FIELDS:
+                msgs.setdefault(topic, []).append(msg)
+            elif topic == START:
+                if epoch_ns is None:
+                    epoch_ns = stamp_ns(msg.stamp)
+            elif score_msg is None or not score_msg.final:
+                score_msg = msg
+    except (SerdeError, KeyError, ValueError, IndexError) as exc:
+        text = str(exc).strip().splitlines()
+        raise BagError(f"{path}: cannot decode a message on {topic}: "
+                       f"{text[0] if text else type(exc).__name__}") from None
+    return msgs, epoch_ns, score_msg
+
+
+def _decode_topics(msgs: dict[str, list], n: int, est_names: list[str]) -> dict:
+    """(stamps, {key: rows}) of each joint topic (:func:`_decode`): n joints wide, the
+    estimates as wide as their names."""
     raw = {}
     for topic, topic_msgs in msgs.items():
         fields = _JOINT_FIELDS[topic]
         widths = {k: (len(est_names) if k == "est" else n) for k in fields}
         raw[topic] = _decode(topic_msgs, fields, widths)
-    adapting = np.array([bool(m.adapting) for m in control])
+    return raw
 
-    if epoch_ns is None:  # no start message: the first master sample is sample 0
-        epoch_ns = int(raw[STATE][0].min())
-    grid = SampleGrid.of(epoch_ns, p["period"])
-    off = np.flatnonzero(~adapting) if adapting is not None else []
-    adapt_off_ns = int(raw[CONTROLLER_STATE][0][off[0]]) if len(off) else None
 
-    def series(topic):
-        stamps, values = raw[topic]
-        order = np.argsort(stamps, kind="stable")
-        return Series(_times(stamps[order], grid), {k: v[order] for k, v in values.items()})
+def _series(decoded: tuple[np.ndarray, dict], grid: SampleGrid) -> Series:
+    """One topic's rows in stamp order, on the run's time axis."""
+    stamps, values = decoded
+    order = np.argsort(stamps, kind="stable")
+    return Series(_times(stamps[order], grid), {k: v[order] for k, v in values.items()})
 
-    run = RunData(names=names, state=series(STATE), control=series(CONTROLLER_STATE),
-                  estimate_names=est_names)
-    if SLAVE_STATE in raw:
-        run.slave = series(SLAVE_STATE)
-    run.t_end = float(max(run.state.t[-1], run.control.t[-1]))
-    if adapt_off_ns is not None:
-        run.adaptation_end = float(_times(np.array([adapt_off_ns]), grid)[0])
-    src = score_msg
+
+def _adaptation_end(stamps: np.ndarray, adapting: np.ndarray, grid: SampleGrid) -> float | None:
+    """Time of the first controller state that no longer adapts (None: it always did)."""
+    off = np.flatnonzero(~adapting)
+    if not len(off):
+        return None
+    return float(_times(np.array([int(stamps[off[0]])]), grid)[0])
+
+
+def _title_info(score_msg, p: dict) -> dict:
+    """Scenario, controller and strategy of the figure titles: the score's, else the
+    parameters'."""
+    info = {}
     for key in ("scenario", "controller", "strategy"):
-        value = getattr(src, key, "") if src is not None else ""
-        run.info[key] = value or p[key] or ""
+        value = getattr(score_msg, key, "") if score_msg is not None else ""
+        info[key] = value or p[key] or ""
+    return info
 
-    if bilateral:
-        run.tau_p, run.tau_refl = series(HUMAN_TORQUE), series(TAU_REFL)
-        tau_p = (raw[HUMAN_TORQUE][0], {"tau_p": raw[HUMAN_TORQUE][1]["tau"]})
-        tau_refl = (raw[TAU_REFL][0], {"tau_refl": raw[TAU_REFL][1]["tau"]})
-        stamps, both = _join(tau_p, tau_refl)
-        run.tp = Series(_times(stamps, grid), {"tp": both["tau_p"] + both["tau_refl"]})
-        if "bilateral_start" in given:
-            try:
-                run.e_start = joint_vector(p, "bilateral_start", n)
-            except ParamError as exc:
-                raise BagError(f"{path}: evaluator.{exc}") from None
-            e_start, f_start = _regions_of(path, params, n)
-            if e_start is not None and not np.isnan(e_start).all():
-                run.e_start, run.f_start = e_start, f_start
-    return run
+
+def _add_torques(run: RunData, raw: dict, grid: SampleGrid) -> None:
+    """tau_p, tau_refl and tau_p + tau_refl on the stamps both have (bilateral runs)."""
+    run.tau_p, run.tau_refl = _series(raw[HUMAN_TORQUE], grid), _series(raw[TAU_REFL], grid)
+    tau_p = (raw[HUMAN_TORQUE][0], {"tau_p": raw[HUMAN_TORQUE][1]["tau"]})
+    tau_refl = (raw[TAU_REFL][0], {"tau_refl": raw[TAU_REFL][1]["tau"]})
+    stamps, both = _join(tau_p, tau_refl)
+    run.tp = Series(_times(stamps, grid), {"tp": both["tau_p"] + both["tau_refl"]})
+
+
+def _region_starts(path: Path, p: dict, params: dict | None, n: int):
+    """(E, F) starts per joint [s]: the run's metrics where they name region E, else the
+    evaluator's bilateral_start and no region F."""
+    try:
+        e_start = joint_vector(p, "bilateral_start", n)
+    except ParamError as exc:
+        raise BagError(f"{path}: evaluator.{exc}") from None
+    scored_e, scored_f = _regions_of(path, params, n)
+    if scored_e is not None and not np.isnan(scored_e).all():
+        return scored_e, scored_f
+    return e_start, None
 
 
 # --------------------------------------------------------------------------- drawing

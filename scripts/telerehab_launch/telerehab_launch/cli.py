@@ -214,12 +214,14 @@ def _cmd_site(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="telerehab", description=(
-        "Bilateral telerehabilitation node graph (ROS 2 Jazzy): run scenarios, list them."))
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_scenarios_parser(sub) -> None:
+    """``telerehab scenarios``: list the scenarios."""
     p = sub.add_parser("scenarios", help="list the scenarios, one line each")
     p.set_defaults(func=_cmd_scenarios)
+
+
+def _add_run_parser(sub) -> None:
+    """``telerehab run``: a scenario as a ROS 2 graph on this host."""
     p = sub.add_parser("run", help="run a scenario as a ROS 2 graph and print its metrics")
     p.add_argument("scenario", help="scenario name (see 'telerehab scenarios') or a YAML path")
     p.add_argument("--controller", choices=("arii", "rbfnn"), help="adaptive impedance method")
@@ -251,6 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plot", action="store_true",
                    help="do not draw the run's figures (default: PNGs in DIR/plots)")
     p.set_defaults(func=_cmd_run)
+
+
+def _add_site_parser(sub) -> None:
+    """``telerehab site``: one site (master or slave) of a bilateral scenario."""
     p = sub.add_parser("site", help="run one site (master or slave) of a bilateral scenario; "
                        "the other site runs the same command with the other role")
     p.add_argument("role", choices=("master", "slave"), help="master: patient site (plant, "
@@ -286,20 +292,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="site (default, the bare flag): this site's nodes in one process on "
                         "one executor; none: one process per node")
     p.set_defaults(func=_cmd_site)
+
+
+def _add_score_parser(sub) -> None:
+    """``telerehab score``: a run's metrics from its bag."""
     p = sub.add_parser("score", help="recompute a run's metrics from its recorded bag")
     p.add_argument("bag", help="rosbag2 folder (MCAP or sqlite3) or .mcap file")
     p.add_argument("--params", help="parameter file of the run (default: params.yaml next to the bag)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_score)
+
+
+def _add_repair_parser(sub) -> None:
+    """``telerehab repair``: close a bag whose recording was killed."""
     p = sub.add_parser("repair", help="close a bag whose recording was killed (rebuilds "
                        "metadata.yaml from the readable MCAP content)")
     p.add_argument("bag", help="rosbag2 MCAP folder or .mcap file")
     p.add_argument("--out", help="write the repaired bag here (default: replace BAG)")
     p.set_defaults(func=_cmd_repair)
+
+
+def _add_plot_parser(sub) -> None:
+    """``telerehab plot``: the figures of a recorded run."""
     p = sub.add_parser("plot", help="thesis-style figures (PNG) of a recorded run")
     p.add_argument("bag", help="rosbag2 folder or .mcap file of a run")
     p.add_argument("--out", help="folder for the PNGs (default: plots/ next to the bag)")
     p.set_defaults(func=_cmd_plot)
+
+
+def _add_replay_parser(sub) -> None:
+    """``telerehab replay``: republish a bag on DDS."""
     p = sub.add_parser("replay", help="republish a bag's topics on DDS with their recorded "
                        "QoS, and /clock, so sim-time nodes follow it")
     p.add_argument("bag", help="rosbag2 folder or .mcap file")
@@ -311,6 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID to publish on (default: the environment's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_replay)
+
+
+def _add_reproduce_parser(sub) -> None:
+    """``telerehab reproduce``: the thesis' simulation runs."""
     p = sub.add_parser("reproduce", help="every simulation run of the thesis, scored against "
                        "its tables (reproduce.md, reproduce.json)")
     p.add_argument("--quick", action="store_true",
@@ -321,6 +347,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_reproduce)
+
+
+def _add_sweep_parser(sub) -> None:
+    """``telerehab sweep``: the range exploration of section 7.3."""
     from .sweep import SWEEPS
     p = sub.add_parser("sweep", help="range exploration (section 7.3): one run per value of a "
                        "parameter, a table of stability, tracking and telepresence",
@@ -340,6 +370,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="unstable when a command stays saturated this long [s] (default 1)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_sweep)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of the ``telerehab`` command: one subparser per subcommand."""
+    parser = _Parser(prog="telerehab", description=(
+        "Bilateral telerehabilitation node graph (ROS 2 Jazzy): run scenarios, list them."))
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_scenarios_parser, _add_run_parser, _add_site_parser, _add_score_parser,
+                _add_repair_parser, _add_plot_parser, _add_replay_parser, _add_reproduce_parser,
+                _add_sweep_parser):
+        add(sub)
     return parser
 
 
