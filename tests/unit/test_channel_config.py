@@ -119,9 +119,20 @@ def test_malformed_trace_file(tmp_path, text, where):
     assert msg.startswith("m2s: trace file") and str(f) in msg and where in msg and "\n" not in msg
 
 
-def test_trace_file_ignored_unless_kind_trace():
-    """A trace_file of another kind is not read (so not an error)."""
-    build_streams(values(m2s__trace_file="/no/such/file"))
+@pytest.mark.parametrize("kind, law_type", [("constant", ConstantDelay), ("uniform", UniformDelay)])
+def test_trace_file_ignored_unless_kind_trace(kind, law_type):
+    """A trace_file with another kind is not read (a missing file is no error): the stream
+    has that kind's law and draws the delays it draws without the trace_file."""
+    over = dict(m2s__kind=kind, m2s__mean=0.2, m2s__jitter=0.05)
+    m = build_streams(values(m2s__trace_file="/no/such/file", **over))["m2s"]
+    plain = build_streams(values(**over))["m2s"]
+    assert type(m.law.law) is law_type and m.description.startswith(f"{kind} 200")
+    delays = [m.law.sample(0.001 * i) for i in range(200)]
+    assert delays == [plain.law.sample(0.001 * i) for i in range(200)]
+    if kind == "constant":
+        assert set(delays) == {0.2}
+    else:   # U[mean - jitter, mean + jitter], not one value
+        assert all(0.15 <= d <= 0.25 for d in delays) and len(set(delays)) == len(delays)
 
 
 def test_parameter_table():

@@ -1,9 +1,13 @@
 """Impedance model (J s^2 + B s + K) q~ = -tau_net of section 5.2 (impedance.py).
 
-Fig. 5.1 values: J = 0.013 kgm^2, B = 0.667 Nms, K = 2.67 Nm. The thesis quotes
-zeta = 1.77 for them; b / (2 sqrt(j k)) actually gives 1.790 with these three numbers
-(1.77 comes out with J = 0.0133, the value of Table 7.1). The test computes the ratio
-from the formula and checks it is > 1 (overdamped), which is what the thesis relies on.
+Expected values come from the thesis or from closed forms computed here:
+- Fig. 5.1 (section 5.2, the text after (5.7)): j = 0.013 kgm^2, b = 0.667 Nms,
+  k = 2.67 Nm, "a damping ratio of zeta = 1.77", overdamped. b / (2 sqrt(j k)) of these
+  printed, rounded values is 1.79, 1.1 % above the printed 1.77.
+- Table 7.1 baseline impedance: J = 0.0133 kgm^2, B = 0.6665 Nms, K = 2.666 Nm; its B is
+  (5.7) with zeta = 1.77 for that J and K (to 0.02 %).
+- The poles of J s^2 + B s + K by the quadratic formula; the step response in closed form
+  from its two real roots.
 """
 import math
 
@@ -12,7 +16,15 @@ import pytest
 
 from telerehab_control.impedance import ImpedanceModel, damping_for_ratio
 
-J, B, K = 0.013, 0.667, 2.67
+J, B, K = 0.013, 0.667, 2.67            # Fig. 5.1 (section 5.2)
+ZETA_FIG_5_1 = 1.77                      # the damping ratio the thesis reports for them
+J_7_1, B_7_1, K_7_1 = 0.0133, 0.6665, 2.666   # Table 7.1, baseline impedance model
+
+
+def quadratic_roots(a, b, c):
+    """(fast, slow) real roots of a s^2 + b s + c by the quadratic formula (b^2 > 4 a c)."""
+    r = math.sqrt(b * b - 4.0 * a * c)
+    return (-b - r) / (2.0 * a), (-b + r) / (2.0 * a)
 
 
 def analytic_step(j, b, k, tau, t):
@@ -27,20 +39,33 @@ def analytic_step(j, b, k, tau, t):
 
 
 def test_fig_5_1_damping_ratio():
-    model = ImpedanceModel([J], [B], [K])
-    expected = 0.667 / (2.0 * math.sqrt(0.013 * 2.67))
-    assert model.damping_ratio[0] == pytest.approx(expected, rel=1e-12)
-    assert model.damping_ratio[0] == pytest.approx(1.790, abs=1e-3)
-    assert model.damping_ratio[0] > 1.0          # overdamped, as section 5.2 requires
-    # the thesis' 1.77 is reproduced with J = 0.0133 (Table 7.1 baseline)
-    assert ImpedanceModel([0.0133], [0.6665], [2.666]).damping_ratio[0] == pytest.approx(1.77, abs=5e-3)
+    """The Fig. 5.1 model has the thesis' zeta = 1.77 (to its rounding) and is overdamped."""
+    zeta = ImpedanceModel([J], [B], [K]).damping_ratio[0]
+    # (5.6)-(5.7): 2 zeta omega_n = b / j and omega_n^2 = k / j
+    omega_n = math.sqrt(K / J)
+    assert zeta == pytest.approx(B / J / (2.0 * omega_n), rel=1e-12)
+    # the thesis prints 1.77 for the rounded j, b, k printed with it, which give 1.79
+    assert zeta == pytest.approx(ZETA_FIG_5_1, rel=0.015)
+    assert zeta > 1.0          # overdamped, as section 5.2 requires
+
+
+def test_table_7_1_impedance_has_zeta_1_77():
+    """Table 7.1's baseline impedance is (5.7) with the thesis' zeta = 1.77."""
+    assert ImpedanceModel([J_7_1], [B_7_1], [K_7_1]).damping_ratio[0] == \
+        pytest.approx(ZETA_FIG_5_1, rel=5e-4)
+    assert damping_for_ratio(np.array([J_7_1]), np.array([K_7_1]), ZETA_FIG_5_1)[0] == \
+        pytest.approx(B_7_1, rel=5e-4)
 
 
 def test_poles_are_real_and_distinct():
-    s = np.roots([J, B, K])
-    assert np.all(np.isreal(s)) and np.all(np.real(s) < 0)
-    # fastest pole ~47 rad/s as the module docstring says
-    assert max(abs(np.real(s))) == pytest.approx(46.93, abs=0.05)
+    """J s^2 + B s + K of Fig. 5.1 has two distinct negative real poles; fastest_pole and
+    the RK4 sub-step (half its inverse) follow from the faster one."""
+    assert B * B - 4.0 * J * K > 0.0     # real and distinct (zeta > 1)
+    fast, slow = quadratic_roots(J, B, K)
+    assert fast < slow < 0.0
+    model = ImpedanceModel([J], [B], [K])
+    assert model.fastest_pole()[0] == pytest.approx(-fast, rel=1e-12)
+    assert model.max_step == pytest.approx(0.5 / -fast, rel=1e-12)
 
 
 def test_step_response_matches_analytic_solution():
@@ -101,10 +126,6 @@ def test_damping_for_ratio_inverts_damping_ratio(zeta):
     b = damping_for_ratio(j, k, zeta)
     np.testing.assert_allclose(b, np.sqrt(4 * zeta**2 * j * k), rtol=1e-12)
     np.testing.assert_allclose(ImpedanceModel(j, b, k).damping_ratio, zeta, rtol=1e-12)
-
-
-def test_damping_for_fig_5_1():
-    assert damping_for_ratio(np.array([J]), np.array([K]), 1.790)[0] == pytest.approx(B, rel=1e-3)
 
 
 @pytest.mark.parametrize("j, b, k", [
