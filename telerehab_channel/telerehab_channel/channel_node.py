@@ -11,6 +11,9 @@ policy) that arrived by t_k. Statistics go to /channel/stats (ChannelStats, per 
 every ``stats_period`` and once at the end with header.frame_id 'final'); the refused inputs,
 lockstep floors and the realtime release error go to /diagnostics. Topic names are parameters.
 
+Decode, core, encode: the join, the refusals and the streams' timing are
+channel_core.ChannelCore; this node turns messages into numbers and Emit records into
+messages, and arms the realtime release timer.
 lockstep: delays are floored at one period (T >= period) and each stream publishes exactly
 one output per receiver sample k, stamped t_k, as soon as its input stamped t_{k-1} is in
 (laws.LockstepStream); no timer, so the outputs depend only on the inputs and ``seed``.
@@ -32,22 +35,20 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from telerehab_common.checks import InputError, finite_vector, future_stamp, set_stamp, stamp_ns
-from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
+from telerehab_common.endpoints import core_host, publisher, subscription
 from telerehab_common.node_main import run_node
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
-from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.ros_params import declare_params
 from telerehab_common.spec import ParamError, check_value
-from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import ChannelStats as ChannelStatsMsg
 from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
 
+from .channel_core import ChannelCore, Emit
 from .config import CHANNEL_PARAMS, RECONFIGURABLE, STREAMS, build_stream, build_streams
-from .laws import MISSING, ChannelStream, LockstepStream, RealtimeStream, StampJoin
+from .laws import RealtimeStream
 
 _SPECS = {s.name: s for s in CHANNEL_PARAMS}
-_MAX_EARLY = 10_000
 
 
 class ChannelNode(Node):
@@ -72,145 +73,52 @@ class ChannelNode(Node):
         subscription(self, JointTorque, t["slave_human_torque"], self.on_slave_torque, loop)
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)      # the clock of realtime stamps
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.grid: SampleGrid | None = None
+        self.core = ChannelCore(p, self.models, core_host(self))
+        self.streams = self.core.streams
         self.release_timer = None              # realtime: fires at the next due release
         self.armed_ns: int | None = None
         self.last_tick_ns = 0
-        self.streams: dict[str, ChannelStream] = {}
-        self.timing: dict = {}                 # prefix -> LockstepStream | RealtimeStream
-        self.join = StampJoin(2)
-        self.early: list = []                  # inputs received before the start signal
-        self.done: set[str] = set()
         self.finished = False
-        self.stats_every = max(1, int(round(p["stats_period"] / p["period"])))
-        self.log_rejected = KeyedThrottle(self.get_logger().error)
-        self.log_event = KeyedThrottle(self.get_logger().warning)
         for model in self.models.values():
             self.get_logger().info(f"{model.prefix} ({model.name}): {model.description}")
 
-    # -- start ----------------------------------------------------------------
+    # -- decode ---------------------------------------------------------------
+    def _vector(self, values, topic: str, field: str):
+        try:
+            return finite_vector(values, self.n, f"{topic} {field}").tolist()
+        except InputError as exc:
+            return exc
+
     def on_start(self, msg: Header) -> None:
-        if self.grid is not None:
+        if self.core.grid is not None:
             return
-        p = self.p
-        self.grid = grid = SampleGrid.of(stamp_ns(msg.stamp), p["period"])
-        n_steps = grid.steps(p["duration"])
-        floor = grid.period_ns if self.lockstep else 0
-        for prefix, m in self.models.items():
-            self.streams[prefix] = s = ChannelStream(m.name, m.law, m.loss, m.policy, grid, floor)
-            self.timing[prefix] = (LockstepStream(s, n_steps) if self.lockstep
-                                   else RealtimeStream(s, n_steps))
-        if self.lockstep:
-            for prefix, timing in self.timing.items():
-                self._publish_outputs(prefix, timing.start())
-        else:
-            self.end_ns = grid.stamp(n_steps)
-            self.tick_ns = int(round(p["tick_period"] * 1e9))
-            self.release_timer = self.create_timer(p["tick_period"], self.on_tick,
+        emits = self.core.start(stamp_ns(msg.stamp))
+        if not self.lockstep:
+            self.tick_ns = int(round(self.p["tick_period"] * 1e9))
+            self.release_timer = self.create_timer(self.p["tick_period"], self.on_tick,
                                                    clock=self.steady)
-            self.create_timer(p["stats_period"], self.on_stats_timer, clock=self.steady)
-            self._arm(self.wall.now().nanoseconds)
-        early, self.early = self.early, []
-        for callback, m in early:
-            callback(m)
-
-    def _defer(self, callback, msg) -> bool:
-        if self.grid is not None:
-            return False
-        if len(self.early) < _MAX_EARLY:
-            self.early.append((callback, msg))
-        return True
-
-    # -- inputs ---------------------------------------------------------------
-    def _bad(self, what: str, reason) -> None:
-        kind = getattr(reason, "kind", "stamp")
-        self.log_rejected(f"{what}:{kind}", f"rejected {what}: {reason}")
+            self.create_timer(self.p["stats_period"], self.on_stats_timer, clock=self.steady)
+        self._emit(emits)
+        if not self.lockstep:
+            self._arm(self.get_clock().now().nanoseconds)
 
     def on_master_state(self, msg: JointState) -> None:
-        if self._defer(self.on_master_state, msg):
-            return
         topic = self.topics["master_joint_states"]
-        try:
-            value = (finite_vector(msg.position, self.n, f"{topic} position").tolist(),
-                     finite_vector(msg.velocity, self.n, f"{topic} velocity").tolist())
-        except InputError as exc:
-            self._bad(topic, exc)
-            value = None
-        self._join(0, topic, stamp_ns(msg.header.stamp), value)
+        q = self._vector(msg.position, topic, "position")
+        value = q if isinstance(q, InputError) else self._vector(msg.velocity, topic, "velocity")
+        if not isinstance(value, InputError):
+            value = (q, value)
+        self._emit(self.core.master_state(stamp_ns(msg.header.stamp), value))
 
     def on_master_control(self, msg: ControllerState) -> None:
-        if self._defer(self.on_master_control, msg):
-            return
-        topic = self.topics["master_controller_state"]
-        try:
-            value = finite_vector(msg.position_desired, self.n,
-                                  f"{topic} position_desired").tolist()
-        except InputError as exc:
-            self._bad(topic, exc)
-            value = None
-        self._join(1, topic, stamp_ns(msg.header.stamp), value)
-
-    def _join(self, part: int, topic: str, ns: int, value) -> None:
-        if self._future(topic, ns):
-            return
-        resolved, reason = self.join.add(part, ns, value)
-        if reason:
-            self._bad(topic, reason)
-        for stamp, (state, desired) in resolved:
-            item = None
-            if state is MISSING or desired is MISSING:
-                what = "master_joint_states" if state is MISSING else "master_controller_state"
-                text = f"no {self.topics[what]} for stamp {stamp} ns"
-                if self.lockstep:
-                    self._bad("master sample", text)
-                else:       # a busy reader skips samples in realtime (keep-last 2)
-                    self.log_event(f"missing:{what}", f"dropped master sample: {text}")
-            elif state is not None and desired is not None:
-                item = (state[0], state[1], desired)
-            self._input("m2s", stamp, item)
+        value = self._vector(msg.position_desired, self.topics["master_controller_state"],
+                             "position_desired")
+        self._emit(self.core.master_control(stamp_ns(msg.header.stamp), value))
 
     def on_slave_torque(self, msg: JointTorque) -> None:
-        if self._defer(self.on_slave_torque, msg):
-            return
-        topic = self.topics["slave_human_torque"]
-        try:
-            value = finite_vector(msg.torque, self.n, f"{topic} torque").tolist()
-        except InputError as exc:
-            self._bad(topic, exc)
-            value = None
-        self._input("s2m", stamp_ns(msg.header.stamp), value)
-
-    def _future(self, topic: str, ns: int) -> bool:
-        """A stamp far ahead of this node's clock is refused (never becomes the newest)."""
-        try:
-            future_stamp(ns, self.get_clock().now().nanoseconds,
-                         int(self.p["future_horizon"] * 1e9), topic)
-        except InputError as exc:
-            self._bad(topic, exc)
-            return True
-        return False
-
-    def _input(self, prefix: str, ns: int, item) -> None:
-        if prefix in self.done or self._future(f"{prefix} input", ns):
-            return
-        receipt = self.timing[prefix].receive(ns, item)
-        if receipt.reason:
-            self._bad(f"{prefix} input", receipt.reason)
-        for event in receipt.events:
-            if event in ("clipped", "floored"):
-                bound = (f"the maximum {self.p[prefix + '.maximum']:g} s" if event == "clipped"
-                         else f"one period ({self.grid.period:g} s, lockstep)")
-                self.log_event(f"{prefix}:{event}", f"{prefix}: delay {event} to {bound}")
-        if self.lockstep:
-            self._publish_outputs(prefix, receipt.outputs)
-        else:
-            now = self.wall.now().nanoseconds
-            out = self.timing[prefix].tick(now)
-            if out is not None:
-                self._publish(prefix, out)
-            self._arm(now)
+        value = self._vector(msg.torque, self.topics["slave_human_torque"], "torque")
+        self._emit(self.core.slave_torque(stamp_ns(msg.header.stamp), value))
 
     # -- outputs --------------------------------------------------------------
     def _publish(self, prefix: str, out) -> None:
@@ -227,24 +135,22 @@ class ChannelNode(Node):
             set_stamp(msg.header.stamp, out.stamp_ns)
             self.pub_refl.publish(msg)
 
-    def _publish_outputs(self, prefix: str, outputs) -> None:
-        """Lockstep: publish, then the stream's statistics every stats_period and at the end."""
-        timing = self.timing[prefix]
-        for out in outputs:
-            self._publish(prefix, out)
-            k = self.grid.tick(out.stamp_ns)
-            if 0 < k < timing.n_steps - 1 and k % self.stats_every == 0:
-                self._publish_stats(prefix, out.stamp_ns, final=False)
-        if timing.finished and prefix not in self.done:
-            self._stream_done(prefix, self.grid.stamp(max(timing.n_steps - 1, 0)))
+    def _emit(self, emits: list[Emit]) -> None:
+        for e in emits:
+            if e.kind == "output":
+                self._publish(e.prefix, e.output)
+            elif e.kind == "stats":
+                self._publish_stats(e.prefix, e.stamp_ns, final=False)
+            else:
+                self._stream_done(e.prefix, e.stamp_ns)
+        if self.release_timer is not None and not self.finished:   # realtime: a new due release
+            self._arm(self.get_clock().now().nanoseconds)
 
     # -- realtime -------------------------------------------------------------
     def _arm(self, now: int) -> None:
         """Let the release timer fire at the next due release (or the end of the run), but
         not sooner than tick_period after its last firing."""
-        due = min([self.end_ns] + [r for r in (t.stream.line.next_release_ns()
-                                               for t in self.timing.values()) if r is not None])
-        due = max(due, self.last_tick_ns + self.tick_ns)
+        due = max(self.core.next_due_ns(), self.last_tick_ns + self.tick_ns)
         if self.armed_ns is not None and self.armed_ns <= due:
             return
         self.release_timer.timer_period_ns = max(due - now, 1_000)
@@ -256,14 +162,9 @@ class ChannelNode(Node):
         if self.finished:
             self.release_timer.cancel()
             return
-        now = self.wall.now().nanoseconds
+        now = self.get_clock().now().nanoseconds
         self.last_tick_ns = now
-        for prefix, timing in self.timing.items():
-            out = timing.tick(now)
-            if out is not None:
-                self._publish(prefix, out)
-            if timing.ended(now) and prefix not in self.done:
-                self._stream_done(prefix, now)
+        self._emit(self.core.tick(now))
         if self.finished:
             self.release_timer.cancel()
         else:
@@ -272,7 +173,7 @@ class ChannelNode(Node):
     def on_stats_timer(self) -> None:
         if self.finished:
             return
-        now = self.wall.now().nanoseconds
+        now = self.get_clock().now().nanoseconds
         for prefix in self.streams:
             self._publish_stats(prefix, now, final=False)
         self._publish_diagnostics(final=False)
@@ -292,7 +193,7 @@ class ChannelNode(Node):
     def _extra(self, prefix: str) -> dict:
         s = self.streams[prefix]
         out = {"rejected": s.rejected, "floored": s.floored, "pending": len(s.line)}
-        timing = self.timing[prefix]
+        timing = self.core.timing[prefix]
         if isinstance(timing, RealtimeStream):
             out["release_error_max_ms"] = timing.release_error_max_s * 1e3
             out["release_error_mean_ms"] = timing.release_error_mean_s * 1e3
@@ -311,7 +212,6 @@ class ChannelNode(Node):
         self.pub_diag.publish(msg)
 
     def _stream_done(self, prefix: str, ns: int) -> None:
-        self.done.add(prefix)
         self._publish_stats(prefix, ns, final=True)
         s = self.streams[prefix]
         st = s.stats
@@ -326,7 +226,7 @@ class ChannelNode(Node):
             f"{prefix} finished: received {st.received}, delivered {st.delivered}, lost "
             f"{st.dropped_loss}, late {st.dropped_late}, clipped {st.clipped}, rejected "
             f"{s.rejected}, delay min/mean/max {ms}{err}")
-        if self.done == set(self.streams):
+        if self.core.finished:
             self.finished = True
             self._publish_diagnostics(final=True)
 

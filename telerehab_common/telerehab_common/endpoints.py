@@ -1,4 +1,5 @@
-"""Publishers and subscriptions without rclpy's default QoS-event handlers.
+"""Publishers and subscriptions without rclpy's default QoS-event handlers, and the
+:class:`telerehab_common.core.Host` of a node.
 
 rclpy adds event handlers (incompatible QoS/type warnings) to every endpoint, and the
 executor rebuilds its wait set with all of them on every wake-up; at 1 kHz that was the
@@ -7,9 +8,23 @@ are fixed in telerehab_common.qos, so the per-sample endpoints go without them.
 """
 from __future__ import annotations
 
+import time
+
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
-__all__ = ["publisher", "subscription"]
+from .core import Host
+from .ratelog import KeyedThrottle
+
+__all__ = ["publisher", "subscription", "core_host"]
+
+
+def core_host(node) -> Host:
+    """A core's clocks and log on ``node``: its clock (simulated in lockstep), the steady
+    clock, its logger, refused inputs throttled per kind (KeyedThrottle)."""
+    log = node.get_logger()
+    return Host(now_ns=lambda: node.get_clock().now().nanoseconds, wall=time.monotonic,
+                rejected=KeyedThrottle(log.error), info=log.info, warning=log.warning,
+                error=log.error)
 
 
 def publisher(node, msg_type, topic: str, qos):

@@ -2,7 +2,8 @@
 
 Joins /master/joint_states (q) with /master/controller_state (q_d,imp) by stamp - and in
 a bilateral run (``telepresence``) also /master/human_torque (tau_p) and
-/master/tau_refl - feeds the metric accumulators (4.23-4.26) and publishes
+/master/tau_refl - feeds the metric accumulators (4.23-4.26; the join and the order are
+evaluator_core.EvaluatorCore's) and publishes
 telerehab_msgs/Score on /eval/score (latched):
 every ``publish_period`` while running, and once with ``final`` set when the run's last
 sample is in. It is not part of the control loop.
@@ -13,18 +14,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from telerehab_common.endpoints import publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.endpoints import core_host, publisher, subscription
 from telerehab_common.node_main import run_node
-from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.ros_params import declare_params
-from telerehab_common.spec import joint_vector
-from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, Score
 
 from .config import EVAL_PARAMS
-from .metrics import BAD, RunScore, SampleJoin, TelepresenceScore
+from .evaluator_core import EvaluatorCore
 
 
 _NAN = float("nan")
@@ -42,19 +40,10 @@ class EvaluatorNode(Node):
         self.names = list(p["joint_names"])
         self.n = len(self.names)
         self.bilateral = p["telepresence"]
-        self.score = RunScore(self.names, TelepresenceScore(
-            self.names, joint_vector(p, "bilateral_start", self.n), p["region_f_threshold"])
-            if self.bilateral else None)
-        # parts of one sample, joined by stamp: q, q_d,imp (+ tau_p, tau_refl)
-        self.join = SampleJoin(("q", "q_imp") + (("tau_p", "tau_refl") if self.bilateral else ()))
-        self.complete: dict[int, dict] = {}      # joined, waiting for the epoch
-        self.grid: SampleGrid | None = None
-        self.expected = 0
+        self.core = EvaluatorCore(p, core_host(self))
+        self.score = self.core.score
         self.final_sent = False
-        self.rejected = 0
         self.final_timer = None
-        self.last_ns = None                  # stamp of the newest scored sample
-        self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.pub = publisher(self, Score, "/eval/score", LATCHED_QOS)
         subscription(self, JointState, "/master/joint_states", self.on_state, SAMPLE_QOS)
         subscription(self, ControllerState, "/master/controller_state", self.on_ctrl, SAMPLE_QOS)
@@ -66,57 +55,36 @@ class EvaluatorNode(Node):
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
         self.create_timer(p["publish_period"], self.publish_live)
 
-    def on_start(self, msg: Header) -> None:
-        if self.grid is None:
-            self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
-            self.expected = self.grid.steps(self.p["duration"])
-            for ns in sorted(self.complete):
-                self._score(ns, self.complete.pop(ns))
-
     def _vector(self, values, what: str):
-        """Checked array of one joint vector, or BAD (logged, counted) when unusable."""
         try:
             return finite_vector(values, self.n, what)
         except InputError as exc:
-            self.rejected += 1
-            self.log_rejected(exc.kind, f"rejected {exc}")
-            return BAD
+            return exc
 
-    def _join(self, ns: int, part: str, value) -> None:
-        """Keep ``value`` until every part of sample ``ns`` is in, then score it."""
-        got = self.join.add(ns, part, value)
-        if got is None:
-            return
-        if self.grid is None:
-            self.complete[ns] = got
-        else:
-            self._score(ns, got)
-
-    def _score(self, ns: int, got: dict) -> None:
-        if self.last_ns is not None and ns <= self.last_ns:
-            self.log_rejected("order", f"sample at {ns} ns completed after {self.last_ns} ns: "
-                                       "not scored")
-            return
-        self.last_ns = ns
-        self.score.update(self.grid.time(self.grid.tick(ns)), got)
-        if self.expected and self.score.count >= self.expected:
+    def _done(self, done: bool) -> None:
+        if done:
             self.publish_final()
+
+    def on_start(self, msg: Header) -> None:
+        self._done(self.core.start(stamp_ns(msg.stamp)))
 
     def on_state(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        if (self.grid is not None and self.p["mode"] == "realtime" and self.final_timer is None
-                and self.grid.tick(ns) >= self.expected - 1):
+        if (self.p["mode"] == "realtime" and self.final_timer is None
+                and self.core.is_last_sample(ns)):
             # realtime: the controller may skip late samples, so the run ends with the
             # plant's last sample (plus a grace for the last controller states)
             self.final_timer = self.create_timer(0.5, self.publish_final)
-        self._join(ns, "q", self._vector(msg.position, "/master/joint_states position"))
+        self._done(self.core.part(ns, "q", self._vector(msg.position,
+                                                        "/master/joint_states position")))
 
     def on_ctrl(self, msg: ControllerState) -> None:
         q_imp = self._vector(msg.position_impedance, "/master/controller_state position_impedance")
-        self._join(stamp_ns(msg.header.stamp), "q_imp", (q_imp, msg.rejected))
+        self._done(self.core.part(stamp_ns(msg.header.stamp), "q_imp", (q_imp, msg.rejected)))
 
     def _torque(self, msg: JointTorque, part: str, topic: str) -> None:
-        self._join(stamp_ns(msg.header.stamp), part, self._vector(msg.torque, f"{topic} torque"))
+        self._done(self.core.part(stamp_ns(msg.header.stamp), part,
+                                  self._vector(msg.torque, f"{topic} torque")))
 
     def make_score(self, final: bool) -> Score:
         msg = Score(scenario=self.p["scenario"], controller=self.p["controller"],
@@ -124,10 +92,7 @@ class EvaluatorNode(Node):
                     final=final, rejected_samples=self.score.rejected,
                     unscored_samples=self.score.unscored)
         msg.header.stamp = self.get_clock().now().to_msg()
-        # simulated time covered: up to the end of the newest scored sample (in realtime
-        # the controller may skip samples, so this is not count * period)
-        msg.duration_s = (self.grid.time(self.grid.tick(self.last_ns) + 1)
-                          if self.last_ns is not None else 0.0)
+        msg.duration_s = self.core.duration_s
         tp = (self.score.telepresence.result() if self.score.telepresence is not None
               else [{}] * self.n)
         for m, t in zip(self.score.tracking.result(), tp):
@@ -140,7 +105,7 @@ class EvaluatorNode(Node):
         return msg
 
     def publish_live(self) -> None:
-        if self.grid is not None and not self.final_sent and self.score.tracking.count:
+        if self.core.grid is not None and not self.final_sent and self.score.tracking.count:
             self.pub.publish(self.make_score(final=False))
 
     def publish_final(self) -> None:
@@ -153,7 +118,7 @@ class EvaluatorNode(Node):
                      f"{self.score.unscored} unusable" if self.score.rejected or self.score.unscored
                      else "")
             self.get_logger().info(f"final score published ({self.score.tracking.count} of "
-                                   f"{self.expected} samples scored{extra})")
+                                   f"{self.core.expected} samples scored{extra})")
 
 
 def main(args=None) -> int:

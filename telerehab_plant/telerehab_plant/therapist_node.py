@@ -10,13 +10,11 @@ epoch), and per ``source``:
   with ``force_feedback``, ``feedback_topic`` (JointTorque) is rendered on the device.
 - ``joy``: sensor_msgs/Joy on ``joy_topic``; zero torque after ``joy_timeout`` without one.
 
-lockstep + integral: event driven; when /slave/joint_states and /slave/reference of one
-stamp are both in, tau_t of that sample is published with that stamp, in stamp order.
-realtime, and device sources in either mode: one tau_t per /slave/joint_states sample,
-with its stamp, from the newest inputs; a /slave/reference older than ``reference_timeout``
-(the master site is lost) integrates nothing, so tau_t is held ("peer lost"/"peer back"
-in the log). Bad input gives zero torque for that sample (not
-integrated) and a throttled log line; the output is always finite and within torque_max.
+Decode, core, encode: the integral source's sequencing (lockstep join, the realtime
+newest master motion and its reference_timeout) is therapist_core.TherapistCore; a device
+source gives one tau_t per /slave/joint_states sample, with its stamp, from the newest
+device state. Bad input gives zero torque for that sample (not integrated) and a throttled
+log line; the output is always finite and within torque_max.
 """
 from __future__ import annotations
 
@@ -29,22 +27,19 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Header
 
-from telerehab_common.checks import InputError, PeerWatch, finite_vector, stamp_ns
-from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
+from telerehab_common.endpoints import core_host, publisher, subscription
 from telerehab_common.node_main import run_node
 from telerehab_common.qos import LATCHED_QOS, LOOP_QOS_REALTIME, SAMPLE_QOS, loop_qos
 from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.ros_params import declare_params
-from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import JointTorque, SiteMotion
 
 from .input_device import (THERAPIST_PARAMS, ConstantForce, EvdevReader, axis_torques,
                            clip_torque, therapist_config)
+from .therapist_core import SAME_AS_STATE, TherapistCore
 
 __all__ = ["TherapistNode", "THERAPIST_PARAMS", "main"]
-
-_MAX_PENDING = 5000
-_SAME_AS_STATE = "q_s"          # a SiteMotion with empty arrays: q_desL = q_s
 
 
 class TherapistNode(Node):
@@ -56,20 +51,12 @@ class TherapistNode(Node):
         self.names, self.n = cfg.names, cfg.n
         self.source = cfg.source
         self.lockstep = p["mode"] == "lockstep"
-        self.joined = self.lockstep and self.source == "integral"
         self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.pub = publisher(self, JointTorque, "/slave/therapist_torque", SAMPLE_QOS)
         loop = loop_qos(p["mode"])
         subscription(self, JointState, "/slave/joint_states", self.on_state, loop)
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
-        self.grid: SampleGrid | None = None
-        self.states: dict[int, tuple] = {}     # lockstep join: stamp -> (q_s or None, header)
-        self.refs: dict[int, object] = {}      # stamp -> q_desL, _SAME_AS_STATE or None (bad)
-        self.done_ns = -1                      # newest stamp answered
-        self.last_k = -1                       # newest sample integrated
-        self.latest_ref: tuple[int, object] = (-1, _SAME_AS_STATE)   # realtime: newest ref
-        self.ref_watch = PeerWatch(self.p["reference_timeout"])   # realtime
-        self.law = cfg.integral()
+        self.core = TherapistCore(p, cfg, cfg.integral(), core_host(self))
         self.reader = None
         self.ff = None
         self.joy_values: list | None = None
@@ -105,48 +92,31 @@ class TherapistNode(Node):
         self.log_rejected(f"{what}:{getattr(exc, 'kind', '')}", f"rejected {what}: {exc}")
 
     def on_start(self, msg: Header) -> None:
-        if self.grid is None:
-            self.grid = SampleGrid.of(stamp_ns(msg.stamp), self.p["period"])
-            if self.joined:
-                self.try_step()
+        self._publish(self.core.start(stamp_ns(msg.stamp)))
 
     def _desired(self, msg: SiteMotion):
         try:
             if msg.name and list(msg.name) != self.names:
                 raise InputError(f"joint names {list(msg.name)} != {self.names}", "names")
             if len(msg.desired_position) == 0:
-                return _SAME_AS_STATE
+                return SAME_AS_STATE
             return finite_vector(msg.desired_position, self.n, "/slave/reference desired_position")
         except InputError as exc:
-            self._bad("/slave/reference", exc)
-            return None
+            return exc
 
     def on_reference(self, msg: SiteMotion) -> None:
-        ns = stamp_ns(msg.header.stamp)
-        q_desl = self._desired(msg)
-        if self.joined:
-            if ns > self.done_ns:
-                self.refs[ns] = q_desl
-                self.try_step()
-        elif ns > self.latest_ref[0]:
-            self.latest_ref = (ns, q_desl)
-            if self.ref_watch.heard(time.monotonic()) == "back":
-                self.get_logger().info("peer back: /slave/reference is back")
+        self._publish(self.core.reference(stamp_ns(msg.header.stamp), self._desired(msg)))
 
     def on_state(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
         if self.source != "integral":
-            self._publish(msg.header, self._device_torque())
+            self._publish([(ns, self._device_torque())])
             return
         try:
             q = finite_vector(msg.position, self.n, "/slave/joint_states position")
         except InputError as exc:
-            self._bad("joint state", exc)
-            q = None
-        if self.joined:
-            self.states[stamp_ns(msg.header.stamp)] = (q, msg.header)
-            self.try_step()
-        else:
-            self._realtime_step(q, msg.header)
+            q = exc
+        self._publish(self.core.state(ns, q))
 
     def on_joy(self, msg: Joy) -> None:
         values = []
@@ -210,70 +180,12 @@ class TherapistNode(Node):
         except OSError as exc:
             self._bad("force feedback", exc)
 
-    # -- integral source --------------------------------------------------------------
-    def try_step(self) -> None:
-        """lockstep: answer the joined samples in stamp order."""
-        for pending in (self.states, self.refs):        # unanswerable samples: keep the newest
-            while len(pending) > _MAX_PENDING:
-                pending.pop(min(pending))
-        if self.grid is None:
-            return
-        for ns in sorted(self.states):
-            q, header = self.states[ns]
-            if ns <= self.done_ns:
-                self.states.pop(ns)
-                self._bad("sample", InputError(f"stale or repeated stamp {ns} ns", "stale"))
-                continue
-            if q is not None and ns not in self.refs:
-                if self.refs and min(self.refs) > ns:      # its reference will never come
-                    self._bad("sample", InputError(f"no /slave/reference for stamp {ns} ns",
-                                                   "missing"))
-                    self.refs[ns] = None
-                else:
-                    break
-            self.states.pop(ns)
-            self._joined_step(ns, q, self.refs.pop(ns, None), header)
-        for ns in [x for x in self.refs if x <= self.done_ns]:
-            self.refs.pop(ns)
-
-    def _joined_step(self, ns: int, q, q_desl, header) -> None:
-        self.done_ns = ns
-        if q is None or q_desl is None:
-            self._publish(header, np.zeros(self.n))
-            return
-        self._publish(header, self._integrate(self.grid.tick(ns), q, q_desl))
-
-    def _realtime_step(self, q, header) -> None:
-        if self.grid is None:
-            self._bad("sample", InputError("no /telerehab/start yet", "no-start"))
-            self._publish(header, np.zeros(self.n))
-            return
-        k = self.grid.tick(stamp_ns(header.stamp))
-        if k <= self.last_k:
-            self._bad("sample", InputError(f"stale or repeated sample {k}", "stale"))
-            return
-        q_desl = self.latest_ref[1]
-        if self.ref_watch.check(time.monotonic()) == "lost":
-            self.get_logger().warning(
-                f"peer lost: no /slave/reference for {self.p['reference_timeout'] * 1e3:g} ms; "
-                "tau_t held (no integration)")
-        if self.ref_watch.lost and q_desl is not None:
-            q_desl = _SAME_AS_STATE
-        if q is None or q_desl is None:
-            self._publish(header, np.zeros(self.n))
-            return
-        self._publish(header, self._integrate(k, q, q_desl))
-
-    def _integrate(self, k: int, q: np.ndarray, q_desl) -> np.ndarray:
-        dt = self.grid.period * (1 if self.last_k < 0 else k - self.last_k)
-        self.last_k = k
-        q_desl = q if q_desl is _SAME_AS_STATE else q_desl
-        return self.law.update(self.grid.time(k), q_desl, q, dt)
-
-    def _publish(self, header, tau) -> None:
-        tau = clip_torque(tau, self.cfg.torque_max)
-        self.pub.publish(JointTorque(header=header, role="therapist", name=self.names,
-                                     torque=tau.tolist()))
+    def _publish(self, outputs) -> None:
+        for ns, tau in outputs:
+            msg = JointTorque(role="therapist", name=self.names,
+                              torque=clip_torque(tau, self.cfg.torque_max).tolist())
+            set_stamp(msg.header.stamp, ns)
+            self.pub.publish(msg)
 
     def destroy_node(self):
         if self.ff is not None:

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 
 from telerehab_common.timing import SampleGrid
-from telerehab_launch.bilateral_sim import _lockstep_streams, resolve_bilateral, simulate_bilateral
+from telerehab_channel.channel_core import ChannelCore
+from telerehab_channel.config import build_streams
+from telerehab_common.core import Host
+from telerehab_launch.bilateral_sim import resolve_bilateral, simulate_bilateral
 from telerehab_launch.scenario import load, parse_set
 from telerehab_launch.simulate import simulate_single
 
@@ -41,17 +44,21 @@ def test_engines_run_with_rclpy_unimportable():
 @pytest.mark.parametrize("delay, samples", [(0.0125, 13), (0.1, 100), (0.0004, 1)])
 def test_channel_releases_at_stamp_plus_delay(delay, samples):
     """A sample stamped t_j is released at t_j + T (floored at one period in lockstep), so
-    receiver sample k carries master sample k - ceil(T / dt): 12.5 periods are 13."""
-    values = resolve_bilateral(_scenario("qube-tele", f"channel.m2s.mean:={delay}"))["channel"]
+    receiver sample k carries slave sample k - ceil(T / dt): 12.5 periods are 13."""
+    values = resolve_bilateral(_scenario("qube-tele", f"channel.s2m.mean:={delay}",
+                                         "/**.duration:=0.2"))["channel"]
     grid = SampleGrid.of(0, 0.001)
-    m2s = _lockstep_streams(values, grid, 200)["m2s"]
-    outputs = m2s.start()
+    core = ChannelCore({**values, "mode": "lockstep"}, build_streams(values),
+                       Host.collecting(lambda: 0))
+    emits = core.start(0)
     for j in range(199):
-        outputs += m2s.receive(grid.stamp(j), j).outputs
+        emits += core.slave_torque(grid.stamp(j), np.array([float(j)]))
+    outputs = [e.output for e in emits if e.kind == "output" and e.prefix == "s2m"]
     assert [o.stamp_ns for o in outputs] == [grid.stamp(k) for k in range(200)]
     for k, o in enumerate(outputs):
         want = k - samples
-        assert o.item == (want if want >= 0 else None), k
+        assert (o.item is None) if want < 0 else (list(o.item) == [float(want)]), k
+    assert [e.kind for e in emits if e.prefix == "s2m"][-1] == "done"
 
 
 def test_tau_net_source_is_honoured():

@@ -1,41 +1,44 @@
-"""In-process bilateral run: the laws of the bilateral graph in one loop, no middleware.
+"""In-process bilateral run: the bilateral graph's cores in one loop, no middleware.
 
-It reads the same scenario sections as the nodes (master_plant, master_controller,
-reference, synthesis, channel, slave_plant, slave_controller, therapist, evaluator) and
-follows the graph's data flow sample by sample, so a lockstep graph run gives the same
-metrics (tests/integration/test_bilateral_graph.py); it is also the fast path of the
-range sweep. Per sample k (period dt):
+The nodes' own per-sample cores - ControllerCore (master and slave), SynthesisCore,
+ChannelCore (the channel node's streams: delay law with its clip, loss model, reorder
+policy, floored at one period as in lockstep), TherapistCore and EvaluatorCore - are wired
+in the graph's data flow and fed each sample whole, with the scenario sections the nodes
+read; only the plants are stepped here, as the plant node steps them in lockstep. So a
+lockstep graph run gives the same metrics to the last bit
+(tests/integration/test_bilateral_graph.py), and the loop honours every parameter the
+cores honour. Per sample k (period dt):
 
-  master:   tau_p(k) measured; tau_refl(k) = the s2m stream's output for sample k (the
-            slave's measured tau_t that arrived by t_k; zero before anything arrived, and
-            before the joint's bilateral start); tau_net from the synthesis law (or the
-            controller's other ``tau_net_source``); the master controller tracks q_d.
-  channel:  the channel node's own streams (telerehab_channel: delay law with its clip,
-            loss model, reorder policy, floored at one period as in lockstep), so every
-            channel parameter the graph honours is honoured here.
-  slave:    tracks the master motion of the m2s output for sample k (q_sd, q_sd'; before
-            the first arrival it holds its first position) with its tau_net_source and the
-            measured tau_t as feedforward; the therapist (4.19) acts on q_desL = q_d of the
-            arrived sample from the start of region E, and the slave plant integrates with it.
+  master:   tau_p(k) measured; tau_refl(k) = the s2m stream's output for sample k (zero
+            before anything arrived); the synthesis gives tau_net (5.52-5.54, region E
+            only); the master controller tracks q_d with it (its ``tau_net_source``).
+  slave:    the m2s output for sample k carries the newest master sample that arrived by
+            t_k (before the first arrival the slave holds its first position); the
+            therapist (4.19) acts on its q_desL; the slave controller tracks it with the
+            measured tau_t as feedforward; the slave plant integrates with tau_t.
 A therapist source other than ``integral`` (a human on a device) and a slave
 ``tau_net_source: topic`` (nobody publishes /slave/tau_net) are refused with one line.
+It is also the fast path of the range sweep.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from telerehab_common.spec import joint_vector, resolve
+from telerehab_channel.channel_core import ChannelCore
+from telerehab_channel.config import CHANNEL_PARAMS, build_streams
+from telerehab_common.core import Host
+from telerehab_common.spec import resolve
 from telerehab_common.timing import SampleGrid
-from telerehab_control.controller import tau_net_of
 from telerehab_control.config import (CONTROLLER_PARAMS, REFERENCE_PARAMS, SYNTHESIS_PARAMS,
                                       build_controller, build_synthesis, build_trajectory)
+from telerehab_control.controller_core import ControllerCore, complete_sample
 from telerehab_control.reference import Sample
-from telerehab_eval.metrics import TelepresenceScore, TrackingScore
-from telerehab_plant.config import PLANT_PARAMS, build_master_plant, build_slave_plant
-from telerehab_channel.config import CHANNEL_PARAMS, build_streams
-from telerehab_channel.laws import ChannelStream, LockstepStream
+from telerehab_control.synthesis_core import SynthesisCore
 from telerehab_eval.config import EVAL_PARAMS
-from telerehab_plant.input_device import THERAPIST_PARAMS, clip_torque, therapist_config
+from telerehab_eval.evaluator_core import EvaluatorCore
+from telerehab_plant.config import PLANT_PARAMS, build_master_plant, build_slave_plant
+from telerehab_plant.input_device import THERAPIST_PARAMS, therapist_config
+from telerehab_plant.therapist_core import SAME_AS_STATE, TherapistCore
 
 __all__ = ["BILATERAL_NODES", "simulate_bilateral", "resolve_bilateral"]
 
@@ -59,11 +62,9 @@ def resolve_bilateral(scenario) -> dict:
     return {node: _section(scenario, node, table) for node, table in tables.items()}
 
 
-def _lockstep_streams(values: dict, grid: SampleGrid, n_steps: int) -> dict:
-    """The channel node's two streams with lockstep timing (delays floored at one period)."""
-    return {prefix: LockstepStream(ChannelStream(m.name, m.law, m.loss, m.policy, grid,
-                                                 grid.period_ns), n_steps)
-            for prefix, m in build_streams(values).items()}
+def _outputs(emits, prefix: str, into: dict) -> None:
+    """Keep the outputs of stream ``prefix`` by receiver sample (statistics are the node's)."""
+    into.update((e.stamp_ns, e.output) for e in emits if e.kind == "output" and e.prefix == prefix)
 
 
 def _check_sources(v: dict) -> None:
@@ -87,20 +88,26 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
     grid = SampleGrid.of(0, pm["period"])
     dt = grid.period
     n_steps = grid.steps(pm["duration"])
-    channel = _lockstep_streams(v["channel"], grid, n_steps)
-    m2s_out = {o.stamp_ns: o for o in channel["m2s"].start()}   # receiver sample -> Output
-    s2m_out = {o.stamp_ns: o for o in channel["s2m"].start()}
+    m2s_out: dict = {}                 # receiver sample -> the stream's Output
+    s2m_out: dict = {}
     _check_sources(v)
     cfg = therapist_config(v["therapist"])
-    therapist = cfg.integral()
-    refl_start = joint_vector(v["synthesis"], "bilateral_start", n)
-    src_m, src_s = cm["tau_net_source"], v["slave_controller"]["tau_net_source"]
-    ev = v["evaluator"]
-    score = TrackingScore(pm["joint_names"])
-    telepresence = TelepresenceScore(pm["joint_names"], joint_vector(ev, "bilateral_start", n),
-                                     ev["region_f_threshold"])
+    clock = {"now": 0}
+    host = Host.collecting(lambda: clock["now"])
+    core_m = ControllerCore({**cm, "mode": "lockstep"}, law_m, host)
+    core_s = ControllerCore({**v["slave_controller"], "mode": "lockstep"}, law_s, host)
+    core_syn = SynthesisCore({**v["synthesis"], "mode": "lockstep"}, synth, host)
+    core_th = TherapistCore({**v["therapist"], "mode": "lockstep"}, cfg, cfg.integral(), host)
+    channel = ChannelCore({**v["channel"], "mode": "lockstep"}, build_streams(v["channel"]), host)
+    for core in (core_m, core_s, core_syn, core_th):
+        core.start(0)
+    started = channel.start(0)
+    _outputs(started, "m2s", m2s_out)
+    _outputs(started, "s2m", s2m_out)
+    topic_m = cm["tau_net_source"] == "topic"
+    evaluator = EvaluatorCore(v["evaluator"], host)
+    evaluator.start(0)
     zero = np.zeros(n)
-    hold = None
     trace = []
     streak = np.zeros(2, dtype=int)           # consecutive saturated commands, master/slave
     longest = np.zeros(2, dtype=int)
@@ -111,41 +118,43 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         ref = traj.sample(t)
         out = s2m_out.pop(stamp)
         refl = zero if out.item is None else np.asarray(out.item, dtype=float)
-        tau_refl = np.where(t >= refl_start, refl, 0.0)
-        tau_net = tau_net_of(src_m, mm.human_torque, synth.update(mm.human_torque, tau_refl, dt))
-        st_m = law_m.update(mm.position, mm.velocity, ref, mm.human_torque, tau_net, dt,
-                            adapt=t < cm["adaptation_end"])
-        score.update(mm.position, st_m.position_impedance)
-        telepresence.update(t, st_m.position_impedance, mm.human_torque, refl)
-        sent = channel["m2s"].receive(stamp, (mm.position, mm.velocity, ref.position))
-        m2s_out.update((o.stamp_ns, o) for o in sent.outputs)
+        clock["now"] = stamp
+        ((_, net),) = (core_syn.patient_torque(stamp, mm.human_torque)
+                       + core_syn.reflected_torque(stamp, refl))
+        o_m = complete_sample(core_m.reference([(stamp, ref)])
+                              + core_m.state(stamp, mm.position, mm.velocity)
+                              + core_m.human_torque(stamp, mm.human_torque)
+                              + (core_m.tau_net(stamp, net) if topic_m else []))
+        st_m = o_m.step
+        evaluator.part(stamp, "q", mm.position)
+        evaluator.part(stamp, "q_imp", (st_m.position_impedance, False))
+        if evaluator.bilateral:
+            evaluator.part(stamp, "tau_p", mm.human_torque)
+            evaluator.part(stamp, "tau_refl", refl)
+        channel.master_state(stamp, (mm.position, mm.velocity))
+        _outputs(channel.master_control(stamp, ref.position), "m2s", m2s_out)
         # --- slave site: the newest master sample that arrived by t_k
         motion = m2s_out.pop(stamp).item
         ms = slave.measure()
-        if hold is None:
-            hold = ms.position.copy()
-        q_sd, qd_sd, q_desl = motion if motion is not None else (hold, zero, ms.position)
-        tau_t = therapist.update(t, q_desl, ms.position, dt)                    # (4.19)
-        tau_t = clip_torque(tau_t, cfg.torque_max)     # as the therapist node publishes it
-        st_s = law_s.update(ms.position, ms.velocity, Sample(q_sd, qd_sd, zero), ms.human_torque,
-                            tau_net_of(src_s, ms.human_torque), dt,
-                            adapt=t < v["slave_controller"]["adaptation_end"])
-        back = channel["s2m"].receive(stamp, ms.human_torque)
-        s2m_out.update((o.stamp_ns, o) for o in back.outputs)
+        core_th.reference(stamp, SAME_AS_STATE if motion is None else motion[2])
+        ((_, tau_t),) = core_th.state(stamp, ms.position)                      # (4.19)
+        motion_s = None if motion is None else Sample(motion[0], motion[1], zero)
+        st_s = complete_sample(core_s.site_motion(stamp, motion_s)
+                               + core_s.state(stamp, ms.position, ms.velocity)
+                               + core_s.human_torque(stamp, ms.human_torque)).step
+        _outputs(channel.slave_torque(stamp, ms.human_torque), "s2m", s2m_out)
         sat = np.array([st_m.saturated, st_s.saturated])
         streak = np.where(sat, streak + 1, 0)
         longest = np.maximum(longest, streak)
         if record:
             trace.append(np.concatenate([[t], mm.position, st_m.position_impedance, ref.position,
-                                         mm.human_torque, refl, tau_net, ms.position, tau_t]))
+                                         mm.human_torque, refl, o_m.tau_net, ms.position, tau_t]))
         master.step(st_m.command, dt)
         slave.set_therapist_torque(tau_t)
         slave.step(st_s.command, dt)
-    joints = [{**m.as_dict(), **{k: val for k, val in tp.items() if k != "name"}}
-              for m, tp in zip(score.result(), telepresence.result())]
-    out = {"joints": joints, "fault_master": law_m.fault, "fault_slave": law_s.fault,
+    out = {"joints": evaluator.joints(), "fault_master": law_m.fault, "fault_slave": law_s.fault,
            "saturated_s": (longest * dt).tolist(),
-           "channel": {prefix: s.stream.stats.as_dict() for prefix, s in channel.items()}}
+           "channel": {prefix: s.stats.as_dict() for prefix, s in channel.streams.items()}}
     if record:
         out["trace"] = np.array(trace)
     return out

@@ -11,9 +11,11 @@ from collections import deque
 import numpy as np
 
 from telerehab_common.timing import SampleGrid
-from telerehab_control.controller import tau_net_of
+from telerehab_common.core import Host
+from telerehab_control.controller_core import ControllerCore, complete_sample
 from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
-from telerehab_eval.metrics import TrackingScore
+from telerehab_eval.config import EVAL_PARAMS
+from telerehab_eval.evaluator_core import EvaluatorCore
 from telerehab_plant.config import PLANT_PARAMS, build_master_plant
 from telerehab_common.spec import resolve
 
@@ -33,6 +35,15 @@ def resolve_single(scenario) -> tuple[dict, dict, dict]:
             resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference"))
 
 
+def _evaluator_section(scenario, plant: dict) -> dict:
+    """The evaluator's values (its section, or the defaults with the plant's timeline)."""
+    known = {s.name for s in EVAL_PARAMS}
+    given = {k: v for k, v in scenario.values_for("evaluator").items() if k in known}
+    for key in ("testbed", "joint_names", "period", "duration"):
+        given.setdefault(key, plant[key])
+    return resolve(EVAL_PARAMS, given, "evaluator")
+
+
 def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> dict:
     """Run a loaded scenario's plant/controller/reference loop; returns metrics (and traces).
 
@@ -40,29 +51,37 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
     graph's loop), to study how much loop delay a scenario tolerates.
     """
     pv, cv, rv = resolve_single(scenario)
+    ev = _evaluator_section(scenario, pv)
     if cv["tau_net_source"] == "topic":
         raise ValueError("master_controller.tau_net_source 'topic': no node of the "
                          "single-system graph publishes /master/tau_net")
     plant, law, traj = build_master_plant(pv), build_controller(cv), build_trajectory(rv)
     grid = SampleGrid.of(0, pv["period"])
     dt = grid.period
-    score = TrackingScore(pv["joint_names"])
+    clock = {"now": 0}
+    host = Host.collecting(lambda: clock["now"])
+    core = ControllerCore({**cv, "mode": "lockstep"}, law, host)
+    evaluator = EvaluatorCore({**ev, "telepresence": False}, host)
+    core.start(0)
+    evaluator.start(0)
     trace = []
     pending = deque(np.zeros(len(pv["joint_names"])) for _ in range(command_delay))
     for k in range(grid.steps(pv["duration"])):
         t = grid.time(k)
         m = plant.measure()
         ref = traj.sample(t)
-        step = law.update(m.position, m.velocity, ref, m.human_torque,
-                          tau_net_of(cv["tau_net_source"], m.human_torque), dt,
-                          adapt=t < cv["adaptation_end"])
-        score.update(m.position, step.position_impedance)
+        clock["now"] = stamp = grid.stamp(k)
+        step = complete_sample(core.reference([(stamp, ref)])
+                               + core.state(stamp, m.position, m.velocity)
+                               + core.human_torque(stamp, m.human_torque)).step
+        evaluator.part(stamp, "q", m.position)
+        evaluator.part(stamp, "q_imp", (step.position_impedance, False))
         if record:
             trace.append(np.concatenate([[t], m.position, step.position_impedance, ref.position,
                                          m.human_torque, step.command]))
         pending.append(step.command)
         plant.step(pending.popleft(), dt)
-    out = {"joints": [j.as_dict() for j in score.result()], "fault": law.fault}
+    out = {"joints": evaluator.joints(), "fault": law.fault}
     if record:
         out["trace"] = np.array(trace)
     return out

@@ -1,0 +1,197 @@
+"""The channel's sample sequencing, without ROS: the two streams of the channel node and
+the in-process engine alike.
+
+master_to_slave (m2s): the master's joint state (q_m, q_m') and controller state (q_d) of
+one sample are joined by stamp (StampJoin) and sent as one item; slave_to_master (s2m):
+the slave's measured therapist torque. Inputs from before the start signal wait for it; a
+stamp far ahead of the clock is refused. lockstep: each stream answers exactly one Output
+per receiver sample (LockstepStream), its statistics every ``stats_period`` and once at the
+end; realtime: :meth:`ChannelCore.tick` with the wall clock releases what is due
+(RealtimeStream). What to publish comes back as :class:`Emit` records.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Optional
+
+from telerehab_common.checks import InputError, future_stamp
+from telerehab_common.core import Host
+from telerehab_common.timing import SampleGrid
+
+from .laws import MISSING, ChannelStream, LockstepStream, RealtimeStream, StampJoin
+
+__all__ = ["ChannelCore", "Emit"]
+
+_MAX_EARLY = 10_000
+
+
+class Emit(NamedTuple):
+    """``output``: publish ``output`` of stream ``prefix``; ``stats``: its statistics
+    stamped ``stamp_ns``; ``done``: the stream has answered its last receiver sample."""
+
+    kind: str
+    prefix: str
+    stamp_ns: int
+    output: Any = None
+
+
+class ChannelCore:
+    def __init__(self, values: dict, models: dict, host: Host):
+        self.p = values
+        self.models = models
+        self.host = host
+        self.lockstep = values["mode"] == "lockstep"
+        self.topics = {key[len("topics."):]: v for key, v in values.items()
+                       if key.startswith("topics.")}
+        self.grid: SampleGrid | None = None
+        self.streams: dict[str, ChannelStream] = {}
+        self.timing: dict = {}                 # prefix -> LockstepStream | RealtimeStream
+        self.join = StampJoin(2)
+        self.early: list = []                  # inputs received before the start signal
+        self.done: set[str] = set()
+        self.end_ns = 0
+        self.stats_every = max(1, int(round(values["stats_period"] / values["period"])))
+
+    @property
+    def finished(self) -> bool:
+        return bool(self.streams) and self.done == set(self.streams)
+
+    def _bad(self, what: str, reason) -> None:
+        kind = getattr(reason, "kind", "stamp")
+        self.host.rejected(f"{what}:{kind}", f"rejected {what}: {reason}")
+
+    # -- start ----------------------------------------------------------------
+    def start(self, epoch_ns: int) -> list[Emit]:
+        if self.grid is not None:
+            return []
+        self.grid = grid = SampleGrid.of(epoch_ns, self.p["period"])
+        n_steps = grid.steps(self.p["duration"])
+        floor = grid.period_ns if self.lockstep else 0
+        for prefix, m in self.models.items():
+            self.streams[prefix] = s = ChannelStream(m.name, m.law, m.loss, m.policy, grid, floor)
+            self.timing[prefix] = (LockstepStream(s, n_steps) if self.lockstep
+                                   else RealtimeStream(s, n_steps))
+        self.end_ns = grid.stamp(n_steps)
+        out: list[Emit] = []
+        if self.lockstep:
+            for prefix, timing in self.timing.items():
+                out += self._lockstep_outputs(prefix, timing.start())
+        early, self.early = self.early, []
+        for method, args in early:
+            out += method(*args)
+        return out
+
+    def _defer(self, method, *args) -> bool:
+        if self.grid is not None:
+            return False
+        if len(self.early) < _MAX_EARLY:
+            self.early.append((method, args))
+        return True
+
+    # -- inputs ---------------------------------------------------------------
+    def master_state(self, ns: int, value) -> list[Emit]:
+        """(q_m, q_m') of master sample ``ns`` (or why it was refused)."""
+        if self._defer(self.master_state, ns, value):
+            return []
+        if isinstance(value, InputError):
+            self._bad(self.topics["master_joint_states"], value)
+            value = None
+        return self._join(0, self.topics["master_joint_states"], ns, value)
+
+    def master_control(self, ns: int, value) -> list[Emit]:
+        """q_d of master sample ``ns`` (or why it was refused)."""
+        if self._defer(self.master_control, ns, value):
+            return []
+        if isinstance(value, InputError):
+            self._bad(self.topics["master_controller_state"], value)
+            value = None
+        return self._join(1, self.topics["master_controller_state"], ns, value)
+
+    def slave_torque(self, ns: int, value) -> list[Emit]:
+        """The measured therapist torque of slave sample ``ns`` (or why it was refused)."""
+        if self._defer(self.slave_torque, ns, value):
+            return []
+        if isinstance(value, InputError):
+            self._bad(self.topics["slave_human_torque"], value)
+            value = None
+        return self._input("s2m", ns, value)
+
+    def _join(self, part: int, topic: str, ns: int, value) -> list[Emit]:
+        if self._future(topic, ns):
+            return []
+        resolved, reason = self.join.add(part, ns, value)
+        if reason:
+            self._bad(topic, reason)
+        out: list[Emit] = []
+        for stamp, (state, desired) in resolved:
+            item = None
+            if state is MISSING or desired is MISSING:
+                what = "master_joint_states" if state is MISSING else "master_controller_state"
+                text = f"no {self.topics[what]} for stamp {stamp} ns"
+                if self.lockstep:
+                    self._bad("master sample", text)
+                else:       # a busy reader skips samples in realtime (keep-last 2)
+                    self.host.rejected(f"missing:{what}", f"dropped master sample: {text}")
+            elif state is not None and desired is not None:
+                item = (state[0], state[1], desired)
+            out += self._input("m2s", stamp, item)
+        return out
+
+    def _future(self, topic: str, ns: int) -> bool:
+        """A stamp far ahead of this node's clock is refused (never becomes the newest)."""
+        try:
+            future_stamp(ns, self.host.now_ns(), int(self.p["future_horizon"] * 1e9), topic)
+        except InputError as exc:
+            self._bad(topic, exc)
+            return True
+        return False
+
+    def _input(self, prefix: str, ns: int, item) -> list[Emit]:
+        if prefix in self.done or self._future(f"{prefix} input", ns):
+            return []
+        receipt = self.timing[prefix].receive(ns, item)
+        if receipt.reason:
+            self._bad(f"{prefix} input", receipt.reason)
+        for event in receipt.events:
+            if event in ("clipped", "floored"):
+                bound = (f"the maximum {self.p[prefix + '.maximum']:g} s" if event == "clipped"
+                         else f"one period ({self.grid.period:g} s, lockstep)")
+                self.host.rejected(f"{prefix}:{event}", f"{prefix}: delay {event} to {bound}")
+        if self.lockstep:
+            return self._lockstep_outputs(prefix, receipt.outputs)
+        return self.tick(self.host.now_ns(), only=prefix)
+
+    # -- outputs --------------------------------------------------------------
+    def _lockstep_outputs(self, prefix: str, outputs) -> list[Emit]:
+        """Each output, the stream's statistics every stats_period and at the end."""
+        timing = self.timing[prefix]
+        out: list[Emit] = []
+        for o in outputs:
+            out.append(Emit("output", prefix, o.stamp_ns, o))
+            k = self.grid.tick(o.stamp_ns)
+            if 0 < k < timing.n_steps - 1 and k % self.stats_every == 0:
+                out.append(Emit("stats", prefix, o.stamp_ns))
+        if timing.finished and prefix not in self.done:
+            out.append(self._stream_done(prefix, self.grid.stamp(max(timing.n_steps - 1, 0))))
+        return out
+
+    def tick(self, now_ns: int, only: Optional[str] = None) -> list[Emit]:
+        """Realtime: release what is due at ``now_ns`` (the clock of the stamps)."""
+        out: list[Emit] = []
+        for prefix, timing in self.timing.items():
+            if only is not None and prefix != only:
+                continue
+            o = timing.tick(now_ns)
+            if o is not None:
+                out.append(Emit("output", prefix, o.stamp_ns, o))
+            if only is None and timing.ended(now_ns) and prefix not in self.done:
+                out.append(self._stream_done(prefix, now_ns))
+        return out
+
+    def next_due_ns(self) -> int:
+        """Realtime: the next release of either stream, or the end of the run."""
+        return min([self.end_ns] + [r for r in (t.stream.line.next_release_ns()
+                                                for t in self.timing.values()) if r is not None])
+
+    def _stream_done(self, prefix: str, ns: int) -> Emit:
+        self.done.add(prefix)
+        return Emit("done", prefix, ns)
