@@ -31,7 +31,7 @@ def main() -> int:
         sc.set("/**", "duration", args.duration)
         r = simulate_single(sc, command_delay=d)
         cells = ", ".join(f"{j['xi_max_deg']:.2f} / {j['xi_rmse_deg']:.3f}" for j in r["joints"])
-        print(f"| | {d} | {cells} | {r['fault'] or '-'} |")
+        print(f"| | {d} | {cells} | {r['fault'] or r['fault_plant'] or '-'} |")
     return 0
 
 

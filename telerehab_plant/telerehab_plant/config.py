@@ -17,7 +17,7 @@ from .humans import KelvinVoigtPatient, PhmiCoupling
 from .plants import ExoMasterPlant, JointLimits, QubeMasterPlant, SlavePlant
 from .sensor import SensorNoise
 
-__all__ = ["PLANT_PARAMS", "build_master_plant", "build_slave_plant"]
+__all__ = ["PLANT_PARAMS", "PLANT_NODE_PARAMS", "build_master_plant", "build_slave_plant"]
 
 _E, _P = EXO_TABLE_4_1, PATIENT_TABLE_4_1
 _BIG = 1e6
@@ -135,3 +135,40 @@ def build_slave_plant(values: dict, seed: int) -> SlavePlant:
         return SlavePlant(qube=_qube(values), **common)
     return SlavePlant(exo=_two_link(values, "exo"),
                       viscous_friction=_vec(values, "exo.viscous_friction", 2), **common)
+
+
+# the plant node's start-up, loop and watchdog (master_plant_node.py, plant_core.py)
+PLANT_NODE_PARAMS = PLANT_PARAMS + (
+    ParamSpec("command_timeout", 0.05, "Realtime watchdog: zero torque when no command arrived "
+              "for this long [s]", 1e-3, 60.0),
+    ParamSpec("lockstep_timeout", 10.0, "Lockstep: give up when the command of a sample has "
+              "not arrived after this many wall seconds [s]", 0.1, 3600.0),
+    ParamSpec("start_timeout", 60.0, "Give up when the peers are not up after this many wall "
+              "seconds [s]", 0.1, 3600.0),
+    ParamSpec("start_lead", 0.5, "Realtime: the epoch is this far after the start signal, so "
+              "the reference is in place [s]", 0.0, 10.0),
+    ParamSpec("clock_period", 0.01, "Lockstep: /clock is published every this many simulated "
+              "seconds [s]", 1e-4, 1.0),
+    ParamSpec("expected_nodes", [""], "Node names that must be in the graph before time starts "
+              "(empty: only the controller connection is awaited)"),
+    ParamSpec("recorder_node", "", "Node that records the run: time starts only once it is "
+              "subscribed to every topic of recorded_topics, so the bag misses no sample to "
+              "discovery (empty: do not wait for a recorder)"),
+    ParamSpec("recorded_topics", [""], "Topics recorder_node must be subscribed to before "
+              "time starts (the master plant: both plants' samples; the graph is global, so "
+              "a recorder on the other host counts)"),
+    ParamSpec("min_rtf", 0.7, "Realtime: the run stops (zero torque, one line) when the "
+              "real-time factor over the last rtf_window stays below this: the machine cannot "
+              "run the loop at this period (0: never)", 0.0, 1.0),
+    ParamSpec("rtf_window", 2.0, "Realtime: window of the min_rtf check [s]; it starts 1 s "
+              "after the epoch (start-up grace)", 0.1, 600.0),
+    ParamSpec("max_catch_up", 0.0, "Realtime: a late loop runs the samples that came due "
+              "back to back (each on the latest command, so with up to this much more loop "
+              "delay), up to this long a stretch of them; beyond it the schedule slips (those "
+              "samples are never run, the real-time factor falls below 1) [s] (0: never catch "
+              "up; keep it within the loop delay the plant tolerates)", 0.0, 1.0),
+    ParamSpec("diagnostics_period", 1.0, "Period of the loop statistics on /diagnostics [s]",
+              0.01, 60.0),
+    ParamSpec("therapist_topic", "/slave/therapist_torque", "Slave plant: topic of the "
+              "therapist torque tau_t (empty: no therapist, tau_t = 0)"),
+)

@@ -8,17 +8,16 @@ subscribes /SITE/command, and on the slave the therapist torque (/slave/therapis
 The master plant owns the run: it publishes /telerehab/start (the epoch) and, in
 lockstep, /clock. The slave plant takes the epoch from /telerehab/start.
 
-lockstep: the plant owns time. It publishes sample k, waits for the command (and on the
-slave the therapist torque) stamped with sample k, integrates one period and publishes
-sample k+1 - no timer, no sleep; /clock is published every ``clock_period``. A missing command for ``lockstep_timeout`` wall seconds
-ends the node with an error naming the topic.
-realtime: a wall-clock timer integrates with the latest command (zero-order hold); if no
-command arrives for ``command_timeout`` the plant applies zero torque (watchdog); a
-therapist torque older than ``command_timeout`` is taken as zero.
+Decode, core, encode: which command and therapist torque drive which step (lockstep:
+sample k waits for its command, no timer, no sleep; realtime: the latest command, the
+watchdog, refused future stamps, the range fault) is plant_core.PlantCore. This node owns
+the start handshake, the realtime loop on absolute deadlines (timing.DeadlineSchedule),
+the real-time-factor guard, the lockstep timeout (a command missing for
+``lockstep_timeout`` wall seconds ends the node with an error naming the topic) and the
+loop statistics.
 """
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 
@@ -31,52 +30,18 @@ from std_msgs.msg import Header
 
 import numpy as np
 
-from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.endpoints import core_host, publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
 from telerehab_common.node_main import NodeExit, run_node
-from telerehab_common.ratelog import KeyedThrottle
 from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
 from telerehab_common.ros_params import declare_params
-from telerehab_common.spec import ParamSpec
-from telerehab_common.timing import DeadlineSchedule, LoopTimer, SampleGrid
+from telerehab_common.timing import DeadlineSchedule, LoopTimer
 from telerehab_msgs.msg import JointTorque
 
-from .config import PLANT_PARAMS, build_master_plant, build_slave_plant
+from .config import PLANT_NODE_PARAMS as NODE_PARAMS
+from .config import build_master_plant, build_slave_plant
+from .plant_core import PlantCore, PlantEmit, PlantFault
 
-NODE_PARAMS = PLANT_PARAMS + (
-    ParamSpec("command_timeout", 0.05, "Realtime watchdog: zero torque when no command arrived "
-              "for this long [s]", 1e-3, 60.0),
-    ParamSpec("lockstep_timeout", 10.0, "Lockstep: give up when the command of a sample has "
-              "not arrived after this many wall seconds [s]", 0.1, 3600.0),
-    ParamSpec("start_timeout", 60.0, "Give up when the peers are not up after this many wall "
-              "seconds [s]", 0.1, 3600.0),
-    ParamSpec("start_lead", 0.5, "Realtime: the epoch is this far after the start signal, so "
-              "the reference is in place [s]", 0.0, 10.0),
-    ParamSpec("clock_period", 0.01, "Lockstep: /clock is published every this many simulated "
-              "seconds [s]", 1e-4, 1.0),
-    ParamSpec("expected_nodes", [""], "Node names that must be in the graph before time starts "
-              "(empty: only the controller connection is awaited)"),
-    ParamSpec("recorder_node", "", "Node that records the run: time starts only once it is "
-              "subscribed to every topic of recorded_topics, so the bag misses no sample to "
-              "discovery (empty: do not wait for a recorder)"),
-    ParamSpec("recorded_topics", [""], "Topics recorder_node must be subscribed to before "
-              "time starts (the master plant: both plants' samples; the graph is global, so "
-              "a recorder on the other host counts)"),
-    ParamSpec("min_rtf", 0.7, "Realtime: the run stops (zero torque, one line) when the "
-              "real-time factor over the last rtf_window stays below this: the machine cannot "
-              "run the loop at this period (0: never)", 0.0, 1.0),
-    ParamSpec("rtf_window", 2.0, "Realtime: window of the min_rtf check [s]; it starts 1 s "
-              "after the epoch (start-up grace)", 0.1, 600.0),
-    ParamSpec("max_catch_up", 0.0, "Realtime: a late loop runs the samples that came due "
-              "back to back (each on the latest command, so with up to this much more loop "
-              "delay), up to this long a stretch of them; beyond it the schedule slips (those "
-              "samples are never run, the real-time factor falls below 1) [s] (0: never catch "
-              "up; keep it within the loop delay the plant tolerates)", 0.0, 1.0),
-    ParamSpec("diagnostics_period", 1.0, "Period of the loop statistics on /diagnostics [s]",
-              0.01, 60.0),
-    ParamSpec("therapist_topic", "/slave/therapist_torque", "Slave plant: topic of the "
-              "therapist torque tau_t (empty: no therapist, tau_t = 0)"),
-)
 
 
 class MasterPlantNode(Node):
@@ -111,31 +76,16 @@ class MasterPlantNode(Node):
         subscription(self, JointTorque, self.command_topic, self.on_command, loop)
         # therapist torque of the slave, by sample (lockstep) or the latest (realtime)
         self.therapist_topic = "" if self.owner else p["therapist_topic"]
-        self.therapist: dict[int, np.ndarray] = {}
-        self.latest_tt = (np.zeros(self.n), -math.inf)
-        self.pending_u: dict[int, np.ndarray] = {}
+        self.core = PlantCore(p, self.plant, core_host(self), self.command_topic,
+                              self.therapist_topic)
         if self.therapist_topic:
             subscription(self, JointTorque, self.therapist_topic, self.on_therapist, loop)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.grid: SampleGrid | None = None
         self.start_epoch: int | None = None   # slave: the announced epoch, before time starts
-        self.k = 0
-        self.n_steps = 0
-        self.finished = False
-        self.latest_u = np.zeros(self.n)
-        self.answered = -1                     # newest sample a command was received for
-        self.publish_wall: dict[int, float] = {}
-        self.watchdog_tripped = False
-        self.watchdog_trips = 0
-        self.rejected = 0
-        self.future_stamps = 0
-        self.clipped_inputs = 0
-        self.log_rejected = KeyedThrottle(self.get_logger().error)
         self.created_wall = time.monotonic()
         self.progress_wall = time.monotonic()
         self.run_wall_start = None
         self.loop = LoopTimer(p["period"])
-        self.clock_every = max(1, int(round(p["clock_period"] / p["period"])))
         self.monitor = self.create_timer(0.05, self.on_monitor, clock=self.steady)
         self.rt_timer = None
         self.wall_epoch = 0.0
@@ -145,6 +95,12 @@ class MasterPlantNode(Node):
         self.get_logger().info(
             f"{p['testbed']} plant, {self.n} joint(s), period {p['period'] * 1e3:g} ms, "
             f"{p['mode']}, waiting for peers")
+
+    # the core's sample index, grid and end, read by the loop and the statistics
+    k = property(lambda self: self.core.k)
+    grid = property(lambda self: self.core.grid)
+    n_steps = property(lambda self: self.core.n_steps)
+    finished = property(lambda self: self.core.finished)
 
     # -- start-up -------------------------------------------------------------
     def _peers_ready(self) -> bool:
@@ -180,16 +136,14 @@ class MasterPlantNode(Node):
 
     def _begin(self, epoch: int) -> None:
         p = self.p
-        self.grid = SampleGrid.of(epoch, p["period"])
-        self.n_steps = self.grid.steps(p["duration"])
+        emits = self.core.begin(epoch)
         if not self.lockstep:   # the epoch on the steady clock
             self.wall_epoch = time.monotonic() + (epoch - self.get_clock().now().nanoseconds) * 1e-9
         self.run_wall_start = max(time.monotonic(), self.wall_epoch)
         self.progress_wall = self.run_wall_start
         self.get_logger().info(f"start: {self.n_steps} samples of {p['period'] * 1e3:g} ms")
         if self.lockstep:
-            self._publish_clock(0)
-            self._publish_sample(0)
+            self._emit(emits)
         else:
             burst = 1 + int(round(p["max_catch_up"] / p["period"]))
             self.schedule = DeadlineSchedule(self.wall_epoch, p["period"], burst)
@@ -222,103 +176,46 @@ class MasterPlantNode(Node):
         set_stamp(msg.clock, self.grid.stamp(k))
         self.pub_clock.publish(msg)
 
-    def _vector(self, msg: JointTorque, topic: str) -> np.ndarray:
+    def _vector(self, msg: JointTorque, topic: str):
         try:
             return finite_vector(msg.torque, self.n, f"{topic} torque")
         except InputError as exc:
-            self.rejected += 1
-            self.log_rejected(f"{topic}:{exc.kind}", f"{exc}; applying zero torque")
-            return np.zeros(self.n)
-
-    def _future(self, k: int, topic: str, newest: int) -> bool:
-        """A stamp past the newest sample this plant has published is a fault, never torque
-        (it would otherwise count as answered and be held until the run ends)."""
-        if k <= newest:
-            return False
-        self.future_stamps += 1
-        self.log_rejected(f"{topic}:future", f"rejected {topic} stamped for sample {k} "
-                          f"(t = {self.grid.time(k):.3f} s): the plant is at sample {newest}; "
-                          "a stamp from the future (another graph or a stray publisher?)")
-        return True
+            return exc
 
     def on_command(self, msg: JointTorque) -> None:
-        if self.grid is None or self.finished:
-            return
         u = self._vector(msg, self.command_topic)
-        k = self.grid.tick(stamp_ns(msg.header.stamp))
-        # lockstep: only sample self.k is awaited; realtime: samples up to self.k - 1 are out
-        if self._future(k, self.command_topic, self.k if self.lockstep else self.k - 1):
-            return
-        if not self.lockstep:
-            if k > self.answered:
-                self.answered = k
-                self.latest_u = u
-            return
-        if k != self.k:
-            self.get_logger().warning(f"ignoring command for sample {k} (expecting {self.k})",
-                                      throttle_duration_sec=1.0)
-            return
-        self.pending_u[k] = u
-        self._try_step()
+        self._emit(self._core(self.core.command, stamp_ns(msg.header.stamp), u))
 
     def on_therapist(self, msg: JointTorque) -> None:
-        if self.grid is None or self.finished:
-            return
         tau_t = self._vector(msg, self.therapist_topic)
-        k = self.grid.tick(stamp_ns(msg.header.stamp))
-        if self._future(k, self.therapist_topic, self.k if self.lockstep else self.k - 1):
-            return
-        if not self.lockstep:
-            self.latest_tt = (tau_t, time.monotonic())
-            return
-        if k < self.k:
-            return
-        self.therapist[k] = tau_t
-        self._try_step()
+        self._emit(self._core(self.core.therapist_torque, stamp_ns(msg.header.stamp), tau_t,
+                              time.monotonic()))
 
-    def _set_therapist(self, tau_t: np.ndarray) -> None:
-        """The therapist torque of the next step, within limits.human_torque_max."""
-        if self.plant.set_therapist_torque(tau_t):
-            self.clipped_inputs += 1
-            self.log_rejected(f"{self.therapist_topic}:limit",
-                              f"{self.therapist_topic} {np.asarray(tau_t).tolist()} N m exceeds "
-                              f"the plant's limit +-{self.plant.limits.human_torque_max.tolist()} "
-                              "N m: clipped")
+    def _core(self, method, *args) -> list[PlantEmit]:
+        """What the core asks for; a plant fault ends the run with zero torque."""
+        try:
+            return method(*args)
+        except PlantFault as fault:
+            self._stop_on_fault(str(fault))
 
-    def _check_range(self) -> None:
-        """A joint past its hard stops (by limits.position_tolerance) ends the run."""
-        reason = self.plant.limits.range_fault(self.plant.measure_position())
-        if reason:
-            self._stop_on_fault(f"plant fault at t = {self.grid.time(self.k):.3f} s: {reason}; "
-                                "stopped with zero torque")
+    def _emit(self, emits: list[PlantEmit]) -> None:
+        for e in emits:
+            if e.kind == "sample":
+                self._publish_sample(e.k)
+                self.progress_wall = time.monotonic()
+            elif e.kind == "clock":
+                self._publish_clock(e.k)
+            else:
+                self._finish()
 
     def _stop_on_fault(self, reason: str) -> None:
         """End the run now: no more steps, zero torque, final statistics, one line."""
-        self.finished = True
+        self.core.finished = True
         if self.rt_timer is not None:
             self.rt_timer.cancel()
         self.plant.applied = np.zeros(self.n)
         self._publish_diagnostics(final=True)
         raise NodeExit(1, reason)
-
-    def _try_step(self) -> None:
-        """Lockstep: integrate sample k once its command (and therapist torque) are in."""
-        k = self.k
-        if k not in self.pending_u or (self.therapist_topic and k not in self.therapist):
-            return
-        u = self.pending_u.pop(k)
-        if self.therapist_topic:
-            self._set_therapist(self.therapist.pop(k))
-        self.plant.step(u, self.grid.period)
-        self._check_range()
-        self.k += 1
-        self.progress_wall = time.monotonic()
-        if self.k % self.clock_every == 0 or self.k >= self.n_steps:
-            self._publish_clock(self.k)
-        if self.k >= self.n_steps:
-            self._finish()
-            return
-        self._publish_sample(self.k)
 
     def on_realtime_tick(self) -> None:
         """The samples due on the wall clock (DeadlineSchedule), each integrated with the
@@ -355,34 +252,11 @@ class MasterPlantNode(Node):
             wall = time.monotonic()
 
     def _realtime_sample(self, wall: float) -> None:
-        # The watchdog measures from the first sample the controller has not answered:
-        # a stall of the plant itself is not a missing command.
-        unanswered = self.publish_wall.get(self.answered + 1)
-        stale = (self.k > 0 and unanswered is not None
-                 and wall - unanswered > self.p["command_timeout"])
-        if stale and not self.watchdog_tripped:
-            self.watchdog_tripped = True
-            self.watchdog_trips += 1
-            self.get_logger().warning(
-                f"command watchdog: no {self.command_topic} for {self.p['command_timeout'] * 1e3:g} ms, "
-                "holding zero torque")
-        elif not stale and self.watchdog_tripped:
-            self.watchdog_tripped = False
-            self.get_logger().info("command watchdog: commands are back")
-        if self.therapist_topic:
-            tau_t, at = self.latest_tt
-            fresh = wall - at <= self.p["command_timeout"]
-            self._set_therapist(tau_t if fresh else np.zeros(self.n))
-        if self.k > 0:
-            self.plant.step(np.zeros(self.n) if stale else self.latest_u, self.grid.period)
-            self._check_range()
-        self._publish_sample(self.k)
-        self.publish_wall[self.k] = wall
-        self.publish_wall.pop(self.k - 10_000, None)
-        self.loop.tick(wall, self.schedule.deadline(self.k))
-        self.k += 1
-        if self.k >= self.n_steps:
-            self._finish()
+        emits = self._core(self.core.realtime_sample, wall)
+        k = emits[0].k
+        self._emit(emits[:1])                 # the sample, then its timing, then the end
+        self.loop.tick(wall, self.schedule.deadline(k))
+        self._emit(emits[1:])
 
     # -- monitoring -----------------------------------------------------------
     def on_monitor(self) -> None:
@@ -411,8 +285,7 @@ class MasterPlantNode(Node):
         if self.finished:
             return
         if self.lockstep and wall - self.progress_wall > self.p["lockstep_timeout"]:
-            missing = ([self.command_topic] if self.k not in self.pending_u else []) + (
-                [self.therapist_topic] if self.therapist_topic and self.k not in self.therapist else [])
+            missing = self.core.missing()
             raise NodeExit(1, f"no {' and '.join(missing)} for sample {self.k} "
                               f"(t = {self.grid.time(self.k):.3f} s) within "
                               f"{self.p['lockstep_timeout']:g} s; is the "
@@ -447,8 +320,10 @@ class MasterPlantNode(Node):
         stats = {"samples": self.k, "sim_time_s": sim, "wall_time_s": wall,
                  "real_time_factor": sim / wall if wall > 0 else 0.0,
                  "steps_per_s": self.k / wall if wall > 0 else 0.0,
-                 "rejected_commands": self.rejected, "future_stamps": self.future_stamps,
-                 "clipped_inputs": self.clipped_inputs, "watchdog_trips": self.watchdog_trips}
+                 "rejected_commands": self.core.rejected,
+                 "future_stamps": self.core.future_stamps,
+                 "clipped_inputs": self.core.clipped_inputs,
+                 "watchdog_trips": self.core.watchdog_trips}
         if not self.lockstep:
             stats.update(self.loop.summary())
             stats["slipped_samples"] = self.schedule.slipped if self.schedule else 0
@@ -466,7 +341,7 @@ class MasterPlantNode(Node):
         self.pub_diag.publish(msg)
 
     def _finish(self) -> None:
-        self.finished = True
+        self.core.finished = True
         if self.rt_timer is not None:
             self.rt_timer.cancel()
         stats = self._stats()

@@ -39,6 +39,8 @@ def test_shortcuts_set_every_joint():
     (_result(joints=[{"name": "joint1", "xi_max_deg": 12.0}]), False, "xi_max 12.0"),
     (_result(joints=[{"name": "joint1", "xi_max_deg": math.nan}]), False, "xi_max nan"),
     (_result(saturated_s=[0.0, 1.5]), False, "slave command saturated for 1.5 s"),
+    (_result(fault_plant="plant fault at t = 3.000 s: joint 1 past its hard stop"), False,
+     "plant fault at t = 3.000 s"),
 ])
 def test_stability_rule(result, stable, reason):
     ok, why = _classify(result, xi_bound_deg=10.0, lockup_s=1.0)

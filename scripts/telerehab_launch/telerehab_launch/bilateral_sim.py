@@ -36,7 +36,8 @@ from telerehab_control.reference import Sample
 from telerehab_control.synthesis_core import SynthesisCore
 from telerehab_eval.config import EVAL_PARAMS
 from telerehab_eval.evaluator_core import EvaluatorCore
-from telerehab_plant.config import PLANT_PARAMS, build_master_plant, build_slave_plant
+from telerehab_plant.config import PLANT_NODE_PARAMS, build_master_plant, build_slave_plant
+from telerehab_plant.plant_core import PlantCore, PlantFault
 from telerehab_plant.input_device import THERAPIST_PARAMS, therapist_config
 from telerehab_plant.therapist_core import SAME_AS_STATE, TherapistCore
 
@@ -55,7 +56,7 @@ def _section(scenario, node: str, table) -> dict:
 
 
 def resolve_bilateral(scenario) -> dict:
-    tables = {"master_plant": PLANT_PARAMS, "slave_plant": PLANT_PARAMS,
+    tables = {"master_plant": PLANT_NODE_PARAMS, "slave_plant": PLANT_NODE_PARAMS,
               "master_controller": CONTROLLER_PARAMS, "slave_controller": CONTROLLER_PARAMS,
               "reference": REFERENCE_PARAMS, "synthesis": SYNTHESIS_PARAMS,
               "channel": CHANNEL_PARAMS, "therapist": THERAPIST_PARAMS, "evaluator": EVAL_PARAMS}
@@ -107,6 +108,12 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
     topic_m = cm["tau_net_source"] == "topic"
     evaluator = EvaluatorCore(v["evaluator"], host)
     evaluator.start(0)
+    plant_m = PlantCore({**pm, "mode": "lockstep"}, master, host, "/master/command")
+    plant_s = PlantCore({**v["slave_plant"], "mode": "lockstep"}, slave, host, "/slave/command",
+                        "/slave/therapist_torque")
+    plant_m.begin(0)
+    plant_s.begin(0)
+    fault_plant = ""
     zero = np.zeros(n)
     trace = []
     streak = np.zeros(2, dtype=int)           # consecutive saturated commands, master/slave
@@ -149,10 +156,15 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         if record:
             trace.append(np.concatenate([[t], mm.position, st_m.position_impedance, ref.position,
                                          mm.human_torque, refl, o_m.tau_net, ms.position, tau_t]))
-        master.step(st_m.command, dt)
-        slave.set_therapist_torque(tau_t)
-        slave.step(st_s.command, dt)
+        try:
+            plant_m.command(stamp, st_m.command)
+            plant_s.therapist_torque(stamp, tau_t, 0.0)
+            plant_s.command(stamp, st_s.command)
+        except PlantFault as fault:          # a joint past its hard stops ends the run
+            fault_plant = str(fault)
+            break
     out = {"joints": evaluator.joints(), "fault_master": law_m.fault, "fault_slave": law_s.fault,
+           "fault_plant": fault_plant,
            "saturated_s": (longest * dt).tolist(),
            "channel": {prefix: s.stats.as_dict() for prefix, s in channel.streams.items()}}
     if record:

@@ -158,9 +158,10 @@ def _inprocess(job: Job, quick: bool, extra=()) -> dict:
         sc.set(node, param, value)
     if job.bilateral:
         r = simulate_bilateral(sc)
-        return {"joints": r["joints"], "fault": r["fault_master"] or r["fault_slave"] or ""}
+        return {"joints": r["joints"],
+                "fault": r["fault_master"] or r["fault_slave"] or r["fault_plant"] or ""}
     r = simulate_single(sc)
-    return {"joints": r["joints"], "fault": r["fault"] or ""}
+    return {"joints": r["joints"], "fault": r["fault"] or r["fault_plant"] or ""}
 
 
 def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:

@@ -16,7 +16,8 @@ from telerehab_control.controller_core import ControllerCore, complete_sample
 from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
 from telerehab_eval.config import EVAL_PARAMS
 from telerehab_eval.evaluator_core import EvaluatorCore
-from telerehab_plant.config import PLANT_PARAMS, build_master_plant
+from telerehab_plant.config import PLANT_NODE_PARAMS, build_master_plant
+from telerehab_plant.plant_core import PlantCore, PlantFault
 from telerehab_common.spec import resolve
 
 __all__ = ["simulate_single", "resolve_single"]
@@ -28,9 +29,9 @@ def resolve_single(scenario) -> tuple[dict, dict, dict]:
     The plant's section may also hold parameters of its node (timeouts, start-up); only
     the model's are taken here.
     """
-    model = {s.name for s in PLANT_PARAMS}
-    plant = {k: v for k, v in scenario.values_for("master_plant").items() if k in model}
-    return (resolve(PLANT_PARAMS, plant, "master_plant"),
+    known = {s.name for s in PLANT_NODE_PARAMS}
+    plant = {k: v for k, v in scenario.values_for("master_plant").items() if k in known}
+    return (resolve(PLANT_NODE_PARAMS, plant, "master_plant"),
             resolve(CONTROLLER_PARAMS, scenario.values_for("master_controller"), "master_controller"),
             resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference"))
 
@@ -57,13 +58,15 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
                          "single-system graph publishes /master/tau_net")
     plant, law, traj = build_master_plant(pv), build_controller(cv), build_trajectory(rv)
     grid = SampleGrid.of(0, pv["period"])
-    dt = grid.period
     clock = {"now": 0}
     host = Host.collecting(lambda: clock["now"])
     core = ControllerCore({**cv, "mode": "lockstep"}, law, host)
     evaluator = EvaluatorCore({**ev, "telepresence": False}, host)
+    plant_core = PlantCore({**pv, "mode": "lockstep"}, plant, host, "/master/command")
     core.start(0)
     evaluator.start(0)
+    plant_core.begin(0)
+    fault_plant = ""
     trace = []
     pending = deque(np.zeros(len(pv["joint_names"])) for _ in range(command_delay))
     for k in range(grid.steps(pv["duration"])):
@@ -80,8 +83,12 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
             trace.append(np.concatenate([[t], m.position, step.position_impedance, ref.position,
                                          m.human_torque, step.command]))
         pending.append(step.command)
-        plant.step(pending.popleft(), dt)
-    out = {"joints": evaluator.joints(), "fault": law.fault}
+        try:
+            plant_core.command(stamp, pending.popleft())
+        except PlantFault as fault:          # a joint past its hard stops ends the run
+            fault_plant = str(fault)
+            break
+    out = {"joints": evaluator.joints(), "fault": law.fault, "fault_plant": fault_plant}
     if record:
         out["trace"] = np.array(trace)
     return out

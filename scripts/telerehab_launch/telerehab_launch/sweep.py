@@ -8,7 +8,8 @@ processes. A run is **stable** when all of these hold
 (docs/design.md, "Stability in the sweep"):
 
 * no controller fault on either site (software joint range, velocity limit, non-finite
-  command) - the safety layer trips long before a state diverges;
+  command) - the safety layer trips long before a state diverges - and no plant fault
+  (a joint past its hard stops ends the run, as the plant node ends it);
 * every joint's impedance error xi~_max stays below ``xi_bound`` (default 10 deg, the
   controllers' position tolerance);
 * no saturation lock-up: neither command stays saturated for ``lockup_s`` (1 s) or longer.
@@ -69,6 +70,8 @@ def _classify(result: dict, xi_bound_deg: float, lockup_s: float) -> tuple[bool,
     for site in ("master", "slave"):
         if result[f"fault_{site}"]:
             return False, f"{site} fault: {result[f'fault_{site}']}"
+    if result.get("fault_plant"):
+        return False, result["fault_plant"]
     for j in result["joints"]:
         if not math.isfinite(j["xi_max_deg"]) or j["xi_max_deg"] >= xi_bound_deg:
             return False, f"{j['name']} xi_max {j['xi_max_deg']:.1f} deg >= {xi_bound_deg:g}"
