@@ -88,32 +88,32 @@ class ChannelCore:
         return True
 
     # -- inputs ---------------------------------------------------------------
+    def _usable(self, value, topic_key: str):
+        """The decoded value, or None for an input refused for its content (logged)."""
+        if isinstance(value, InputError):
+            self._bad(self.topics[topic_key], value)
+            return None
+        return value
+
     def master_state(self, ns: int, value) -> list[Emit]:
         """(q_m, q_m') of master sample ``ns`` (or why it was refused)."""
         if self._defer(self.master_state, ns, value):
             return []
-        if isinstance(value, InputError):
-            self._bad(self.topics["master_joint_states"], value)
-            value = None
+        value = self._usable(value, "master_joint_states")
         return self._join(0, self.topics["master_joint_states"], ns, value)
 
     def master_control(self, ns: int, value) -> list[Emit]:
         """q_d of master sample ``ns`` (or why it was refused)."""
         if self._defer(self.master_control, ns, value):
             return []
-        if isinstance(value, InputError):
-            self._bad(self.topics["master_controller_state"], value)
-            value = None
+        value = self._usable(value, "master_controller_state")
         return self._join(1, self.topics["master_controller_state"], ns, value)
 
     def slave_torque(self, ns: int, value) -> list[Emit]:
         """The measured therapist torque of slave sample ``ns`` (or why it was refused)."""
         if self._defer(self.slave_torque, ns, value):
             return []
-        if isinstance(value, InputError):
-            self._bad(self.topics["slave_human_torque"], value)
-            value = None
-        return self._input("s2m", ns, value)
+        return self._input("s2m", ns, self._usable(value, "slave_human_torque"))
 
     def _join(self, part: int, topic: str, ns: int, value) -> list[Emit]:
         if self._future(topic, ns):
