@@ -8,7 +8,7 @@ Reports, in one run on this machine:
   * DDS ping-pong: round trips/s of two bare rclpy processes exchanging a 2-joint
     sensor_msgs/JointState (reliable, the graph's QoS), with every executor candidate:
     `raw` (a loop over one rcl wait set, no executor: the ceiling), `waitset`
-    (telerehab_common.executor.WaitSetExecutor), `events` (rclpy's experimental
+    (telerehab_common.ros.executor.WaitSetExecutor), `events` (rclpy's experimental
     EventsExecutor), `single` (rclpy's SingleThreadedExecutor); before and after the graphs;
   * lockstep steps/s of `telerehab run` for every scenario in every layout (`--compose
     none|site|all`, each with the recorder as in every run), read from the master plant's
@@ -40,10 +40,10 @@ def _pingpong_child(role: str, count: int, executor: str) -> int:
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
 
-    from telerehab_common.executor import make_executor
+    from telerehab_common.ros.executor import make_executor
 
-    from telerehab_common.endpoints import publisher, subscription
-    from telerehab_common.qos import SAMPLE_QOS
+    from telerehab_common.ros.endpoints import publisher, subscription
+    from telerehab_common.ros.qos import SAMPLE_QOS
 
     rclpy.init()
     node = rclpy.create_node(f"bench_{role}")

@@ -24,9 +24,9 @@ from pathlib import Path
 import rclpy
 from std_msgs.msg import Header
 
-from telerehab_common.executor import make_executor
+from telerehab_common.ros.executor import make_executor
 from telerehab_common.identity import LOOP_PUBLISHERS
-from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
 
 BIG = 1e9
 READ = r"""

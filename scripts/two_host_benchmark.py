@@ -37,8 +37,8 @@ def _probe_child(role: str, count: int) -> int:
     from std_msgs.msg import Header
 
     from telerehab_common.checks import set_stamp, stamp_ns
-    from telerehab_common.executor import make_executor
-    from telerehab_common.qos import SAMPLE_QOS
+    from telerehab_common.ros.executor import make_executor
+    from telerehab_common.ros.qos import SAMPLE_QOS
 
     rclpy.init()
     node = rclpy.create_node(f"probe_{role}")

@@ -35,7 +35,7 @@ setup(
     entry_points={
         'console_scripts': [
             'master_plant = telerehab_plant.master_plant_node:main',
-            'slave_plant = telerehab_plant.master_plant_node:slave_main',
+            'slave_plant = telerehab_plant.slave_plant_node:main',
             'therapist = telerehab_plant.therapist_node:main',
         ],
     },

@@ -11,12 +11,14 @@ end; realtime: :meth:`ChannelCore.tick` with the wall clock releases what is due
 """
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple, Optional
 
 from telerehab_common.checks import InputError, future_stamp
 from telerehab_common.core import Host
 from telerehab_common.timing import SampleGrid
 
+from .config import build_stream
 from .laws import MISSING, ChannelStream, LockstepStream, RealtimeStream, StampJoin
 
 __all__ = ["ChannelCore", "Emit"]
@@ -195,3 +197,46 @@ class ChannelCore:
     def _stream_done(self, prefix: str, ns: int) -> Emit:
         self.done.add(prefix)
         return Emit("done", prefix, ns)
+
+    # -- statistics and reconfiguration -----------------------------------------
+    def extras(self, prefix: str) -> dict:
+        """What /diagnostics adds to the stream's statistics."""
+        s = self.streams[prefix]
+        out = {"rejected": s.rejected, "floored": s.floored, "pending": len(s.line)}
+        timing = self.timing[prefix]
+        if isinstance(timing, RealtimeStream):
+            out["release_error_max_ms"] = timing.release_error_max_s * 1e3
+            out["release_error_mean_ms"] = timing.release_error_mean_s * 1e3
+        return out
+
+    def summary(self, prefix: str) -> str:
+        """The stream's final line."""
+        s = self.streams[prefix]
+        st = s.stats
+        ms = "n/a" if math.isnan(st.delay_min) else (
+            f"{st.delay_min * 1e3:.3f}/{st.delay_mean * 1e3:.3f}/{st.delay_max * 1e3:.3f} ms")
+        extra = self.extras(prefix)
+        err = ""
+        if "release_error_max_ms" in extra:
+            err = (f", release error mean {extra['release_error_mean_ms']:.3f} ms, "
+                   f"max {extra['release_error_max_ms']:.3f} ms")
+        return (f"{prefix} finished: received {st.received}, delivered {st.delivered}, lost "
+                f"{st.dropped_loss}, late {st.dropped_late}, clipped {st.clipped}, rejected "
+                f"{s.rejected}, delay min/mean/max {ms}{err}")
+
+    def reconfigure(self, changed: dict) -> list[str]:
+        """New delay law and loss model of each stream whose (checked) parameters changed;
+        samples in flight keep their delay. Returns one line per stream; ParamError, with
+        nothing changed, when one cannot be built."""
+        values = {**self.p, **changed}
+        rebuilt = {prefix: build_stream(values, prefix, self.models[prefix].rngs)
+                   for prefix in sorted({name.split(".", 1)[0] for name in changed})}
+        self.p.update(changed)
+        lines = []
+        for prefix, model in rebuilt.items():
+            old = self.models[prefix].description
+            self.models[prefix] = model
+            if prefix in self.streams:
+                self.streams[prefix].set_model(model.law, model.loss)
+            lines.append(f"{prefix}: now {model.description} (was {old})")
+        return lines

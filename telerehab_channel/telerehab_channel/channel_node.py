@@ -26,7 +26,6 @@ their delay.
 """
 from __future__ import annotations
 
-import math
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -36,17 +35,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
-from telerehab_common.endpoints import core_host, publisher, subscription
-from telerehab_common.node_main import run_node
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
-from telerehab_common.ros_params import declare_params
+from telerehab_common.ros.endpoints import core_host, publisher, subscription
+from telerehab_common.ros.node_main import run_node
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
+from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.spec import ParamError, check_value
 from telerehab_msgs.msg import ChannelStats as ChannelStatsMsg
 from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
 
 from .channel_core import ChannelCore, Emit
-from .config import CHANNEL_PARAMS, RECONFIGURABLE, STREAMS, build_stream, build_streams
-from .laws import RealtimeStream
+from .config import CHANNEL_PARAMS, RECONFIGURABLE, STREAMS, build_streams
 
 _SPECS = {s.name: s for s in CHANNEL_PARAMS}
 
@@ -190,21 +188,12 @@ class ChannelNode(Node):
         msg.header.frame_id = "final" if final else ""
         self.pub_stats.publish(msg)
 
-    def _extra(self, prefix: str) -> dict:
-        s = self.streams[prefix]
-        out = {"rejected": s.rejected, "floored": s.floored, "pending": len(s.line)}
-        timing = self.core.timing[prefix]
-        if isinstance(timing, RealtimeStream):
-            out["release_error_max_ms"] = timing.release_error_max_s * 1e3
-            out["release_error_mean_ms"] = timing.release_error_mean_s * 1e3
-        return out
-
     def _publish_diagnostics(self, final: bool) -> None:
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_name(),
                                   hardware_id="channel",
                                   message="run finished" if final else "running")
         values = {f"{prefix}.{k}": v for prefix in self.streams
-                  for k, v in self._extra(prefix).items()}
+                  for k, v in self.core.extras(prefix).items()}
         values["final"] = final
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
@@ -213,19 +202,7 @@ class ChannelNode(Node):
 
     def _stream_done(self, prefix: str, ns: int) -> None:
         self._publish_stats(prefix, ns, final=True)
-        s = self.streams[prefix]
-        st = s.stats
-        ms = "n/a" if math.isnan(st.delay_min) else (
-            f"{st.delay_min * 1e3:.3f}/{st.delay_mean * 1e3:.3f}/{st.delay_max * 1e3:.3f} ms")
-        extra = self._extra(prefix)
-        err = ""
-        if "release_error_max_ms" in extra:
-            err = (f", release error mean {extra['release_error_mean_ms']:.3f} ms, "
-                   f"max {extra['release_error_max_ms']:.3f} ms")
-        self.get_logger().info(
-            f"{prefix} finished: received {st.received}, delivered {st.delivered}, lost "
-            f"{st.dropped_loss}, late {st.dropped_late}, clipped {st.clipped}, rejected "
-            f"{s.rejected}, delay min/mean/max {ms}{err}")
+        self.get_logger().info(self.core.summary(prefix))
         if self.core.finished:
             self.finished = True
             self._publish_diagnostics(final=True)
@@ -246,21 +223,13 @@ class ChannelNode(Node):
                 return SetParametersResult(successful=False, reason=str(exc))
         if not changed:
             return SetParametersResult(successful=True)
-        values = {**self.p, **changed}
-        rebuilt = {}
-        for prefix in {name.split(".", 1)[0] for name in changed}:
-            try:
-                rebuilt[prefix] = build_stream(values, prefix, self.models[prefix].rngs)
-            except ParamError as exc:
-                self.get_logger().warning(f"parameter change refused: {exc}")
-                return SetParametersResult(successful=False, reason=str(exc))
-        self.p.update(changed)
-        for prefix, model in rebuilt.items():
-            old = self.models[prefix].description
-            self.models[prefix] = model
-            if prefix in self.streams:
-                self.streams[prefix].set_model(model.law, model.loss)
-            self.get_logger().info(f"{prefix}: now {model.description} (was {old})")
+        try:
+            lines = self.core.reconfigure(changed)
+        except ParamError as exc:
+            self.get_logger().warning(f"parameter change refused: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        for line in lines:
+            self.get_logger().info(line)
         return SetParametersResult(successful=True)
 
 

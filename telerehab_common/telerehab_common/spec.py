@@ -2,7 +2,7 @@
 
 Every tunable of a node is one :class:`ParamSpec`: name, default, description and the
 allowed range. The node turns the table into ROS parameters with descriptors
-(telerehab_common.ros_params); the launcher checks scenario files and ``--set`` values
+(telerehab_common.ros.ros_params); the launcher checks scenario files and ``--set`` values
 against the same table before it starts a process, so a bad value is one clear line.
 """
 from __future__ import annotations

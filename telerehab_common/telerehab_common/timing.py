@@ -1,11 +1,12 @@
 """Sample grid of a run and loop-timing statistics. No ROS."""
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SampleGrid", "LoopTimer", "DeadlineSchedule"]
+__all__ = ["SampleGrid", "LoopTimer", "DeadlineSchedule", "RealTimeFactorWatch"]
 
 
 @dataclass(frozen=True)
@@ -128,3 +129,29 @@ class LoopTimer:
                 "late_ticks": int(np.count_nonzero(late > self.nominal)),
             })
         return out
+
+
+class RealTimeFactorWatch:
+    """The real-time factor of a realtime loop over the last ``window`` wall seconds:
+    simulated time advanced / wall time passed, from marks (wall, sample index). It is
+    judged only once a whole window has passed, and not before ``grace_until`` (start-up).
+    """
+
+    def __init__(self, period: float, window: float, minimum: float, grace_until: float):
+        self.period = period
+        self.window = window
+        self.minimum = minimum
+        self.grace_until = grace_until
+        self.marks: deque[tuple[float, int]] = deque()
+
+    def below(self, wall: float, k: int) -> tuple[float, float] | None:
+        """(factor, seconds it spans) when the factor is below ``minimum`` (0: never),
+        else None."""
+        self.marks.append((wall, k))
+        while len(self.marks) > 2 and wall - self.marks[1][0] >= self.window:
+            self.marks.popleft()
+        then, k_then = self.marks[0]
+        if self.minimum <= 0 or wall - then < self.window or then < self.grace_until:
+            return None
+        rtf = (k - k_then) * self.period / (wall - then)
+        return (rtf, wall - then) if rtf < self.minimum else None

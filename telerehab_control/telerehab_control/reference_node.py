@@ -10,11 +10,11 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from telerehab_common.endpoints import publisher, subscription
+from telerehab_common.ros.endpoints import publisher, subscription
 from telerehab_common.checks import set_stamp, stamp_ns
-from telerehab_common.node_main import run_node
-from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS
-from telerehab_common.ros_params import declare_params
+from telerehab_common.ros.node_main import run_node
+from telerehab_common.ros.qos import LATCHED_QOS, REFERENCE_QOS
+from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.spec import ParamError
 from telerehab_common.timing import SampleGrid
 

@@ -12,10 +12,10 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 
 from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
-from telerehab_common.endpoints import core_host, publisher, subscription
-from telerehab_common.node_main import run_node
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, loop_qos
-from telerehab_common.ros_params import declare_params
+from telerehab_common.ros.endpoints import core_host, publisher, subscription
+from telerehab_common.ros.node_main import run_node
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, loop_qos
+from telerehab_common.ros.ros_params import declare_params
 from telerehab_msgs.msg import JointTorque
 
 from .config import SYNTHESIS_PARAMS, build_synthesis

@@ -15,10 +15,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
-from telerehab_common.endpoints import core_host, publisher, subscription
-from telerehab_common.node_main import run_node
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
-from telerehab_common.ros_params import declare_params
+from telerehab_common.ros.endpoints import core_host, publisher, subscription
+from telerehab_common.ros.node_main import run_node
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros.ros_params import declare_params
 from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, Score
 
 from .config import EVAL_PARAMS

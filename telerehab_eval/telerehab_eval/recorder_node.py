@@ -47,10 +47,10 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from telerehab_common.node_main import NodeExit, run_nodes
-from telerehab_common.qos import (CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS,
+from telerehab_common.ros.node_main import NodeExit, run_nodes
+from telerehab_common.ros.qos import (CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS,
                                   STATUS_QOS)
-from telerehab_common.ros_params import declare_params
+from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.run_params import COMMON_PARAMS
 from telerehab_common.spec import ParamError, ParamSpec
 
@@ -67,7 +67,7 @@ _SAMPLE_TOPICS = ("/master/joint_states", "/master/human_torque", "/master/comma
                   "/slave/joint_states", "/slave/human_torque", "/slave/command",
                   "/slave/controller_state", "/slave/therapist_torque", "/slave/reference")
 
-# QoS of each topic of the bilateral graph (docs/topics.md, telerehab_common.qos)
+# QoS of each topic of the bilateral graph (docs/topics.md, telerehab_common.ros.qos)
 GRAPH_QOS: dict[str, QoSProfile] = {
     **{t: SAMPLE_QOS for t in _SAMPLE_TOPICS},
     "/master/reference": REFERENCE_QOS,
@@ -365,7 +365,7 @@ class RecorderNode(Node):
 
 
 def main(args=None) -> int:
-    """The recorder alone in its process (telerehab_common.node_main.run_nodes): SIGINT and
+    """The recorder alone in its process (telerehab_common.ros.node_main.run_nodes): SIGINT and
     SIGTERM only set a flag, so no message is lost half-way through a write; it then takes
     what is still waiting and closes the bag."""
     return run_nodes([("recorder", RecorderNode)], args=args)

@@ -2,7 +2,7 @@
 
 Every selected topic gets one publisher with the topic's recorded offered QoS
 (history, depth, reliability, durability of the first profile in the bag; the graph's
-profile from telerehab_common.qos when the bag has none) and its messages are published
+profile from telerehab_common.ros.qos when the bag has none) and its messages are published
 as the recorded CDR bytes, never deserialized.
 
 Choices:
@@ -46,7 +46,7 @@ from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from telerehab_common.qos import CLOCK_QOS
+from telerehab_common.ros.qos import CLOCK_QOS
 
 from .bag import Bag, BagError, TopicSummary
 

@@ -1,5 +1,5 @@
-"""Plant nodes: the simulated master (exoskeleton or QUBE with its patient) and slave
-(the therapist's exoskeleton or QUBE, eq. 4.2).
+"""Plant node: the simulated master (exoskeleton or QUBE with its patient); the slave (the
+therapist's exoskeleton or QUBE, eq. 4.2) is the same node on /slave (slave_plant_node.py).
 
 Topics (docs/topics.md), SITE = master | slave: publishes /SITE/joint_states
 (sensor_msgs/JointState: q, q', applied motor torque as effort), /SITE/human_torque
@@ -19,7 +19,6 @@ loop statistics.
 from __future__ import annotations
 
 import time
-from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -30,12 +29,12 @@ from std_msgs.msg import Header
 
 import numpy as np
 
-from telerehab_common.endpoints import core_host, publisher, subscription
+from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
-from telerehab_common.node_main import NodeExit, run_node
-from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
-from telerehab_common.ros_params import declare_params
-from telerehab_common.timing import DeadlineSchedule, LoopTimer
+from telerehab_common.ros.node_main import NodeExit, run_node
+from telerehab_common.ros.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
+from telerehab_common.ros.ros_params import declare_params
+from telerehab_common.timing import DeadlineSchedule, LoopTimer, RealTimeFactorWatch
 from telerehab_msgs.msg import JointTorque
 
 from .config import PLANT_NODE_PARAMS as NODE_PARAMS
@@ -91,7 +90,7 @@ class MasterPlantNode(Node):
         self.wall_epoch = 0.0
         self.schedule: DeadlineSchedule | None = None
         self.last_diag_wall = time.monotonic()
-        self.rtf_marks: deque[tuple[float, int]] = deque()
+        self.rtf_watch: RealTimeFactorWatch | None = None
         self.get_logger().info(
             f"{p['testbed']} plant, {self.n} joint(s), period {p['period'] * 1e3:g} ms, "
             f"{p['mode']}, waiting for peers")
@@ -147,6 +146,9 @@ class MasterPlantNode(Node):
         else:
             burst = 1 + int(round(p["max_catch_up"] / p["period"]))
             self.schedule = DeadlineSchedule(self.wall_epoch, p["period"], burst)
+            # the real-time factor is judged from 1 s after the epoch (start-up grace)
+            self.rtf_watch = RealTimeFactorWatch(p["period"], p["rtf_window"], p["min_rtf"],
+                                                 self.wall_epoch + 1.0)
             # the steady clock is time.monotonic()'s: the timer's ticks and the deadlines
             # cannot drift apart
             self.rt_timer = self.create_timer(p["period"], self.on_realtime_tick, clock=self.steady)
@@ -299,17 +301,11 @@ class MasterPlantNode(Node):
     def _check_rtf(self, wall: float) -> None:
         """Realtime: stop when the loop keeps less than min_rtf of real time over a window
         (the plant says it cannot, instead of running a slowed loop with a human in it)."""
-        self.rtf_marks.append((wall, self.k))
-        window = self.p["rtf_window"]
-        while len(self.rtf_marks) > 2 and wall - self.rtf_marks[1][0] >= window:
-            self.rtf_marks.popleft()
-        then, k_then = self.rtf_marks[0]
-        if self.p["min_rtf"] <= 0 or wall - then < window or then < self.wall_epoch + 1.0:
-            return
-        rtf = (self.k - k_then) * self.grid.period / (wall - then)
-        if rtf < self.p["min_rtf"]:
+        low = self.rtf_watch.below(wall, self.k)
+        if low is not None:
+            rtf, span = low
             self._stop_on_fault(
-                f"realtime: real-time factor {rtf:.2f} over the last {wall - then:.1f} s is below "
+                f"realtime: real-time factor {rtf:.2f} over the last {span:.1f} s is below "
                 f"min_rtf {self.p['min_rtf']:g}: this machine cannot run the loop at "
                 f"{self.grid.period * 1e3:g} ms; stopped with zero torque (use lockstep, a longer "
                 "period, or split the sites over two hosts)")
@@ -351,19 +347,8 @@ class MasterPlantNode(Node):
             f"RTF {stats['real_time_factor']:.2f}; holding zero torque")
 
 
-class SlavePlantNode(MasterPlantNode):
-    SITE = "slave"
-
-    def __init__(self, name: str = "slave_plant", **kwargs):
-        super().__init__(name, **kwargs)
-
-
 def main(args=None) -> int:
     return run_node(MasterPlantNode, args)
-
-
-def slave_main(args=None) -> int:
-    return run_node(SlavePlantNode, args)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,8 @@ from telerehab_common.core import Host
 from telerehab_common.timing import SampleGrid
 
 from .humans import GatedIntegralTherapist
-from .input_device import TherapistConfig, clip_torque
+from .axes import clip_torque
+from .therapist_config import TherapistConfig
 
 __all__ = ["SAME_AS_STATE", "TherapistCore"]
 

@@ -6,7 +6,7 @@ epoch), and per ``source``:
 - ``integral``: /slave/reference (telerehab_msgs/SiteMotion, q_desL = desired_position;
   empty arrays: nothing arrived yet, q_desL = q_s); tau_t = -K_t int(q_desL - q_s) dt from
   each joint's ``bilateral_start`` (region E), (4.19).
-- ``evdev``: a Linux input device or raw event file/FIFO (input_device.EvdevReader);
+- ``evdev``: a Linux input device or raw event file/FIFO (evdev_input.EvdevReader);
   with ``force_feedback``, ``feedback_topic`` (JointTorque) is rendered on the device.
 - ``joy``: sensor_msgs/Joy on ``joy_topic``; zero torque after ``joy_timeout`` without one.
 
@@ -28,15 +28,17 @@ from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Header
 
 from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns
-from telerehab_common.endpoints import core_host, publisher, subscription
-from telerehab_common.node_main import run_node
-from telerehab_common.qos import LATCHED_QOS, LOOP_QOS_REALTIME, SAMPLE_QOS, loop_qos
+from telerehab_common.ros.endpoints import core_host, publisher, subscription
+from telerehab_common.ros.node_main import run_node
+from telerehab_common.ros.qos import LATCHED_QOS, LOOP_QOS_REALTIME, SAMPLE_QOS, loop_qos
 from telerehab_common.ratelog import KeyedThrottle
-from telerehab_common.ros_params import declare_params
+from telerehab_common.ros.ros_params import declare_params
 from telerehab_msgs.msg import JointTorque, SiteMotion
 
-from .input_device import (THERAPIST_PARAMS, ConstantForce, EvdevReader, axis_torques,
-                           clip_torque, therapist_config)
+from .axes import axis_torques, clip_torque
+from .evdev_input import EvdevReader
+from .force_feedback import ConstantForce
+from .therapist_config import THERAPIST_PARAMS, therapist_config
 from .therapist_core import SAME_AS_STATE, TherapistCore
 
 __all__ = ["TherapistNode", "THERAPIST_PARAMS", "main"]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import rclpy
 
-from telerehab_common.executor import make_executor
+from telerehab_common.ros.executor import make_executor
 from telerehab_common.process import die_with_parent
 
 REPO = Path(__file__).resolve().parents[2]

@@ -10,7 +10,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from harness import NodeProcess, REPO, PeerNode
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.spec import resolve
 from telerehab_control.config import SYNTHESIS_PARAMS, build_synthesis
 from telerehab_launch.scenario import load

@@ -20,7 +20,7 @@ from std_msgs.msg import Header
 
 from harness import NodeProcess, PeerNode
 from telerehab_common.checks import set_stamp, stamp_ns
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS
 from telerehab_msgs.msg import ChannelStats, ControllerState, JointTorque, SiteMotion
 
 MS = 1_000_000

@@ -1,4 +1,4 @@
-"""The executors of telerehab_common.executor keep the guarantees the nodes rely on.
+"""The executors of telerehab_common.ros.executor keep the guarantees the nodes rely on.
 
 In-process, on the test's own ROS_DOMAIN_ID: timers, subscriptions in order, NodeExit out of
 a callback, services and clients, guard conditions, tasks, entities created or destroyed
@@ -15,8 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from telerehab_common.executor import EXECUTORS, WaitSetExecutor, make_executor
-from telerehab_common.node_main import NodeExit
+from telerehab_common.ros.executor import EXECUTORS, WaitSetExecutor, make_executor
+from telerehab_common.ros.node_main import NodeExit
 
 KINDS = ("waitset", "single")
 
@@ -207,7 +207,7 @@ def test_spin_until_future_complete_times_out(ctx, kind):
 
 def test_node_parameter_chooses_the_executor(ctx):
     """Every telerehab node declares ``executor`` (a ROS parameter with its choices)."""
-    from telerehab_common.node_main import executor_of
+    from telerehab_common.ros.node_main import executor_of
     from telerehab_control.reference_node import ReferenceNode
     node = ReferenceNode(context=ctx, cli_args=["--ros-args", "-p", "executor:=single"])
     assert executor_of(node) == "single"

@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from harness import REPO, NodeProcess, PeerNode, read_in_other_process, telerehab
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_msgs.msg import JointTorque
 
 from test_cli_runs import _children_of, _start_launcher

@@ -9,7 +9,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from harness import NodeProcess, REPO, PeerNode
-from telerehab_common.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS
 from telerehab_msgs.msg import ControllerState, JointTorque
 
 SCENARIO = REPO / "scripts" / "telerehab_launch" / "config"

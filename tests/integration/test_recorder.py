@@ -20,7 +20,7 @@ from std_msgs.msg import Header
 
 from harness import ChildProcess, NodeProcess, PeerNode, node_env, read_in_other_process
 from telerehab_common.checks import set_stamp
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_eval.bag import Bag, BagError, repair
 from telerehab_eval.offline import score_bag
 from telerehab_msgs.msg import ControllerState, JointTorque, Score
@@ -234,8 +234,8 @@ class _FullDisk:
 def test_write_error_stops_the_recorder_with_code_1(domain_id, tmp_path):
     """A full disk while recording (the node in-process, its sink failing): the node ends with
     NodeExit(1) and one line naming the error."""
-    from telerehab_common.executor import make_executor
-    from telerehab_common.node_main import NodeExit
+    from telerehab_common.ros.executor import make_executor
+    from telerehab_common.ros.node_main import NodeExit
     from telerehab_eval.bag import BagSink
     from telerehab_eval.recorder_node import RecorderNode
 

@@ -17,7 +17,7 @@ from std_msgs.msg import Header
 
 from harness import NodeProcess, PeerNode, telerehab
 from telerehab_common.checks import set_stamp, stamp_ns
-from telerehab_common.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import CLOCK_QOS, LATCHED_QOS, SAMPLE_QOS
 from telerehab_eval.bag import Bag, BagError, BagSink, TopicSummary, make_qos
 from telerehab_eval.replay import CLOCK_PERIOD_NS, _select, qos_profile
 from telerehab_msgs.msg import JointTorque, Score

@@ -13,11 +13,11 @@ from std_msgs.msg import Header
 
 from harness import NodeProcess, PeerNode
 from telerehab_common.checks import set_stamp, stamp_ns
-from telerehab_common.qos import LATCHED_QOS, SAMPLE_QOS
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.timing import SampleGrid
 from telerehab_msgs.msg import JointTorque, SiteMotion
 from telerehab_plant.humans import IntegralTherapist
-from telerehab_plant.input_device import pack_events
+from telerehab_plant.evdev_input import pack_events
 
 QUBE = ["-p", "testbed:=qube", "-p", "joint_names:=[joint1]", "-p", "period:=0.001"]
 NAMES = ["joint1"]

@@ -14,9 +14,10 @@ from evdev import ecodes
 from telerehab_common.spec import ParamError, resolve
 from telerehab_common.timing import SampleGrid
 from telerehab_plant.humans import GatedIntegralTherapist, IntegralTherapist
-from telerehab_plant.input_device import (THERAPIST_PARAMS, AxisMap, ConstantForce, EvdevReader,
-                                          RawEventFile, clip_torque, pack_events,
-                                          therapist_config)
+from telerehab_plant.axes import AxisMap, clip_torque
+from telerehab_plant.evdev_input import EvdevReader, RawEventFile, pack_events
+from telerehab_plant.force_feedback import ConstantForce
+from telerehab_plant.therapist_config import THERAPIST_PARAMS, therapist_config
 
 ABS, SYN = ecodes.EV_ABS, ecodes.EV_SYN
 

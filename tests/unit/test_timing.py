@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from telerehab_common.timing import DeadlineSchedule, LoopTimer
+from telerehab_common.timing import DeadlineSchedule, LoopTimer, RealTimeFactorWatch
 
 T = 0.001
 
@@ -80,3 +80,22 @@ def test_bad_schedule_is_refused():
         DeadlineSchedule(0.0, 0.0)
     with pytest.raises(ValueError):
         DeadlineSchedule(0.0, T, max_burst=0)
+
+
+def test_real_time_factor_watch_judges_whole_windows_after_the_grace():
+    """A loop that advances 0.5 ms of simulated time per wall millisecond has a real-time
+    factor of 0.5: below 0.7 once a whole 2 s window has passed after the grace, never
+    before; a loop at full speed never."""
+    slow = RealTimeFactorWatch(period=0.001, window=2.0, minimum=0.7, grace_until=1.0)
+    full = RealTimeFactorWatch(period=0.001, window=2.0, minimum=0.7, grace_until=1.0)
+    got = []
+    for i in range(0, 5001, 50):                 # every 50 ms of wall time, 5 s
+        wall = i * 1e-3
+        got.append((wall, slow.below(wall, i // 2)))
+        assert full.below(wall, i) is None
+    first = next(w for w, low in got if low is not None)
+    assert first == pytest.approx(3.0)           # the grace ends at 1 s, a window is 2 s
+    assert all(low is None for w, low in got if w < first)
+    rtf, span = got[-1][1]
+    assert rtf == pytest.approx(0.5, abs=0.02) and span == pytest.approx(2.0, abs=0.06)
+    assert RealTimeFactorWatch(0.001, 2.0, 0.0, 0.0).below(10.0, 0) is None   # 0: never

@@ -38,7 +38,7 @@ from telerehab_eval.config import EVAL_PARAMS
 from telerehab_eval.evaluator_core import EvaluatorCore
 from telerehab_plant.config import PLANT_NODE_PARAMS, build_master_plant, build_slave_plant
 from telerehab_plant.plant_core import PlantCore, PlantFault
-from telerehab_plant.input_device import THERAPIST_PARAMS, therapist_config
+from telerehab_plant.therapist_config import THERAPIST_PARAMS, therapist_config
 from telerehab_plant.therapist_core import SAME_AS_STATE, TherapistCore
 
 __all__ = ["BILATERAL_NODES", "simulate_bilateral", "resolve_bilateral"]

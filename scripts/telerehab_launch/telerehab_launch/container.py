@@ -40,7 +40,7 @@ def main(argv=None) -> int:
 
     from functools import partial
 
-    from telerehab_common.node_main import run_nodes
+    from telerehab_common.ros.node_main import run_nodes
 
     from .registry import NODES, node_class, ros_args
 

@@ -341,7 +341,7 @@ class _Monitor:
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Header
 
-        from telerehab_common.qos import LATCHED_QOS, STATUS_QOS
+        from telerehab_common.ros.qos import LATCHED_QOS, STATUS_QOS
         from telerehab_msgs.msg import Score
 
         self.node = Node(name, context=context)
@@ -433,231 +433,314 @@ class _Progress:
 
 def run_scenario(opts: RunOptions) -> dict:
     """Run one scenario to the end; returns the metrics dict (also written to metrics.json)."""
+    run = _Run(opts)
+    run.open()
     try:
-        sc, values = prepare(opts)
-    except (ScenarioError, ParamError) as exc:
-        raise RunError(str(exc)) from None
-    mode = values["master_plant"]["mode"]
-    duration = values["master_plant"]["duration"]
-    controller = values.get("master_controller", {}).get("controller", "")
-    seed = values["master_plant"]["seed"]
-    site = opts.site
-    layout = default_layout(opts.compose, mode, "slave_plant" in sc.nodes)
-    if site is not None and "slave_plant" not in sc.nodes:
-        raise RunError(f"site: scenario '{sc.name}' is not bilateral (no slave_plant)")
-    started = site.nodes(sc.nodes) if site is not None else list(sc.nodes)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    tag = f"-{site.role}" if site is not None else ""
-    out = Path(opts.out or Path("runs") / f"{sc.name}-{controller}-{mode}{tag}-{stamp}")
-    try:
-        (out / "logs").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
-    if RECORDER in started:
-        if (out / "bag").exists():
-            raise RunError(f"{out / 'bag'} exists already; choose another --out")
-        sc.set(RECORDER, "output", str(out / "bag"))
-    params_file = out / "params.yaml"
-    params_file.write_text(sc.to_yaml())
+        run.start_supervisor()
+        run.start_nodes()
+        run.raise_priorities()
+        run.announce()
+        run.supervise()
+        run.finish()
+    except KeyboardInterrupt:
+        raise RunError("interrupted") from None
+    finally:
+        run.close()
+    return run.report()
 
-    if site is not None:       # both sites must meet on one domain: no pid-based default
-        domain = opts.domain_id if opts.domain_id is not None else 0
-        for key, value in site.env().items():
-            if value:
-                os.environ[key] = value
-            else:
-                os.environ.pop(key, None)
-    else:
-        domain = opts.domain_id if opts.domain_id is not None else _free_domain_id()
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
-               RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] {message}")
 
-    import rclpy
+class _Run:
+    """One run of :func:`run_scenario`, in named steps: the validated scenario and its
+    output folder, the environment of the domain, the supervisor node (with the site link),
+    the node processes (or nodes composed in this process), the priorities and the host
+    guard, supervision to the end, shutdown, and the report."""
 
-    from telerehab_common.executor import make_executor
-    from telerehab_common.graph_guard import GraphGuard, install_graph_guard
-    from telerehab_common.node_main import NodeExit
+    def __init__(self, opts: RunOptions):
+        try:
+            self.sc, self.values = sc, values = prepare(opts)
+        except (ScenarioError, ParamError) as exc:
+            raise RunError(str(exc)) from None
+        self.opts = opts
+        self.mode = values["master_plant"]["mode"]
+        self.duration = values["master_plant"]["duration"]
+        self.controller = values.get("master_controller", {}).get("controller", "")
+        self.seed = values["master_plant"]["seed"]
+        self.site = site = opts.site
+        self.layout = default_layout(opts.compose, self.mode, "slave_plant" in sc.nodes)
+        if site is not None and "slave_plant" not in sc.nodes:
+            raise RunError(f"site: scenario '{sc.name}' is not bilateral (no slave_plant)")
+        self.started = site.nodes(sc.nodes) if site is not None else list(sc.nodes)
+        self.slave = site is not None and site.role == "slave"
+        self.out = self._output_folder()
+        self.domain, self.env = self._environment()
+        self.children: list[_Child] = []
+        self.composed: list = []
+        self.monitor = self.link = self.guard = None
+        self.finished = False
+        self.cpu0 = self.cpu = None
+        self.subscribers: dict = {}
 
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    executor = make_executor(values[started[0]].get("executor", "waitset"), context=context)
-    children: list[_Child] = []
-    composed = []
-    monitor = None
-    link = None
-    guard = None
-    finished = False
-    cpu0 = cpu = None
-    subscribers: dict = {}
-    progress = _Progress(duration, opts.progress and not opts.quiet)
-    wall0 = time.monotonic()
-    try:
-        slave = site is not None and site.role == "slave"
-        monitor = _Monitor(context, mode, opts.launcher_node,
-                           "slave_plant" if slave else "master_plant")
-        if values[started[0]].get("graph_check", True):
+    # -- before any process ---------------------------------------------------
+    def _output_folder(self) -> Path:
+        """DIR (created), DIR/params.yaml written, the recorder's DIR/bag set."""
+        sc, site = self.sc, self.site
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        tag = f"-{site.role}" if site is not None else ""
+        out = Path(self.opts.out or Path("runs") / f"{sc.name}-{self.controller}-{self.mode}"
+                   f"{tag}-{stamp}")
+        try:
+            (out / "logs").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
+        if RECORDER in self.started:
+            if (out / "bag").exists():
+                raise RunError(f"{out / 'bag'} exists already; choose another --out")
+            sc.set(RECORDER, "output", str(out / "bag"))
+        self.params_file = out / "params.yaml"
+        self.params_file.write_text(sc.to_yaml())
+        return out
+
+    def _environment(self) -> tuple[int, dict]:
+        """The domain and discovery settings (this process's and its children's)."""
+        opts, site = self.opts, self.site
+        if site is not None:       # both sites must meet on one domain: no pid-based default
+            domain = opts.domain_id if opts.domain_id is not None else 0
+            for key, value in site.env().items():
+                if value:
+                    os.environ[key] = value
+                else:
+                    os.environ.pop(key, None)
+        else:
+            domain = opts.domain_id if opts.domain_id is not None else _free_domain_id()
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+        return domain, dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
+                            RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] {message}")
+
+    # -- start ------------------------------------------------------------------
+    def open(self) -> None:
+        import rclpy
+
+        from telerehab_common.ros.executor import make_executor
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain)
+        self.executor = make_executor(self.values[self.started[0]].get("executor", "waitset"),
+                                      context=self.context)
+        self.progress = _Progress(self.duration, self.opts.progress and not self.opts.quiet)
+        self.wall0 = time.monotonic()
+
+    def start_supervisor(self) -> None:
+        """The launcher's node: run progress, the graph guard, the site link (handshake)."""
+        from telerehab_common.ros.graph_guard import GraphGuard
+        sc, site = self.sc, self.site
+        self.monitor = _Monitor(self.context, self.mode, self.opts.launcher_node,
+                                "slave_plant" if self.slave else "master_plant")
+        if self.values[self.started[0]].get("graph_check", True):
             # the run's supervisor checks every topic of the map whose node is in the
             # scenario, also those no node reads (a stray there spoils the bag)
-            GraphGuard(monitor.node, _run_id(opts), topics=topics_of(sc.nodes))
-        executor.add_node(monitor.node)
+            GraphGuard(self.monitor.node, _run_id(self.opts), topics=topics_of(sc.nodes))
+        self.executor.add_node(self.monitor.node)
         if site is not None:
             from .site import SiteLink, identity, site_banner
-            link = SiteLink(monitor.node, site, identity(sc.name, values), _say)
-            _say(f"{site.role} site of {sc.name} ({mode}) on ROS_DOMAIN_ID={domain}, "
+            self.link = SiteLink(self.monitor.node, site, identity(sc.name, self.values), _say)
+            _say(f"{site.role} site of {sc.name} ({self.mode}) on ROS_DOMAIN_ID={self.domain}, "
                  f"{site_banner(site)}; waiting for the {site.peer_role} site "
                  f"(up to {site.peer_timeout:g} s)")
-            _handshake(executor, link, site, sc.name)
+            _handshake(self.executor, self.link, site, sc.name)
             _say(f"peer ok: the {site.peer_role} site agrees on {sc.name} "
-                 f"(parameters {link.ident['params_hash']}); starting {', '.join(started)}")
-        if layout == "all":
-            for name in started:
+                 f"(parameters {self.link.ident['params_hash']}); starting "
+                 f"{', '.join(self.started)}")
+
+    def start_nodes(self) -> None:
+        """Layout 'all': every node in this process; otherwise one child process per
+        process group (a node alone, or a site container)."""
+        from telerehab_common.ros.graph_guard import install_graph_guard
+        if self.layout == "all":
+            for name in self.started:
                 try:
-                    node = node_class(name)(name, context=context,
-                                            cli_args=ros_args(name, params_file, mode))
+                    node = node_class(name)(name, context=self.context,
+                                            cli_args=ros_args(name, self.params_file, self.mode))
                 except ParamError as exc:
                     raise RunError(f"node {name}: {exc}") from None
-                composed.append(node)
+                self.composed.append(node)
                 install_graph_guard(node)
-                executor.add_node(node)
-        channel_site = site.channel if site is not None else "master"
-        for proc_name, names in process_groups(started, layout, channel_site):
+                self.executor.add_node(node)
+        channel_site = self.site.channel if self.site is not None else "master"
+        for proc_name, names in process_groups(self.started, self.layout, channel_site):
             if len(names) == 1 and proc_name == names[0]:
-                argv = [_executable(NODES[proc_name])] + ros_args(proc_name, params_file, mode)
-                child_env = env
+                argv = ([_executable(NODES[proc_name])]
+                        + ros_args(proc_name, self.params_file, self.mode))
+                child_env = self.env
             else:
-                argv = container_argv(names, params_file, mode)
-                child_env = dict(env, RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}] {message}")
-            children.append(_Child(proc_name, argv, child_env, out / "logs" / f"{proc_name}.log",
-                                   echo=not opts.quiet, members=names))
-        prio = max((values[n]["thread_priority"] for n in started), default=0)
-        if mode == "realtime" and prio:
-            # before the nodes reach SCHED_FIFO: a process above them that demotes them and
-            # ends the run when they hold the cores (telerehab_common.host_guard)
-            pids = ((lambda: [os.getpid()]) if layout == "all"
-                    else (lambda: [c.proc.pid for c in children]))
-            guard = HostGuard(pids, priority=guard_priority(prio)).start()
-            if guard.warning:
-                _say(f"warning: {guard.warning}")
-        if site is not None and mode == "realtime" and prio and layout != "all":
+                argv = container_argv(names, self.params_file, self.mode)
+                child_env = dict(self.env,
+                                 RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}] {message}")
+            self.children.append(_Child(proc_name, argv, child_env,
+                                        self.out / "logs" / f"{proc_name}.log",
+                                        echo=not self.opts.quiet, members=names))
+
+    def raise_priorities(self) -> None:
+        """Realtime: the host guard above the nodes, and this process's own priority where
+        it runs a heartbeat (site) or the loop itself (layout 'all')."""
+        prio = max((self.values[n]["thread_priority"] for n in self.started), default=0)
+        if self.mode != "realtime" or not prio:
+            return
+        # before the nodes reach SCHED_FIFO: a process above them that demotes them and
+        # ends the run when they hold the cores (telerehab_common.host_guard)
+        children = self.children
+        pids = ((lambda: [os.getpid()]) if self.layout == "all"
+                else (lambda: [c.proc.pid for c in children]))
+        self.guard = HostGuard(pids, priority=guard_priority(prio)).start()
+        if self.guard.warning:
+            _say(f"warning: {self.guard.warning}")
+        if (self.site is not None and self.layout != "all") or self.composed:
             # the site's heartbeat must not starve behind its own SCHED_FIFO nodes (set after
-            # the children were forked, so that they do not inherit it)
+            # the children were forked, so that they do not inherit it); one process: the
+            # launcher's own threads run the loop
             reason = set_fifo_priority(prio)
             if reason:
                 print(f"telerehab: warning: {reason}", file=sys.stderr, flush=True)
-        if composed and mode == "realtime" and prio:
-            # one process: the launcher's own threads run the loop
-            reason = set_fifo_priority(prio)
-            if reason:
-                print(f"telerehab: warning: {reason}", file=sys.stderr, flush=True)
-        if not opts.quiet:
-            print(f"telerehab: {sc.name} ({controller}, {mode}, seed {seed}, {duration:g} s) "
-                  f"on ROS_DOMAIN_ID={domain}, {'one process' if layout == 'all' else f'{len(children)} processes'}"
-                  f"; output in {out}", file=sys.stderr, flush=True)
+
+    def announce(self) -> None:
+        if not self.opts.quiet:
+            where = ("one process" if self.layout == "all"
+                     else f"{len(self.children)} processes")
+            print(f"telerehab: {self.sc.name} ({self.controller}, {self.mode}, seed {self.seed}, "
+                  f"{self.duration:g} s) on ROS_DOMAIN_ID={self.domain}, {where}"
+                  f"; output in {self.out}", file=sys.stderr, flush=True)
+
+    # -- to the end -------------------------------------------------------------
+    def supervise(self) -> None:
+        """Spin until the run is over; a dead process, a node's fault, a tripped host
+        guard or a stall ends it with one line."""
+        from telerehab_common.ros.node_main import NodeExit
+        monitor, opts, guard = self.monitor, self.opts, self.guard
         while True:
             if guard is not None and guard.tripped:
-                for c in children:          # the plants first: zero torque before anything else
+                for c in self.children:     # the plants first: zero torque before anything else
                     if c.has_plant:
                         c.signal(signal.SIGINT)
                 at = ("" if monitor.started_wall is None else
                       f" ({guard.tripped_at - monitor.started_wall:.1f} s after the start)")
                 raise RunError(guard.reason + at)
             try:
-                executor.spin_once(timeout_sec=0.1)
+                self.executor.spin_once(timeout_sec=0.1)
             except NodeExit as done:
                 if done.code:
                     raise RunError(f"node failed: {done.reason}") from None
-            for c in children:
+            for c in self.children:
                 rc = c.proc.poll()
                 if rc is not None:
                     c.thread.join(timeout=1.0)  # let the output thread drain the last lines
                     raise RunError(c.exit_reason(rc))
             if monitor.started_wall is not None:
-                if cpu0 is None:
-                    cpu0 = _cpu_seconds(children)
-                progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
-            if slave and monitor.plant_stats is not None:
-                break
-            if not slave and monitor.score is not None and (
-                    monitor.plant_stats is not None or time.monotonic() - monitor.last_progress > 5.0):
-                break
-            if (not slave and monitor.score is None and monitor.plant_stats is not None
-                    and time.monotonic() - monitor.last_progress > 15.0):
-                raise RunError("the plant finished but the evaluator published no final score "
-                               "(it did not receive every sample)")
+                if self.cpu0 is None:
+                    self.cpu0 = _cpu_seconds(self.children)
+                self.progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
+            if self._over():
+                return
             if monitor.started_wall is None:
-                if time.monotonic() - wall0 > opts.stall_timeout + 60.0:
-                    raise RunError("the run did not start (plant never published /telerehab/start)")
+                if time.monotonic() - self.wall0 > opts.stall_timeout + 60.0:
+                    raise RunError("the run did not start "
+                                   "(plant never published /telerehab/start)")
             elif time.monotonic() - monitor.last_progress > opts.stall_timeout:
                 raise RunError(f"no progress for {opts.stall_timeout:g} s at t = "
                                f"{monitor.sim_time:.2f} s simulated")
-        progress.update(duration, time.monotonic() - monitor.started_wall)
-        if link is not None:
-            _finish_barrier(executor, link, site)
-        cpu = _cpu_seconds(children)
-        subscribers = {t: monitor.node.count_subscribers(t)      # (for scripts/benchmark.py)
-                       for t in topics_of(sc.nodes, PUBLISHERS)}
-        finished = True
-    except KeyboardInterrupt:
-        raise RunError("interrupted") from None
-    finally:
-        set_normal_scheduler()         # (site/compose realtime raised this process itself)
-        progress.close()
-        _stop_children(children, fault=not finished)   # a tripped guard keeps them demoted
-        if guard is not None:
-            guard.stop()
-        for node in composed:
-            executor.remove_node(node)
-            node.destroy_node()
-        if monitor is not None:
-            monitor.node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
 
-    if slave:
-        report = {"scenario": sc.name, "mode": mode, "site": link.report(),
-                  "run": {"domain_id": domain, "plant": monitor.plant_stats or {}}}
-        (out / "site.json").write_text(json.dumps(dict(report["site"], plant=report["run"]["plant"]),
-                                                  indent=2) + "\n")
-        report["out"] = str(out)
+    def _over(self) -> bool:
+        """The slave site: its plant finished; otherwise the final score is in (and the
+        plant finished, or has been silent for 5 s)."""
+        monitor = self.monitor
+        if self.slave:
+            return monitor.plant_stats is not None
+        if monitor.score is not None and (
+                monitor.plant_stats is not None or time.monotonic() - monitor.last_progress > 5.0):
+            return True
+        if (monitor.score is None and monitor.plant_stats is not None
+                and time.monotonic() - monitor.last_progress > 15.0):
+            raise RunError("the plant finished but the evaluator published no final score "
+                           "(it did not receive every sample)")
+        return False
+
+    def finish(self) -> None:
+        self.progress.update(self.duration, time.monotonic() - self.monitor.started_wall)
+        if self.link is not None:
+            _finish_barrier(self.executor, self.link, self.site)
+        self.cpu = _cpu_seconds(self.children)
+        self.subscribers = {t: self.monitor.node.count_subscribers(t)   # (scripts/benchmark.py)
+                            for t in topics_of(self.sc.nodes, PUBLISHERS)}
+        self.finished = True
+
+    def close(self) -> None:
+        import rclpy
+        set_normal_scheduler()         # (site/compose realtime raised this process itself)
+        self.progress.close()
+        # (a tripped guard keeps them demoted)
+        _stop_children(self.children, fault=not self.finished)
+        if self.guard is not None:
+            self.guard.stop()
+        for node in self.composed:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        if self.monitor is not None:
+            self.monitor.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+    # -- the result -------------------------------------------------------------
+    def report(self) -> dict:
+        if self.slave:
+            return self._slave_report()
+        return self._metrics()
+
+    def _slave_report(self) -> dict:
+        plant = self.monitor.plant_stats or {}
+        report = {"scenario": self.sc.name, "mode": self.mode, "site": self.link.report(),
+                  "run": {"domain_id": self.domain, "plant": plant}}
+        (self.out / "site.json").write_text(json.dumps(dict(report["site"], plant=plant),
+                                                       indent=2) + "\n")
+        report["out"] = str(self.out)
         return report
-    score = monitor.score
-    joints = []
-    for j in score.joints:
-        joints.append({k: _jsonable(v) for k, v in (
+
+    def _metrics(self) -> dict:
+        """metrics.json from the evaluator's final Score, checked against the samples the
+        run had to have; the bag and its figures."""
+        sc, out, score = self.sc, self.out, self.monitor.score
+        joints = [{k: _jsonable(v) for k, v in (
             ("name", j.name), ("xi_max_deg", j.xi_max_deg), ("xi_rmse_deg", j.xi_rmse_deg),
             ("q_imp_max_deg", j.q_imp_max_deg), ("q_imp_min_deg", j.q_imp_min_deg),
             ("tp_max_nm", j.tp_max_nm), ("tp_rmse_nm", j.tp_rmse_nm),
             ("region_e_start_s", j.region_e_start_s), ("region_f_start_s", j.region_f_start_s),
-            ("samples", int(j.samples)))})
-    metrics = {"scenario": sc.name, "case": opts.case, "controller": score.controller,
-               "strategy": score.strategy,
-               "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
-               "joints": joints,
-               "rejected_samples": int(score.rejected_samples),
-               "unscored_samples": int(score.unscored_samples),
-               "run": {"compose": layout, "domain_id": domain, "run_id": opts.run_id,
-                       "samples_expected": int(round(duration / values["master_plant"]["period"])),
-                       "plant": monitor.plant_stats or {},
-                       "cpu_us_per_sample": _cpu_per_sample(cpu0, cpu, monitor.plant_stats),
-                       "subscribers": subscribers},
-               "thesis": sc.launcher.get("thesis", "")}
-    expected = int(round(duration / values["master_plant"]["period"]))
-    if mode == "lockstep" and joints and joints[0]["samples"] + metrics["unscored_samples"] != expected:
-        raise RunError(f"evaluator scored {joints[0]['samples']} samples"
-                       f" (+{metrics['unscored_samples']} unusable), expected {expected}")
-    if link is not None:
-        metrics["site"] = link.report()
-        (out / "site.json").write_text(json.dumps(metrics["site"], indent=2) + "\n")
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    metrics["out"] = str(out)
-    if RECORDER in sc.nodes:
-        metrics["bag"] = str(out / "bag")
-        if opts.plot:
-            _plot(out)
-    return metrics
+            ("samples", int(j.samples)))} for j in score.joints]
+        expected = int(round(self.duration / self.values["master_plant"]["period"]))
+        metrics = {"scenario": sc.name, "case": self.opts.case, "controller": score.controller,
+                   "strategy": score.strategy,
+                   "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
+                   "joints": joints,
+                   "rejected_samples": int(score.rejected_samples),
+                   "unscored_samples": int(score.unscored_samples),
+                   "run": {"compose": self.layout, "domain_id": self.domain,
+                           "run_id": self.opts.run_id, "samples_expected": expected,
+                           "plant": self.monitor.plant_stats or {},
+                           "cpu_us_per_sample": _cpu_per_sample(self.cpu0, self.cpu,
+                                                                self.monitor.plant_stats),
+                           "subscribers": self.subscribers},
+                   "thesis": sc.launcher.get("thesis", "")}
+        if (self.mode == "lockstep" and joints
+                and joints[0]["samples"] + metrics["unscored_samples"] != expected):
+            raise RunError(f"evaluator scored {joints[0]['samples']} samples"
+                           f" (+{metrics['unscored_samples']} unusable), expected {expected}")
+        if self.link is not None:
+            metrics["site"] = self.link.report()
+            (out / "site.json").write_text(json.dumps(metrics["site"], indent=2) + "\n")
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        metrics["out"] = str(out)
+        if RECORDER in sc.nodes:
+            metrics["bag"] = str(out / "bag")
+            if self.opts.plot:
+                _plot(out)
+        return metrics
 
 
 def _plot(out: Path) -> None:

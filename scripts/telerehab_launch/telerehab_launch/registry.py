@@ -38,7 +38,7 @@ NODES = {
     "channel": NodeKind("telerehab_channel", "channel", "telerehab_channel.channel_node",
                         "ChannelNode", "CHANNEL_PARAMS",
                         builder="telerehab_channel.config:build_streams"),
-    "slave_plant": NodeKind("telerehab_plant", "slave_plant", "telerehab_plant.master_plant_node",
+    "slave_plant": NodeKind("telerehab_plant", "slave_plant", "telerehab_plant.slave_plant_node",
                             "SlavePlantNode", "NODE_PARAMS", sim_time=False,
                             builder="telerehab_plant.config:build_master_plant"),
     "slave_controller": NodeKind("telerehab_control", "controller",

@@ -4,7 +4,7 @@
 rclpy adds event handlers (incompatible QoS/type warnings) to every endpoint, and the
 executor rebuilds its wait set with all of them on every wake-up; at 1 kHz that was the
 largest single cost of a node (docs/design.md, "Performance"). The graph's QoS profiles
-are fixed in telerehab_common.qos, so the per-sample endpoints go without them.
+are fixed in telerehab_common.ros.qos, so the per-sample endpoints go without them.
 """
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import time
 
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
-from .core import Host
-from .ratelog import KeyedThrottle
+from ..core import Host
+from ..ratelog import KeyedThrottle
 
 __all__ = ["publisher", "subscription", "core_host"]
 

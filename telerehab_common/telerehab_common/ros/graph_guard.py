@@ -15,9 +15,9 @@ import time
 from rclpy.clock import Clock, ClockType
 from std_msgs.msg import Header
 
-from .checks import stamp_ns
+from ..checks import stamp_ns
 from .endpoints import subscription
-from .identity import LOOP_PUBLISHERS, StartCheck, publisher_fault
+from ..identity import LOOP_PUBLISHERS, StartCheck, publisher_fault
 from .node_main import NodeExit
 from .qos import LATCHED_QOS
 

@@ -10,8 +10,8 @@ from rclpy.executors import ExternalShutdownException
 
 from .executor import DEFAULT_EXECUTOR, make_executor
 
-from .process import set_fifo_priority, set_normal_scheduler
-from .spec import ParamError
+from ..process import set_fifo_priority, set_normal_scheduler
+from ..spec import ParamError
 
 __all__ = ["run_node", "run_nodes", "NodeExit", "apply_thread_priority", "executor_of"]
 

@@ -5,7 +5,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
-from .spec import ParamError, ParamSpec, check_value
+from ..spec import ParamError, ParamSpec, check_value
 
 __all__ = ["declare_params"]
 

@@ -1,0 +1,4 @@
+"""The ROS 2 helpers of telerehab_common (rclpy): parameter declaration with descriptors
+(``ros_params``), the graph's QoS profiles (``qos``), endpoints and a node's core host
+(``endpoints``), the executors (``executor``), a node's main (``node_main``) and the
+graph guard (``graph_guard``). Everything else in telerehab_common is ROS-free."""

@@ -1,0 +1,57 @@
+"""Therapist input: a device axis -> the therapist torque, and the clip of every published
+tau_t. No ROS."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["AxisMap", "axis_torques", "clip_torque"]
+
+
+@dataclass(frozen=True)
+class AxisMap:
+    """Raw axis value -> therapist torque: [minimum, maximum] -> [-1, 1], dead zone,
+    sign, gain [Nm at full deflection], clip to +-torque_max."""
+
+    gain: float
+    torque_max: float
+    sign: float = 1.0
+    dead_zone: float = 0.0
+    minimum: float = -1.0
+    maximum: float = 1.0
+
+    def with_range(self, minimum: float, maximum: float) -> "AxisMap":
+        return replace(self, minimum=float(minimum), maximum=float(maximum))
+
+    def deflection(self, raw) -> float:
+        """Deflection in [-1, 1]: zero inside the dead zone, rescaled outside so that it is
+        continuous and reaches +-1 at the range ends; zero for a missing or non-finite value."""
+        if raw is None:
+            return 0.0
+        x = float(raw)
+        if not math.isfinite(x) or self.maximum <= self.minimum:
+            return 0.0
+        u = min(1.0, max(-1.0, 2.0 * (x - self.minimum) / (self.maximum - self.minimum) - 1.0))
+        a = abs(u)
+        if a <= self.dead_zone:
+            return 0.0
+        return math.copysign((a - self.dead_zone) / (1.0 - self.dead_zone), u)
+
+    def torque(self, raw) -> float:
+        """sign * gain * deflection, within +-torque_max."""
+        tau = self.sign * self.gain * self.deflection(raw)
+        return min(self.torque_max, max(-self.torque_max, tau))
+
+
+def axis_torques(maps: Sequence[AxisMap], raw: Sequence) -> np.ndarray:
+    """Torque per joint of the raw axis values (None: no value yet -> 0)."""
+    return np.array([m.torque(v) for m, v in zip(maps, raw)], dtype=float)
+
+
+def clip_torque(tau, torque_max) -> np.ndarray:
+    """``tau`` within +-torque_max, non-finite entries zero: what may be published."""
+    tau = np.asarray(tau, dtype=float)
+    return np.where(np.isfinite(tau), np.clip(tau, -torque_max, torque_max), 0.0)
