@@ -66,7 +66,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
     A bad parameter is one line on stderr and exit code 2, never a traceback.
     """
     rclpy.init(args=args)
-    node = None
+    node = executor = None
     code = 0
     try:
         try:
@@ -86,6 +86,11 @@ def run_node(make: Callable[[], object], args=None) -> int:
         set_normal_scheduler()        # shutting down is no loop: never under RLIMIT_RTTIME
         if node is not None:
             node.destroy_node()
+        if executor is not None:
+            # while the context is up: an executor left to its __del__ after the context
+            # was shut down raised from rclpy's Executor.__del__ into the node's log
+            # (InvalidHandle on its SIGINT guard condition; once in a CI run)
+            executor.shutdown()
         rclpy.try_shutdown()
     return code
 
