@@ -27,7 +27,6 @@ import numpy as np
 from telerehab_channel.channel_core import ChannelCore
 from telerehab_channel.config import CHANNEL_PARAMS, build_streams
 from telerehab_common.core import Host
-from telerehab_common.spec import resolve
 from telerehab_common.timing import SampleGrid
 from telerehab_control.config import (CONTROLLER_PARAMS, REFERENCE_PARAMS, SYNTHESIS_PARAMS,
                                       build_controller, build_synthesis, build_trajectory)
@@ -41,18 +40,12 @@ from telerehab_plant.plant_core import PlantCore, PlantFault
 from telerehab_plant.therapist_config import THERAPIST_PARAMS, therapist_config
 from telerehab_plant.therapist_core import SAME_AS_STATE, TherapistCore
 
+from .simulate import section
+
 __all__ = ["BILATERAL_NODES", "simulate_bilateral", "resolve_bilateral"]
 
 BILATERAL_NODES = ("master_plant", "master_controller", "reference", "synthesis", "channel",
                    "slave_plant", "slave_controller", "therapist", "evaluator")
-
-
-def _section(scenario, node: str, table) -> dict:
-    """Checked values of one node's section; node-only parameters outside ``table`` are
-    left to the node."""
-    known = {s.name for s in table}
-    return resolve(table, {k: v for k, v in scenario.values_for(node).items() if k in known},
-                   node)
 
 
 def resolve_bilateral(scenario) -> dict:
@@ -60,7 +53,7 @@ def resolve_bilateral(scenario) -> dict:
               "master_controller": CONTROLLER_PARAMS, "slave_controller": CONTROLLER_PARAMS,
               "reference": REFERENCE_PARAMS, "synthesis": SYNTHESIS_PARAMS,
               "channel": CHANNEL_PARAMS, "therapist": THERAPIST_PARAMS, "evaluator": EVAL_PARAMS}
-    return {node: _section(scenario, node, table) for node, table in tables.items()}
+    return {node: section(scenario, node, table) for node, table in tables.items()}
 
 
 def _outputs(emits, prefix: str, into: dict) -> None:

@@ -20,29 +20,22 @@ from telerehab_plant.config import PLANT_NODE_PARAMS, build_master_plant
 from telerehab_plant.plant_core import PlantCore, PlantFault
 from telerehab_common.spec import resolve
 
-__all__ = ["simulate_single", "resolve_single"]
+__all__ = ["simulate_single", "resolve_single", "section"]
+
+
+def section(scenario, node: str, table) -> dict:
+    """Checked values of one node's section of a scenario (its own and the global ones);
+    parameters outside ``table`` (another node kind's) are left out."""
+    known = {s.name for s in table}
+    return resolve(table, {k: v for k, v in scenario.values_for(node).items() if k in known},
+                   node)
 
 
 def resolve_single(scenario) -> tuple[dict, dict, dict]:
-    """Checked values of the plant, controller and reference sections of a scenario.
-
-    The plant's section may also hold parameters of its node (timeouts, start-up); only
-    the model's are taken here.
-    """
-    known = {s.name for s in PLANT_NODE_PARAMS}
-    plant = {k: v for k, v in scenario.values_for("master_plant").items() if k in known}
-    return (resolve(PLANT_NODE_PARAMS, plant, "master_plant"),
-            resolve(CONTROLLER_PARAMS, scenario.values_for("master_controller"), "master_controller"),
-            resolve(REFERENCE_PARAMS, scenario.values_for("reference"), "reference"))
-
-
-def _evaluator_section(scenario, plant: dict) -> dict:
-    """The evaluator's values (its section, or the defaults with the plant's timeline)."""
-    known = {s.name for s in EVAL_PARAMS}
-    given = {k: v for k, v in scenario.values_for("evaluator").items() if k in known}
-    for key in ("testbed", "joint_names", "period", "duration"):
-        given.setdefault(key, plant[key])
-    return resolve(EVAL_PARAMS, given, "evaluator")
+    """Checked values of the plant, controller and reference sections of a scenario."""
+    return (section(scenario, "master_plant", PLANT_NODE_PARAMS),
+            section(scenario, "master_controller", CONTROLLER_PARAMS),
+            section(scenario, "reference", REFERENCE_PARAMS))
 
 
 def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> dict:
@@ -52,7 +45,7 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
     graph's loop), to study how much loop delay a scenario tolerates.
     """
     pv, cv, rv = resolve_single(scenario)
-    ev = _evaluator_section(scenario, pv)
+    ev = section(scenario, "evaluator", EVAL_PARAMS)
     if cv["tau_net_source"] == "topic":
         raise ValueError("master_controller.tau_net_source 'topic': no node of the "
                          "single-system graph publishes /master/tau_net")

@@ -233,12 +233,18 @@ class WaitSetExecutor(Executor):
         if gc.callback is not None:
             gc.callback()
 
-    def _run_client(self, client) -> None:
+    @staticmethod
+    def _take(entity, take) -> tuple:
+        """``take(handle)`` under the entity's handle; (None, None) once it is destroyed."""
         try:
-            with client.handle:
-                header, response = client.handle.take_response(client.srv_type.Response)
+            with entity.handle:
+                return take(entity.handle)
         except InvalidHandle:
-            return
+            return None, None
+
+    def _run_client(self, client) -> None:
+        header, response = self._take(
+            client, lambda h: h.take_response(client.srv_type.Response))
         if header is None:
             return
         try:
@@ -249,11 +255,8 @@ class WaitSetExecutor(Executor):
         future.set_result(response)
 
     def _run_service(self, srv) -> None:
-        try:
-            with srv.handle:
-                request, header = srv.handle.service_take_request(srv.srv_type.Request)
-        except InvalidHandle:
-            return
+        request, header = self._take(
+            srv, lambda h: h.service_take_request(srv.srv_type.Request))
         if header is None:
             return
         response = srv.callback(request, srv.srv_type.Response())
