@@ -97,28 +97,31 @@ class ChannelPassivity:
 
     def _scaled(self, e, value: np.ndarray, count: bool):
         o: Output = e.output
-        port = self.ports[e.prefix]
-        arrived = self.history[self.sender[e.prefix]].get(o.sent_ns, self.arrived[e.prefix]) \
-            if o.item is not None else np.zeros(self.n)
-        self.arrived[e.prefix] = arrived
-        if o.item is None:
-            flow = np.zeros(self.n)
-            item = None
-        elif e.prefix == "s2m":
-            flow = (port.scale(o.item, value, arrived, self.dt) if "s2m" in self.controlled
-                    else np.asarray(o.item, dtype=float))
-            item = flow.tolist()
+        if o.item is None:                  # nothing has arrived yet: no flow, no energy
+            arrived, flow, item = np.zeros(self.n), np.zeros(self.n), None
         else:
-            q, dq, *rest = o.item
-            flow = (port.scale(dq, value, arrived, self.dt) if "m2s" in self.controlled
-                    else np.asarray(dq, dtype=float))
-            self.drift += (flow - np.asarray(dq, dtype=float)) * self.dt
-            item = ((np.asarray(q, dtype=float) + self.drift).tolist(), flow.tolist(), *rest)
+            arrived = self.history[self.sender[e.prefix]].get(o.sent_ns, self.arrived[e.prefix])
+            flow, item = self._flow(e.prefix, o.item, value, arrived)
+        self.arrived[e.prefix] = arrived
         self.applied[e.prefix] = flow
         if count:
-            port.add(flow, value, arrived, self.dt)
+            self.ports[e.prefix].add(flow, value, arrived, self.dt)
             self._record(e.prefix, e.stamp_ns)
         return e._replace(output=o._replace(item=item))
+
+    def _flow(self, prefix: str, item, value: np.ndarray, arrived: np.ndarray):
+        """(the flow the output applies, the output's item): s2m scales tau_refl itself,
+        m2s the velocity q_sd' (the position follows the scaled velocity: ``drift``)."""
+        port, controlled = self.ports[prefix], prefix in self.controlled
+        if prefix == "s2m":
+            flow = (port.scale(item, value, arrived, self.dt) if controlled
+                    else np.asarray(item, dtype=float))
+            return flow, flow.tolist()
+        q, dq, *rest = item
+        flow = (port.scale(dq, value, arrived, self.dt) if controlled
+                else np.asarray(dq, dtype=float))
+        self.drift += (flow - np.asarray(dq, dtype=float)) * self.dt
+        return flow, ((np.asarray(q, dtype=float) + self.drift).tolist(), flow.tolist(), *rest)
 
     # -- statistics -----------------------------------------------------------
     def stats(self, prefix: str) -> dict:

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 from typing import Iterable
 
-__all__ = ["LOOP_PUBLISHERS", "PUBLISHERS", "publisher_fault", "StartCheck", "topics_of"]
+__all__ = ["LOOP_PUBLISHERS", "PUBLISHERS", "PUBLISHED_WITH", "publisher_fault", "StartCheck",
+           "topics_of"]
 
 _UNKNOWN = "_NODE_NAME_UNKNOWN_"
 
@@ -46,9 +47,22 @@ LOOP_PUBLISHERS: dict[str, str] = {
 PUBLISHERS: dict[str, str] = {**LOOP_PUBLISHERS, "/channel/stats": "channel"}
 
 
-def topics_of(nodes, table: dict[str, str] = LOOP_PUBLISHERS) -> list[str]:
-    """The topics of ``table`` whose publishing node is one of ``nodes`` (a scenario's)."""
-    return sorted(t for t, n in table.items() if n in nodes)
+# topics whose node publishes them only with one of its boolean parameters on:
+# topic -> (node, parameter)
+PUBLISHED_WITH: dict[str, tuple[str, str]] = {
+    "/slave/feedback_torque": ("channel", "feedback"),
+}
+
+
+def topics_of(nodes, table: dict[str, str] = LOOP_PUBLISHERS, param=None) -> list[str]:
+    """The topics of ``table`` whose publishing node is one of ``nodes`` (a scenario's).
+    With ``param(node, name, default)`` (a scenario's lookup), a topic of
+    :data:`PUBLISHED_WITH` only when its parameter is on."""
+    def published(topic: str) -> bool:
+        if param is None or topic not in PUBLISHED_WITH:
+            return True
+        return bool(param(*PUBLISHED_WITH[topic], False))
+    return sorted(t for t, n in table.items() if n in nodes and published(t))
 
 
 def publisher_fault(topic: str, publishers: Iterable[str], expected: str | None = None,

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from telerehab_common.identity import LOOP_PUBLISHERS, StartCheck, publisher_fault
+from telerehab_common.identity import (LOOP_PUBLISHERS, PUBLISHED_WITH, StartCheck,
+                                       publisher_fault, topics_of)
 from telerehab_control.impedance import ImpedanceModel
 from telerehab_eval.metrics import BAD, RunScore, SampleJoin, TelepresenceScore
 from telerehab_plant.plants import JointLimits, SlavePlant
@@ -54,6 +55,20 @@ def test_every_loop_topic_has_one_publisher_node():
     assert LOOP_PUBLISHERS["/master/command"] == "master_controller"
     assert LOOP_PUBLISHERS["/slave/therapist_torque"] == "therapist"
     assert all(t.startswith("/") and n for t, n in LOOP_PUBLISHERS.items())
+
+
+def test_a_topic_published_only_with_a_parameter_follows_that_parameter():
+    nodes = ("channel", "slave_plant")
+    params = {("channel", "feedback"): False}
+    def lookup(node, name, default):
+        return params.get((node, name), default)
+    assert set(PUBLISHED_WITH) <= set(LOOP_PUBLISHERS)
+    off = topics_of(nodes, LOOP_PUBLISHERS, lookup)
+    assert "/slave/feedback_torque" not in off and "/slave/reference" in off
+    params[("channel", "feedback")] = True
+    assert "/slave/feedback_torque" in topics_of(nodes, LOOP_PUBLISHERS, lookup)
+    # without a lookup every topic of the nodes is theirs (the graph guard's view)
+    assert "/slave/feedback_torque" in topics_of(nodes)
 
 
 def test_start_check_takes_one_run():

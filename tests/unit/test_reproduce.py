@@ -9,7 +9,8 @@ import json
 
 import pytest
 
-from telerehab_launch.reproduce import CHECKS, Job, evaluate, format_md, jobs_for, reproduce
+from telerehab_launch.reproduce import (CHECKS, Job, _final_states, _longest_first, evaluate,
+                                        format_md, jobs_for, reproduce)
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +26,8 @@ def test_writes_json_and_markdown_with_every_row(quick):
     md = (out / "reproduce.md").read_text()
     for job in jobs_for(quick=True):
         assert job.name in rows and f"| {job.name} |" in md
+    # run longest first, reported in the order of the thesis' tables
+    assert [r["name"] for r in doc["rows"]] == [j.name for j in jobs_for(quick=True)]
     assert all(f"**{k}**" in md for k in CHECKS)
 
 
@@ -88,3 +91,39 @@ def test_checks_fail_when_the_numbers_are_off():
     md = format_md(rows, {"quick": False, "engine": "inprocess", "jobs": 1, "runs": 2,
                           "wall_s": 1.0, "cpus": 2, "rows_passed": 1})
     assert "0.04 → 0.040" not in md and "0.0 → 0.040" in md and "velocity" in md
+
+
+class _FakeBag:
+    """What _final_states reads of a Bag: topics, end_ns, messages(topics, start_ns)."""
+
+    def __init__(self, recorded):
+        self.recorded = recorded            # [(topic, t_ns, msg)] in time order
+        self.topics = {t for t, _, _ in recorded}
+        self.end_ns = max(t for _, t, _ in recorded)
+        self.reads = []
+
+    def messages(self, topics, start_ns=None):
+        self.reads.append((tuple(topics), start_ns))
+        return [(t, ns, m) for t, ns, m in self.recorded
+                if t in topics and (start_ns is None or ns >= start_ns)]
+
+
+def test_final_states_are_the_last_recorded_and_read_from_the_end():
+    from types import SimpleNamespace as S
+    s = 1_000_000_000
+    ok, bad = S(fault=False), S(fault=True)
+    # the master faults at 3 s and keeps the fault (latched); the slave's last state is old
+    rec = [("/master/controller_state", k * s // 10, ok if k < 30 else bad) for k in range(100)]
+    rec.insert(5, ("/slave/controller_state", s // 2, ok))
+    bag = _FakeBag(rec)
+    last = _final_states(bag, ("/master/controller_state", "/slave/controller_state", "/x"))
+    assert last == [bad, ok]
+    assert bag.reads[0][1] == bag.end_ns - 2 * s           # the window first
+    assert bag.reads[1] == (("/slave/controller_state",), None)   # then the whole topic
+
+
+def test_longest_runs_go_first():
+    jobs = sorted(jobs_for(), key=_longest_first)
+    kinds = [(j.bilateral, j.scenario.split("-")[0]) for j in jobs]
+    assert kinds[0] == (True, "exo") and kinds[-1] == (False, "qube")
+    assert kinds.index((True, "qube")) > kinds.index((True, "exo"))

@@ -181,17 +181,12 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     return sc, values
 
 
-FEEDBACK_TOPIC = "/slave/feedback_torque"
-
-
 def _recorded_topics(sc: Scenario) -> list[str]:
-    """The recorder's topics: those of the graph's topic map whose publisher is in the
-    scenario (so a single-system bag holds no empty slave topics), the therapist's
-    feedback torque only when the channel publishes it."""
+    """The recorder's topics: those of the graph's topic map that the scenario's nodes
+    publish (so a single-system bag holds no empty slave topics, and no feedback torque
+    when the channel does not send it)."""
     from telerehab_eval.recorder_topics import DEFAULT_TOPICS
-    ours = set(topics_of(sc.nodes, PUBLISHERS))
-    if not sc.get("channel", "feedback", False):
-        ours.discard(FEEDBACK_TOPIC)
+    ours = set(topics_of(sc.nodes, PUBLISHERS, sc.get))
     return [t for t in DEFAULT_TOPICS if t not in PUBLISHERS or t in ours]
 
 

@@ -170,8 +170,9 @@ def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
     """One run as a node graph: ``telerehab run`` on its own domain, faults read from the
     recorded controller states."""
     from telerehab_eval.bag import Bag
+    # (no plots: the rows are the report, as with the in-process engine)
     args = [sys.executable, "-m", "telerehab_launch.cli", "run", job.scenario, "--out",
-            str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress"]
+            str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress", "--no-plot"]
     sets = _overrides(job, load(job.scenario), quick, extra)
     args += [a for node, param, value in sets
              for a in ("--set", f"{node}.{param}:={json.dumps(value)}")]
@@ -182,13 +183,35 @@ def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
     metrics = json.loads((out / "metrics.json").read_text())
     fault = ""
     with Bag(out / "bag") as bag:
-        topics = [t for t in ("/master/controller_state", "/slave/controller_state")
-                  if t in bag.topics]
-        for _topic, _t, msg in bag.messages(topics):
+        for msg in _final_states(bag, ("/master/controller_state", "/slave/controller_state")):
             if msg.fault:
                 fault = msg.fault_reason or "fault"
                 break
     return {"joints": metrics["joints"], "fault": fault}
+
+
+_FINAL_WINDOW_NS = 2_000_000_000
+
+
+def _final_states(bag, topics) -> list:
+    """The last recorded message of each of ``topics`` in the bag. A controller's fault
+    latches (its law keeps it, every later state carries it), so the last state says
+    whether the run faulted: read from the bag's last seconds (its index skips the rest),
+    the whole topic only if that window holds none of it."""
+    topics = [t for t in topics if t in bag.topics]
+    last = {}
+    for _topic, _t, msg in bag.messages(topics, start_ns=bag.end_ns - _FINAL_WINDOW_NS):
+        last[_topic] = msg
+    for topic in (t for t in topics if t not in last):
+        for _topic, _t, msg in bag.messages([topic]):
+            last[topic] = msg
+    return [last[t] for t in topics if t in last]
+
+
+def _longest_first(job: Job) -> tuple:
+    """Sort key: bilateral before single-system runs (two systems per sample), the
+    exoskeleton (two joints) before the QUBE."""
+    return (not job.bilateral, not job.scenario.startswith("exo"))
 
 
 def run_job(task: tuple) -> dict:
@@ -305,13 +328,16 @@ def reproduce(out: str | Path, quick: bool = False, engine: str = "inprocess",
     out.mkdir(parents=True, exist_ok=True)
     todo = jobs_for(quick)
     workers = max(1, jobs or os.cpu_count() or 1)
-    tasks = [(job, quick, engine, str(out), base_domain + i % 200)
-             for i, job in enumerate(todo)]
+    # the longest runs first, so that the last ones left to a pool of few workers are short
+    # (the rows keep their order)
+    order = sorted(range(len(todo)), key=lambda i: _longest_first(todo[i]))
+    tasks = [(todo[i], quick, engine, str(out), base_domain + i % 200) for i in order]
     t0 = time.monotonic()
     with open_pool(pool, workers, scheduler) as runners:
-        results = list(tqdm(runners.executor.map(run_job, tasks), total=len(tasks), unit="run",
-                            disable=not progress, desc="reproduce"))
+        done = list(tqdm(runners.executor.map(run_job, tasks), total=len(tasks), unit="run",
+                         disable=not progress, desc="reproduce"))
         workers, pool = runners.workers, runners.kind
+    results = [r for _, r in sorted(zip(order, done), key=lambda p: p[0])]
     evaluate(results)
     meta = {"quick": quick, "engine": engine, "pool": pool, "jobs": workers, "runs": len(results),
             "cpus": os.cpu_count(), "wall_s": time.monotonic() - t0,

@@ -108,6 +108,11 @@ class Bag:
         return out
 
     @property
+    def end_ns(self) -> int:
+        """Receive time of the newest message [ns]."""
+        return int(self.reader.end_time)
+
+    @property
     def message_count(self) -> int:
         return int(self.reader.message_count)
 
@@ -118,22 +123,24 @@ class Bag:
         wanted = set(topics)
         return [c for c in conns if c.topic in wanted]
 
-    def raw_messages(self, topics: Iterable[str] | None = None
+    def raw_messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None
                      ) -> Iterator[tuple[str, str, int, bytes]]:
-        """(topic, type, receive time [ns], CDR bytes) in receive-time order."""
+        """(topic, type, receive time [ns], CDR bytes) in receive-time order (from receive
+        time ``start_ns`` on, if given: the storage's index skips what lies before)."""
         conns = self._connections(topics)
         if not conns:
             return
         try:
-            for conn, t_ns, data in self.reader.messages(connections=conns):
+            for conn, t_ns, data in self.reader.messages(connections=conns, start=start_ns):
                 yield conn.topic, conn.msgtype, t_ns, data
         except (AnyReaderError, ReaderError, OSError, ValueError, KeyError) as exc:
             raise BagError(f"{self.path}: cannot read messages: {first_line(exc)}") from None
 
-    def messages(self, topics: Iterable[str] | None = None
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None
                  ) -> Iterator[tuple[str, int, object]]:
-        """(topic, receive time [ns], decoded message) in receive-time order."""
-        for topic, msgtype, t_ns, data in self.raw_messages(topics):
+        """(topic, receive time [ns], decoded message) in receive-time order (see
+        :meth:`raw_messages` for ``start_ns``)."""
+        for topic, msgtype, t_ns, data in self.raw_messages(topics, start_ns):
             try:
                 msg = self.reader.deserialize(data, msgtype)
             except (AnyReaderError, SerdeError, KeyError, ValueError) as exc:
