@@ -9,8 +9,9 @@ import json
 
 import pytest
 
-from telerehab_launch.reproduce import (CHECKS, Job, _final_states, _longest_first, evaluate,
-                                        format_md, jobs_for, reproduce)
+from telerehab_launch.reproduce import (_FINAL_WINDOW_NS, CHECKS, Job, _final_states,
+                                        _longest_first, evaluate, format_md, jobs_for,
+                                        reproduce)
 
 
 @pytest.fixture(scope="module")
@@ -111,14 +112,14 @@ class _FakeBag:
 def test_final_states_are_the_last_recorded_and_read_from_the_end():
     from types import SimpleNamespace as S
     s = 1_000_000_000
-    ok, bad = S(fault=False), S(fault=True)
     # the master faults at 3 s and keeps the fault (latched); the slave's last state is old
-    rec = [("/master/controller_state", k * s // 10, ok if k < 30 else bad) for k in range(100)]
-    rec.insert(5, ("/slave/controller_state", s // 2, ok))
+    rec = [("/master/controller_state", k * s // 10, S(k=k, fault=k >= 30)) for k in range(100)]
+    slave = S(k=5, fault=False)
+    rec.insert(5, ("/slave/controller_state", s // 2, slave))
     bag = _FakeBag(rec)
     last = _final_states(bag, ("/master/controller_state", "/slave/controller_state", "/x"))
-    assert last == [bad, ok]
-    assert bag.reads[0][1] == bag.end_ns - 2 * s           # the window first
+    assert [m.k for m in last] == [99, 5] and last[0].fault and last[1] is slave
+    assert bag.reads[0][1] == bag.end_ns - _FINAL_WINDOW_NS      # the window first
     assert bag.reads[1] == (("/slave/controller_state",), None)   # then the whole topic
 
 

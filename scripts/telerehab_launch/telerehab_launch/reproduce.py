@@ -199,12 +199,10 @@ def _final_states(bag, topics) -> list:
     whether the run faulted: read from the bag's last seconds (its index skips the rest),
     the whole topic only if that window holds none of it."""
     topics = [t for t in topics if t in bag.topics]
-    last = {}
-    for _topic, _t, msg in bag.messages(topics, start_ns=bag.end_ns - _FINAL_WINDOW_NS):
-        last[_topic] = msg
-    for topic in (t for t in topics if t not in last):
-        for _topic, _t, msg in bag.messages([topic]):
-            last[topic] = msg
+    last = {topic: msg for topic, _t, msg
+            in bag.messages(topics, start_ns=bag.end_ns - _FINAL_WINDOW_NS)}
+    for topic in [t for t in topics if t not in last]:
+        last.update((t, msg) for t, _t, msg in bag.messages([topic]))
     return [last[t] for t in topics if t in last]
 
 
@@ -337,7 +335,7 @@ def reproduce(out: str | Path, quick: bool = False, engine: str = "inprocess",
         done = list(tqdm(runners.executor.map(run_job, tasks), total=len(tasks), unit="run",
                          disable=not progress, desc="reproduce"))
         workers, pool = runners.workers, runners.kind
-    results = [r for _, r in sorted(zip(order, done), key=lambda p: p[0])]
+    results = [r for _, r in sorted(zip(order, done), key=lambda pair: pair[0])]
     evaluate(results)
     meta = {"quick": quick, "engine": engine, "pool": pool, "jobs": workers, "runs": len(results),
             "cpus": os.cpu_count(), "wall_s": time.monotonic() - t0,
