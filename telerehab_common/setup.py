@@ -24,9 +24,10 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'tests', 'tests.*']),
+    package_data={'telerehab_common.ros': ['*.xml']},   # the intra-process DDS profile
     data_files=data_files,
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='telerehab',
     maintainer_email='telerehab@example.com',
     description='Shared ROS 2 node utilities of telerehab (parameters, QoS profiles, clocks, diagnostics).',

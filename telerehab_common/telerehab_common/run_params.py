@@ -30,6 +30,11 @@ COMMON_PARAMS = (
               "executor): 'waitset' (one cached rcl wait set, the fastest here), 'single' "
               "(rclpy's SingleThreadedExecutor) or 'events' (rclpy's experimental "
               "EventsExecutor); docs/design.md \"Executors\"", choices=("waitset", "single", "events")),
+    ParamSpec("intra_process", True, "Nodes of one process hand each other the loop topics' "
+              "messages directly (telerehab_common.ros.intra, waitset executor only); DDS "
+              "carries them only to readers in other processes, as wire-codec bytes. Off: "
+              "every hop through DDS, for comparison; docs/design.md \"Intra-process "
+              "delivery\""),
     # All nodes alike, the recorder and evaluator too: on a CPU-bound machine observers on
     # the normal scheduler starve and lose the record of the run (docs/results.md).
     ParamSpec("thread_priority", 50, "Realtime mode only: SCHED_FIFO priority of the node's "

@@ -21,10 +21,11 @@ import sys
 __all__ = ["main", "container_argv"]
 
 
-def container_argv(names, params_file: str, mode: str) -> list[str]:
-    """The command line of a container running ``names``."""
+def container_argv(names, params_file: str, mode: str, intra_process: bool = True) -> list[str]:
+    """The command line of a container running ``names`` (``intra_process``: the nodes'
+    parameter of that name)."""
     argv = [sys.executable, "-m", "telerehab_launch.container", "--params-file",
-            str(params_file), "--mode", mode]
+            str(params_file), "--mode", mode, "--intra-process", "on" if intra_process else "off"]
     for n in names:
         argv += ["--node", n]
     return argv
@@ -36,6 +37,9 @@ def main(argv=None) -> int:
     ap.add_argument("--params-file", required=True)
     ap.add_argument("--mode", choices=("lockstep", "realtime"), required=True)
     ap.add_argument("--node", action="append", required=True, metavar="NAME")
+    ap.add_argument("--intra-process", choices=("on", "off"), default="on",
+                    help="the nodes hand each other their messages directly, DDS only for "
+                         "readers elsewhere (telerehab_common.ros.intra)")
     args = ap.parse_args(argv)
 
     from functools import partial
@@ -50,7 +54,7 @@ def main(argv=None) -> int:
         return 2
     return run_nodes([(name, partial(node_class(name), name,
                                      cli_args=ros_args(name, args.params_file, args.mode)))
-                      for name in args.node])
+                      for name in args.node], intra_process=args.intra_process == "on")
 
 
 if __name__ == "__main__":

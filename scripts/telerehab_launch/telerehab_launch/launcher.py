@@ -523,10 +523,16 @@ class _Run:
         import rclpy
 
         from telerehab_common.ros.executor import make_executor
+        from telerehab_common.ros.intra import setup_process
+        first = self.values[self.started[0]]
+        # the nodes run in this process (layout 'all'): they hand each other their messages
+        intra, why_not = setup_process(self.layout == "all" and first.get("intra_process", True))
+        if why_not:
+            print(f"telerehab: {why_not}", file=sys.stderr, flush=True)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain)
-        self.executor = make_executor(self.values[self.started[0]].get("executor", "waitset"),
-                                      context=self.context)
+        self.executor = make_executor(first.get("executor", "waitset"), context=self.context,
+                                      intra_process=intra)
         self.progress = _Progress(self.duration, self.opts.progress and not self.opts.quiet)
         self.wall0 = time.monotonic()
 
@@ -573,7 +579,8 @@ class _Run:
                         + ros_args(proc_name, self.params_file, self.mode))
                 child_env = self.env
             else:
-                argv = container_argv(names, self.params_file, self.mode)
+                argv = container_argv(names, self.params_file, self.mode,
+                                      self.values[names[0]].get("intra_process", True))
                 child_env = dict(self.env,
                                  RCUTILS_CONSOLE_OUTPUT_FORMAT="[{severity}] [{name}] {message}")
             self.children.append(_Child(proc_name, argv, child_env,

@@ -16,6 +16,7 @@ from rclpy.publisher import Publisher
 
 from ..core import Host
 from ..ratelog import KeyedThrottle
+from .intra import Outbox
 
 __all__ = ["publisher", "subscription", "core_host"]
 
@@ -30,25 +31,38 @@ def core_host(node) -> Host:
 
 
 class _LocalPublisher(Publisher):
-    """A publisher that tells its node's executor, after each write, which topic it wrote
-    (executor.WaitSetExecutor.wrote: the executor takes from the local subscribers without
-    another wait). With any other executor it is rclpy's Publisher."""
+    """A publisher of the intra-process path (telerehab_common.ros.intra): with its node on a
+    WaitSetExecutor whose ``intra_process`` is on, a publish goes to the executor
+    (WaitSetExecutor.publish_local: the local subscriptions directly, DDS for readers
+    elsewhere). Otherwise it writes to DDS and tells the executor which topic it wrote
+    (WaitSetExecutor.wrote: the executor takes from the local subscribers without another
+    wait). With any other executor it is rclpy's Publisher."""
 
     node = staticmethod(lambda: None)   # weak reference to the node (the node holds us)
     name = ""
+    outbox: Outbox | None = None        # the local path's state
 
     def publish(self, msg) -> None:
-        super().publish(msg)
         node = self.node()
-        wrote = getattr(node.executor, "wrote", None) if node is not None else None
+        executor = node.executor if node is not None else None
+        if getattr(executor, "intra_process", False):
+            executor.publish_local(self, msg)
+            return
+        super().publish(msg)
+        wrote = getattr(executor, "wrote", None)
         if wrote is not None:
             wrote(self.name)
+
+    def write_dds(self, data: bytes) -> None:
+        """Write CDR bytes to DDS (the local path's write for readers in other processes)."""
+        super().publish(data)
 
 
 def publisher(node, msg_type, topic: str, qos):
     pub = node.create_publisher(msg_type, topic, qos, publisher_class=_LocalPublisher,
                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
     pub.node, pub.name = weakref.ref(node), pub.topic_name
+    pub.outbox = Outbox(pub)
     return pub
 
 
@@ -56,3 +70,4 @@ def subscription(node, msg_type, topic: str, callback, qos):
     return node.create_subscription(
         msg_type, topic, callback, qos,
         event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+

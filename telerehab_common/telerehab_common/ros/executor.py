@@ -19,9 +19,16 @@ waitables (QoS events) and tasks run in the calling thread. It runs every entity
 ready after one wait, timers first, then subscriptions (every message waiting, up to DRAIN,
 in order), then guard conditions and clients. Services (each node's parameter and type
 description services) and waitables (QoS events) are off the loop: they join the wait every
-COLD_PERIOD, so `ros2 param` and the graph tools still answer, within 50 ms. After the
-callbacks of a wait it takes from the local subscribers of what they published
-(:meth:`WaitSetExecutor.wrote`), without another wait per hop.
+COLD_PERIOD, so `ros2 param` and the graph tools still answer, within 50 ms.
+
+With ``intra_process`` on (a process set up by telerehab_common.ros.intra.setup_process: a
+site container), a publish hands the message to this executor's subscriptions of its topic
+directly (:meth:`WaitSetExecutor.publish_local`), run after the callback that published, up
+to LOCAL_ROUNDS rounds per wait; DDS carries it only to readers in other processes, and a
+loop message that comes over DDS is taken as bytes and decoded by the wire codec. Off
+(default), every hop goes through DDS and after the callbacks of a wait the executor takes
+from the local subscribers of what they published (:meth:`WaitSetExecutor.wrote`), without
+another wait per hop.
 Callback groups are not consulted: one thread runs every callback to its end.
 """
 from __future__ import annotations
@@ -33,7 +40,12 @@ from rclpy.executors import (Executor, ExternalShutdownException, ShutdownExcept
                              SingleThreadedExecutor)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.exceptions import InvalidHandle
+from rclpy.logging import get_logger
 from rclpy.subscription import Subscription
+
+from ..ratelog import KeyedThrottle
+from ..wire import TopicLayout, codec_for
+from .intra import WIRE_TOPICS, local_info, queue_for
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "WaitSetExecutor"]
 
@@ -41,15 +53,18 @@ EXECUTORS = ("waitset", "single", "events")
 DEFAULT_EXECUTOR = "waitset"
 DRAIN = 64        # messages taken from one ready subscription per wait
 FOLLOW_ROUNDS = 8   # rounds of local follow-through per wait (see WaitSetExecutor.wrote)
+LOCAL_ROUNDS = 32   # rounds of intra-process deliveries per wait (see publish_local)
 COLD_PERIOD = 0.05   # [s] services and QoS events are waited on this often
 _KINDS_HOT = ("timer", "subscription", "guard_condition", "client")
 _KINDS_COLD = _KINDS_HOT + ("service",)
 
 
-def make_executor(kind: str = DEFAULT_EXECUTOR, context=None) -> Executor:
-    """The executor named ``kind`` (one of EXECUTORS) on ``context`` (None: the default)."""
+def make_executor(kind: str = DEFAULT_EXECUTOR, context=None,
+                  intra_process: bool = False) -> Executor:
+    """The executor named ``kind`` (one of EXECUTORS) on ``context`` (None: the default);
+    ``intra_process``: the local path of WaitSetExecutor (the other executors have none)."""
     if kind == "waitset":
-        return WaitSetExecutor(context=context)
+        return WaitSetExecutor(context=context, intra_process=intra_process)
     if kind == "single":
         return SingleThreadedExecutor(context=context)
     if kind == "events":
@@ -92,9 +107,19 @@ class _Entities:
         self.subs_by_topic: dict[str, list] = {}
         for sub in self.subs:
             self.subs_by_topic.setdefault(sub.topic_name, []).append(sub)
+        self.local: dict[tuple, list] = {}      # (topic, type) -> local subscriptions
         self.by_ptr = {kind: {e.handle.pointer: e for e in group} for kind, group in (
             ("timer", self.timers), ("subscription", self.subs), ("guard_condition", self.guards),
             ("client", self.clients), ("service", self.services))}
+
+    def local_subs(self, topic: str, msg_type) -> list:
+        """The subscriptions of ``topic`` in ``msg_type`` (those a local publish feeds)."""
+        key = (topic, msg_type)
+        subs = self.local.get(key)
+        if subs is None:
+            subs = self.local[key] = [s for s in self.subs_by_topic.get(topic, ())
+                                      if s.msg_type is msg_type]
+        return subs
 
     def fill(self, cold: bool) -> None:
         ws = self.wait_set
@@ -112,11 +137,18 @@ class _Entities:
 class WaitSetExecutor(Executor):
     """Single-threaded executor over one cached rcl wait set (see the module docstring)."""
 
-    def __init__(self, *, context=None) -> None:
+    def __init__(self, *, context=None, intra_process: bool = False) -> None:
         super().__init__(context=context)
         self._entities: Optional[_Entities] = None
         self._next_cold = 0.0
         self._written: list[str] = []     # topics published by this process since the wait
+        self.intra_process = intra_process
+        self._queues: dict = {}           # subscription -> deque of (message, time ns)
+        self._ready: dict = {}            # subscriptions with local messages, in order
+        self._layouts: dict = {}          # subscription -> wire.TopicLayout (DDS takes)
+        self.refused: dict[str, int] = {}   # topic -> messages the wire codec refused
+        self._refuse_log = KeyedThrottle(get_logger("intra_process").error)
+        self.local_deliveries = 0
 
     # Anything that changes the entity set comes through wake() (rclpy's nodes call it on
     # every create_*/destroy_*) or add/remove_node: the wait set is rebuilt before the next wait.
@@ -146,6 +178,33 @@ class WaitSetExecutor(Executor):
         whatever is not taken this way makes the next wait return."""
         self._written.append(topic)
 
+    def publish_local(self, pub, msg) -> None:
+        """``pub`` (endpoints.publisher) publishes ``msg``: DDS only if a reader is in another
+        process (pub.outbox), and the local subscriptions of the topic get it in their
+        queues, run after this callback."""
+        ents = self._entities
+        if ents is None:
+            ents = self._entities = self._build()
+        subs = ents.local_subs(pub.name, pub.msg_type)
+        out = pub.outbox
+        out.check_remote(time.monotonic())
+        data = out.sent(msg)
+        if not subs:
+            return
+        now_ns = time.time_ns()
+        for sub in subs:
+            q = self._queues.get(sub)
+            if q is None:
+                q = self._queues[sub] = queue_for(sub)
+            if sub.raw:
+                if data is None:
+                    data = out.encode(msg)
+                q.append((data, now_ns))
+            else:
+                q.append((msg, now_ns))
+            self._ready[sub] = None
+        self.local_deliveries += len(subs)
+
     def spin(self) -> None:
         while self._context.ok() and not self._is_shutdown:
             self.spin_once()
@@ -173,7 +232,7 @@ class WaitSetExecutor(Executor):
             return
         if not self._context.ok():
             raise ExternalShutdownException()
-        if self._run_tasks():
+        if self._run_tasks() or self._ready:
             timeout_sec = 0.0
         ents = self._entities
         if ents is None:
@@ -200,7 +259,19 @@ class WaitSetExecutor(Executor):
         self._follow(ents)
 
     def _follow(self, ents: _Entities) -> None:
-        """The local subscribers of what the callbacks just published (see :meth:`wrote`)."""
+        """The local subscribers of what the callbacks just published: the intra-process
+        queues (:meth:`publish_local`), then the DDS follow-through (:meth:`wrote`)."""
+        for _ in range(LOCAL_ROUNDS):
+            if not self._ready:
+                break
+            ready, self._ready = list(self._ready), {}
+            for i, sub in enumerate(ready):
+                try:
+                    self._run_local(sub)
+                except BaseException:
+                    # what was not run yet stays ready, ahead of what the callback queued
+                    self._ready = {**dict.fromkeys(ready[i:]), **self._ready}
+                    raise
         for _ in range(FOLLOW_ROUNDS):
             if not self._written or self._entities is not ents:   # none, or entities changed
                 break
@@ -213,9 +284,29 @@ class WaitSetExecutor(Executor):
                         self._run_subscription(sub)
         self._written.clear()
 
+    def _run_local(self, sub) -> None:
+        """Every message the local path queued for ``sub``, in publish order."""
+        q = self._queues.get(sub)
+        if not q:
+            return
+        callback = sub.callback
+        whole = sub._callback_type is not Subscription.CallbackType.MessageOnly
+        while q:
+            msg, t_ns = q.popleft()
+            if whole:
+                callback(msg, local_info(t_ns))
+            else:
+                callback(msg)
+
     def _build(self) -> _Entities:
         with self._nodes_lock:
-            return _Entities(self)
+            ents = _Entities(self)
+        present = set(ents.subs)
+        for table in (self._queues, self._layouts):
+            for sub in [s for s in table if s not in present]:
+                del table[sub]
+        self._ready = {s: None for s in self._ready if s in present}
+        return ents
 
     def _dispatch(self, ents: _Entities, cold: bool) -> None:
         ws = ents.wait_set
@@ -248,6 +339,9 @@ class WaitSetExecutor(Executor):
         for a burst instead of one each (a wait costs ~0.1 ms with Fast DDS here)."""
         callback, msg_type, raw = sub.callback, sub.msg_type, sub.raw
         whole = sub._callback_type is not Subscription.CallbackType.MessageOnly
+        if (self.intra_process and not raw and sub.topic_name in WIRE_TOPICS
+                and codec_for(msg_type) is not None):
+            return self._run_decoded(sub, callback, whole)
         for _ in range(DRAIN):
             try:
                 with sub.handle:
@@ -260,6 +354,31 @@ class WaitSetExecutor(Executor):
                 callback(*taken)
             else:
                 callback(taken[0])
+
+    def _run_decoded(self, sub, callback, whole: bool) -> None:
+        """A loop topic from another process: its bytes, decoded by the wire codec (the
+        topic's layout fixed by its first message); what does not fit is refused, counted
+        and logged, never half-read."""
+        layout = self._layouts.get(sub)
+        if layout is None:
+            layout = self._layouts[sub] = TopicLayout(sub.topic_name, codec_for(sub.msg_type))
+        for _ in range(DRAIN):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+            except InvalidHandle:
+                return
+            if taken is None:
+                return
+            msg = layout.decode(taken[0])
+            if msg is None:
+                self.refused[sub.topic_name] = self.refused.get(sub.topic_name, 0) + 1
+                self._refuse_log(sub.topic_name, f"refused a message: {layout.last_reason}")
+                continue
+            if whole:
+                callback(msg, taken[1])
+            else:
+                callback(msg)
 
     def _run_guard_condition(self, gc) -> None:
         if gc.callback is not None:

@@ -14,7 +14,7 @@ from ..process import freeze_garbage_collector, set_fifo_priority, set_normal_sc
 from ..spec import ParamError
 
 __all__ = ["run_node", "run_nodes", "NodeExit", "apply_thread_priority", "apply_gc_freeze",
-           "executor_of"]
+           "executor_of", "executor_for"]
 
 
 class NodeExit(Exception):
@@ -69,6 +69,12 @@ def executor_of(node) -> str:
             else DEFAULT_EXECUTOR)
 
 
+def executor_for(node, intra_process: bool = False, context=None):
+    """The executor of ``node``'s process (its ``executor`` parameter), with the local path
+    if ``intra_process`` (the process was set up for it: intra.setup_process)."""
+    return make_executor(executor_of(node), context=context, intra_process=intra_process)
+
+
 def run_node(make: Callable[[], object], args=None) -> int:
     """Create the node from ``make``, spin it and return the process exit code.
 
@@ -86,7 +92,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
         apply_thread_priority(node)
         from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         install_graph_guard(node)
-        executor = make_executor(executor_of(node))
+        executor = executor_for(node)
         executor.add_node(node)
         apply_gc_freeze(node)
         code = spin_until_exit(executor, node.get_logger())
@@ -105,9 +111,11 @@ def run_node(make: Callable[[], object], args=None) -> int:
     return code
 
 
-def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None) -> int:
+def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
+              intra_process: bool = False) -> int:
     """Several nodes in this process on one executor (a site container; the recorder alone);
-    returns the process exit code.
+    returns the process exit code. ``intra_process``: the nodes hand each other their
+    messages directly (telerehab_common.ros.intra; the waitset executor only).
 
     Unlike :func:`run_node`, SIGINT/SIGTERM only set a flag: the nodes stop between two
     callbacks (never half-way through a bag write), the plants are destroyed first, the
@@ -119,7 +127,10 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None) -> 
     from rclpy.logging import get_logger
     from rclpy.signals import SignalHandlerOptions
 
+    from .intra import setup_process
+
     stop: list[int] = []
+    intra, why_not = setup_process(intra_process)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
@@ -143,7 +154,9 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None) -> 
         from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         for node in nodes.values():
             install_graph_guard(node)
-        executor = make_executor(executor_of(first))
+        if why_not:
+            log.warning(why_not)
+        executor = executor_for(first, intra)
         for node in nodes.values():
             executor.add_node(node)
         apply_gc_freeze(first)

@@ -1,0 +1,141 @@
+"""One case of tests/integration/test_intra_process.py in a process of its own (the local
+path needs the DDS participant set up before rclpy.init): prints one JSON line.
+
+    python intra_child.py order|depth|off      (ROS_DOMAIN_ID from the environment)
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+from telerehab_common.ros.intra import setup_process
+
+TOPIC = "/master/joint_states"
+
+# A plain rclpy process (no telerehab code): takes topic argv[1] (type argv[3], module.Class)
+# raw with the graph's sample QoS and prints each message's bytes as hex, one line each,
+# until it has argv[2] of them.
+PLAIN_READER = r"""
+import importlib, sys, rclpy
+from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
+from rclpy.executors import SingleThreadedExecutor
+topic, want, kind = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+module, name = kind.rsplit(".", 1)
+msg_type = getattr(importlib.import_module(module), name)
+rclpy.init()
+node = rclpy.create_node("plain_reader")
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+got = []
+node.create_subscription(msg_type, topic, lambda data: (got.append(data), print(data.hex(), flush=True)), qos, raw=True)
+print("ready", flush=True)
+ex = SingleThreadedExecutor()
+ex.add_node(node)
+while len(got) < want:
+    ex.spin_once(timeout_sec=0.1)
+rclpy.shutdown()
+"""
+
+
+def _state(k: int):
+    from sensor_msgs.msg import JointState
+    js = JointState(name=["elbow", "wrist"], position=[0.1 * k, -0.2], velocity=[1.0, 2.0 * k],
+                    effort=[0.0, 0.5])
+    js.header.stamp.sec, js.header.stamp.nanosec = 1, k * 1000
+    return js
+
+
+class Graph:
+    """Two nodes of this process on one WaitSetExecutor: a publisher of TOPIC and a node with
+    a typed subscription and a raw one (as the recorder has)."""
+
+    def __init__(self, intra: bool, depth_qos=None):
+        import rclpy
+        from sensor_msgs.msg import JointState
+
+        from telerehab_common.ros.endpoints import publisher, subscription
+        from telerehab_common.ros.executor import WaitSetExecutor
+        from telerehab_common.ros.qos import SAMPLE_QOS
+
+        rclpy.init()
+        self.pub_node = rclpy.create_node("master_plant")
+        self.sub_node = rclpy.create_node("master_controller")
+        self.got: list = []
+        self.raw: list[bytes] = []
+        subscription(self.sub_node, JointState, TOPIC, self.got.append, depth_qos or SAMPLE_QOS)
+        self.sub_node.create_subscription(JointState, TOPIC, lambda d, _i: self.raw.append(d),
+                                          SAMPLE_QOS, raw=True)
+        self.pub = publisher(self.pub_node, JointState, TOPIC, SAMPLE_QOS)
+        self.ex = WaitSetExecutor(intra_process=intra)
+        self.ex.add_node(self.pub_node)
+        self.ex.add_node(self.sub_node)
+
+    def spin_until(self, predicate, what: str, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise SystemExit(f"timed out waiting for {what}")
+            self.ex.spin_once(timeout_sec=0.05)
+
+
+def order() -> dict:
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from telerehab_common.wire import codec_for
+    n = 40
+    msgs = [_state(k) for k in range(n)]
+    codec = codec_for(JointState)
+    g = Graph(intra=True)
+    g.spin_until(lambda: g.pub_node.count_subscribers(TOPIC) == 2, "the graph's readers")
+    out = {"n": n, "local_readers_matched": g.pub.get_subscription_count(),
+           "graph_subscribers": g.pub_node.count_subscribers(TOPIC)}
+    for m in msgs[: n // 2]:
+        g.pub.publish(m)
+    g.spin_until(lambda: len(g.got) == n // 2, "the first half, locally")
+    out["writes_before_reader"] = g.pub.outbox.dds_writes
+    reader = subprocess.Popen(
+        [sys.executable, "-c", PLAIN_READER, TOPIC, str(n), "sensor_msgs.msg.JointState"],
+        stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    g.spin_until(lambda: g.pub.get_subscription_count() == 1, "the reader elsewhere")
+    for m in msgs[n // 2:]:
+        g.pub.publish(m)
+    g.spin_until(lambda: len(g.got) == n and len(g.raw) == n, "every local delivery")
+    remote_out, _ = reader.communicate(timeout=60)
+    remote = [bytes.fromhex(x) for x in remote_out.split() if x != "ready"]
+    out.update(local=len(g.got), same_objects=all(a is b for a, b in zip(g.got, msgs)),
+               raw_is_codec=g.raw == [codec.encode(m) for m in msgs], remote=len(remote),
+               remote_is_codec=remote == [codec.encode(m) for m in msgs],
+               remote_rclpy_equal=[deserialize_message(d, JointState) for d in remote] == msgs,
+               dds_writes=g.pub.outbox.dds_writes, reader_rc=reader.returncode)
+    return out
+
+
+def depth() -> dict:
+    from telerehab_common.ros.qos import LOOP_QOS_REALTIME
+    g = Graph(intra=True, depth_qos=LOOP_QOS_REALTIME)
+    for k in range(5):
+        g.pub.publish(_state(k))
+    g.spin_until(lambda: len(g.raw) == 5, "the raw reader's five")
+    return {"raw": len(g.raw), "got": [m.header.stamp.nanosec // 1000 for m in g.got]}
+
+
+def off() -> dict:
+    msgs = [_state(k) for k in range(10)]
+    g = Graph(intra=False)
+    g.spin_until(lambda: g.pub.get_subscription_count() == 2, "the local readers")
+    for m in msgs:
+        g.pub.publish(m)
+    g.spin_until(lambda: len(g.got) == 10 and len(g.raw) == 10, "ten over DDS")
+    return {"equal": g.got == msgs, "any_same_object": any(a is b for a, b in zip(g.got, msgs)),
+            "local_deliveries": g.ex.local_deliveries}
+
+
+if __name__ == "__main__":
+    case = sys.argv[1]
+    ok, why_not = setup_process(case != "off")
+    assert ok == (case != "off"), why_not
+    print(json.dumps({"order": order, "depth": depth, "off": off}[case]()), flush=True)

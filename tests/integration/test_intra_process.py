@@ -1,0 +1,113 @@
+"""Intra-process delivery (telerehab_common.ros.intra) on real DDS: the local path, what
+leaves the process, and a graph with the path on and off."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from telerehab_eval.bag import Bag
+
+from harness import ChildProcess, node_env, read_in_other_process, telerehab
+from intra_child import PLAIN_READER
+
+
+def _child(case: str, domain_id: int) -> dict:
+    """Run ``case`` of tests/integration/intra_child.py (the local path needs a process whose
+    DDS participant was set up for it before rclpy.init: not this one) and return its JSON."""
+    out = subprocess.run([sys.executable, str(Path(__file__).with_name("intra_child.py")), case],
+                         env=node_env(domain_id), capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-3000:]
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def test_local_path_in_order_once_and_a_reader_elsewhere_gets_every_sample(domain_id):
+    """In one process the subscriptions get the published objects themselves, in publish
+    order, once each (the raw one the codec's bytes); DDS is written only once a reader is
+    in another process, which still gets the samples published before it came (the
+    transient-local history the publisher kept), as the codec's bytes, which rclpy reads."""
+    r = _child("order", domain_id)
+    assert r["local_readers_matched"] == 0           # the participant ignores its own readers
+    assert r["graph_subscribers"] == 2               # the graph still lists them
+    assert r["writes_before_reader"] == 0            # nobody elsewhere: nothing written
+    assert r["local"] == r["n"] and r["same_objects"] and r["raw_is_codec"]
+    assert r["remote_is_codec"] and r["remote_rclpy_equal"] and r["remote"] == r["n"]
+    assert r["dds_writes"] == r["n"]
+
+
+def test_local_queue_keeps_the_subscriptions_depth(domain_id):
+    """A keep-last 2 subscription (the realtime loop's) gets the newest two of a burst."""
+    r = _child("depth", domain_id)
+    assert r["raw"] == 5 and r["got"] == [3, 4]
+
+
+def test_path_off_every_hop_goes_through_dds(domain_id):
+    """intra_process off: the same deliveries come over DDS (equal, not the same objects)."""
+    r = _child("off", domain_id)
+    assert r["equal"] and not r["any_same_object"] and r["local_deliveries"] == 0
+
+
+SHORT = ["/**.duration:=3.0", "/**.bilateral_start:=[2.0]", "reference.oscillation_end:=1.0",
+         "reference.step_start:=[1.5]", "reference.step_count:=[1.0]",
+         "reference.step_interval:=[1.0]", "reference.step_ramp:=[0.3]",
+         "master_controller.adaptation_end:=1.0", "slave_controller.adaptation_end:=1.0"]
+
+
+def _site_run(tmp_path, domain_id, name: str, intra: bool, reader_topics=()):
+    out = tmp_path / name
+    cmd = ["run", "qube-tele", "--compose", "site", "--out", str(out), "--domain-id",
+           str(domain_id), "--quiet", "--no-progress", "--no-plot",
+           "--set", f"/**.intra_process:={'true' if intra else 'false'}"]
+    for s in SHORT:
+        cmd += ["--set", s]
+    readers = [ChildProcess([sys.executable, "-c", PLAIN_READER, t, "3000", kind],
+                            node_env(domain_id)) for t, kind in reader_topics]
+    try:
+        for r in readers:       # subscribed before the graph starts
+            _wait_for_line(r, "ready")
+        res = telerehab(*cmd, timeout=600)
+        assert res.returncode == 0, res.stderr[-3000:]
+        for r in readers:
+            assert r.proc.wait(timeout=60) == 0, r.output[-2000:]
+    finally:
+        for r in readers:
+            r.stop()
+    metrics = json.loads((out / "metrics.json").read_text())
+    return metrics, out, [[bytes.fromhex(x) for x in r.lines if x != "ready"] for r in readers]
+
+
+def _wait_for_line(child: ChildProcess, line: str, timeout: float = 60.0) -> None:
+    """Poll the child's output for ``line`` (it has printed it, or died: fail)."""
+    deadline = time.monotonic() + timeout
+    while line not in child.lines:
+        assert child.proc.poll() is None and time.monotonic() < deadline, child.output
+        time.sleep(0.01)
+
+
+def _bag_bytes(bag, topic: str) -> list[bytes]:
+    with Bag(bag) as b:
+        return [bytes(data) for _t, _type, _ns, data in b.raw_messages([topic])]
+
+
+def test_graph_same_digits_with_the_path_on_and_off_and_readers_elsewhere_see_every_sample(
+        tmp_path, domain_id):
+    """qube-tele, one process per site, lockstep: the metrics are the same to the last digit
+    with the local path on and off; with it on, a plain rclpy reader in another process gets
+    every sample of the master's loop topics, byte for byte what the recorder wrote."""
+    on, out_on, (states, ctrl) = _site_run(
+        tmp_path, domain_id, "on", True,
+        [("/master/joint_states", "sensor_msgs.msg.JointState"),
+         ("/master/controller_state", "telerehab_msgs.msg.ControllerState")])
+    off, _out_off, _ = _site_run(tmp_path, domain_id, "off", False)
+    assert on["joints"] == off["joints"]
+    assert on["joints"][0]["samples"] == 3000
+    assert states == _bag_bytes(out_on / "bag", "/master/joint_states")
+    assert ctrl == _bag_bytes(out_on / "bag", "/master/controller_state")
+    assert len(states) == len(ctrl) == 3000
+    seen = read_in_other_process(out_on / "bag")
+    assert seen["counts"] == seen["meta"]
+    res = telerehab("score", str(out_on / "bag"), "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["joints"] == on["joints"]
