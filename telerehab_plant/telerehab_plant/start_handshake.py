@@ -44,7 +44,7 @@ class StartHandshake:
         if not self.owner:
             return self.gate.slave_blocker(self.epoch is not None, self._subscribers)
         node = self.node
-        connected = (self.state_publisher.get_subscription_count() > 0
+        connected = (self.state_publisher.readers() > 0
                      and node.count_publishers(self.gate.command_topic) > 0)
         present = (n for n, _ in node.get_node_names_and_namespaces())
         return self.gate.master_blocker(present, self._subscribers, connected)

@@ -53,6 +53,15 @@ class _LocalPublisher(Publisher):
         if wrote is not None:
             wrote(self.name)
 
+    def readers(self) -> int:
+        """The subscriptions this publisher reaches: its matched DDS readers, plus, on the
+        local path, the subscriptions of its topic in its executor (the process's participant
+        does not match those: telerehab_common.ros.intra)."""
+        node = self.node()
+        executor = node.executor if node is not None else None
+        local = executor.local_readers(self) if getattr(executor, "intra_process", False) else 0
+        return self.get_subscription_count() + local
+
     def write_dds(self, data: bytes) -> None:
         """Write CDR bytes to DDS (the local path's write for readers in other processes)."""
         super().publish(data)

@@ -205,6 +205,13 @@ class WaitSetExecutor(Executor):
             self._ready[sub] = None
         self.local_deliveries += len(subs)
 
+    def local_readers(self, pub) -> int:
+        """How many subscriptions of this executor a publish of ``pub`` reaches locally."""
+        ents = self._entities
+        if ents is None:
+            ents = self._entities = self._build()
+        return len(ents.local_subs(pub.name, pub.msg_type))
+
     def spin(self) -> None:
         while self._context.ok() and not self._is_shutdown:
             self.spin_once()
