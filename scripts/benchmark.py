@@ -3,7 +3,8 @@
 
     scripts/benchmark.py [--duration 10] [--round-trips 5000] [--rt-duration 10] [--json FILE]
                          [--pingpong-only] [--scenarios A,B] [--layouts none,site,all]
-                         [--no-lockstep] [--rt-periods 0.001,0.005] [--no-wake-costs]
+                         [--intra both|on|off] [--no-lockstep] [--rt-periods 0.001,0.005]
+                         [--no-wake-costs] [--no-codec]
 
 Reports, in one run on this machine:
   * DDS ping-pong: round trips/s of two bare rclpy processes exchanging a 2-joint
@@ -13,7 +14,13 @@ Reports, in one run on this machine:
     EventsExecutor), `single` (rclpy's SingleThreadedExecutor); before and after the graphs;
   * lockstep steps/s of `telerehab run` for every scenario in every layout (`--compose
     none|site|all`, each with the recorder as in every run), read from the master plant's
-    own loop statistics, and the same loops in-process without middleware;
+    own loop statistics, with the intra-process path on and off (``--intra``;
+    telerehab_common.ros.intra), and the same loops in-process without middleware; the
+    graph's CPU per sample (all node processes) as a multiple of the in-process time per
+    sample of the same run;
+  * what one loop message costs (``--no-codec`` skips it): rclpy's typed and raw publish
+    and take, serialize and deserialize, against the wire codec's encode and decode and a
+    publish on the local path;
   * per run: messages published and deliveries (message x subscriber) per sample, from the
     bag's counts and the graph's subscriber counts, and CPU microseconds per sample of every
     process (from /proc, start to the last sample);
@@ -144,13 +151,14 @@ def pingpong(count: int, domain: int, executor: str = "waitset") -> dict:
 
 
 def graph(scenario: str, duration: float, domain: int, compose: str, mode: str = "lockstep",
-          sets=()) -> dict:
+          sets=(), intra: bool = True) -> dict:
     """One `telerehab run`; its plant statistics, CPU and message counts per sample."""
     import yaml
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(Path(sys.prefix) / "bin" / "telerehab"), "run", scenario, "--duration", str(duration),
                "--out", tmp, "--domain-id", str(domain), "--quiet", "--no-progress", "--no-plot",
-               "--mode", mode, "--compose", compose]
+               "--mode", mode, "--compose", compose,
+               "--set", f"/**.intra_process:={'true' if intra else 'false'}"]
         for s in sets:
             cmd += ["--set", s]
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
@@ -197,6 +205,103 @@ def in_process(scenario: str, duration: float) -> dict:
 
 
 SCENARIOS = ("qube-single", "exo-single", "qube-tele", "exo-tele")
+
+_CODEC_COST = """
+import sys, time
+from telerehab_common.ros.intra import setup_process
+N, MODE = int(sys.argv[1]), sys.argv[2]     # dds: rclpy and the codec; local: the local path
+setup_process(MODE == "local")   # the participant ignores its own readers on the local path
+import rclpy
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from telerehab_common.ros.endpoints import publisher, subscription
+from telerehab_common.ros.executor import WaitSetExecutor
+from telerehab_common.ros.qos import SAMPLE_QOS
+from telerehab_common.wire import codec_for
+from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
+import json
+names = ["elbow", "wrist"]
+msgs = {
+    "JointTorque": JointTorque(role="patient", name=names, torque=[0.1, 0.2]),
+    "JointState": JointState(name=names, position=[0.1, 0.2], velocity=[0.3, 0.4], effort=[0.5, 0.6]),
+    "SiteMotion": SiteMotion(name=names, position=[0.1, 0.2], velocity=[0.3, 0.4],
+                             desired_position=[0.5, 0.6]),
+    "ControllerState": ControllerState(controller="arii", name=names, estimate_names=["a1", "a2", "a3"],
+                                       estimates=[1.0, 2.0, 3.0], **{f: [0.1, 0.2] for f in (
+        "position_desired", "velocity_desired", "acceleration_desired", "position_impedance",
+        "velocity_impedance", "impedance_error", "impedance_error_rate", "sliding_error",
+        "tau_net", "command_unsaturated", "command")}),
+}
+rclpy.init()
+out = {}
+def per_call(fn, n=N):
+    t = time.thread_time()
+    for _ in range(n):
+        fn()
+    return (time.thread_time() - t) / n * 1e6
+for kind, msg in msgs.items():
+    cls = type(msg)
+    topic = "/bench/" + kind.lower()
+    if MODE == "local":   # one typed subscription in the same executor: publish + delivery
+        local = WaitSetExecutor(intra_process=True)
+        lnode = rclpy.create_node("codec_cost_local_" + kind.lower())
+        lpub = publisher(lnode, cls, topic, SAMPLE_QOS)
+        subscription(lnode, cls, topic, lambda m: None, SAMPLE_QOS)
+        local.add_node(lnode)
+        lpub.publish(msg)
+        local.spin_once(0.0)
+        def publish_and_deliver():
+            lpub.publish(msg)
+            local._follow(local._entities)
+        out[kind] = {"local_publish_and_deliver": per_call(publish_and_deliver)}
+        local.shutdown()
+        lnode.destroy_node()
+        continue
+    node = rclpy.create_node("codec_cost_" + kind.lower())
+    codec = codec_for(cls)
+    data = serialize_message(msg)
+    row = {"bytes": len(codec.encode(msg)),
+           "rclpy_serialize": per_call(lambda: serialize_message(msg)),
+           "rclpy_deserialize": per_call(lambda: deserialize_message(data, cls)),
+           "codec_encode": per_call(lambda: codec.encode(msg)),
+           "codec_decode": per_call(lambda: codec.decode(data))}
+    # DDS to two readers in this process (the path off): the publisher's and the reader's side
+    off = WaitSetExecutor(intra_process=False)
+    off.add_node(node)
+    pub = node.create_publisher(cls, topic, SAMPLE_QOS)
+    other = rclpy.create_node("codec_cost_reader_" + kind.lower())
+    subs = [other.create_subscription(cls, topic, lambda m: None, SAMPLE_QOS, raw=raw)
+            for raw in (False, True)]
+    row["publish_typed_dds"] = per_call(lambda: pub.publish(msg), N // 4)
+    row["publish_raw_dds"] = per_call(lambda: pub.publish(data), N // 4)
+    def take(sub, raw):
+        with sub.handle:
+            return sub.handle.take_message(cls, raw)
+    for name, sub, raw in (("take_typed", subs[0], False), ("take_raw", subs[1], True)):
+        got = 0
+        t = time.thread_time()
+        while take(sub, raw) is not None:
+            got += 1
+        row[name] = (time.thread_time() - t) / max(1, got) * 1e6
+    other.destroy_node()
+    off.shutdown()
+    node.destroy_node()
+    out[kind] = row
+print(json.dumps(out))
+rclpy.shutdown()
+"""
+
+
+def codec_costs(domain: int, n: int = 3000) -> dict:
+    """CPU microseconds per call of one loop message's way (see ``_CODEC_COST``), by type."""
+    rows: dict = {}
+    for mode in ("dds", "local"):
+        res = subprocess.run([sys.executable, "-c", _CODEC_COST, str(n), mode],
+                             capture_output=True, text=True, timeout=600, env=_ros_env(domain),
+                             check=True)
+        for kind, row in json.loads(res.stdout.splitlines()[-1]).items():
+            rows.setdefault(kind, {}).update(row)
+    return rows
 
 _WAKE = """
 import os, sys, time
@@ -385,8 +490,14 @@ def _table(columns: list[str], rows: list[dict], cells) -> None:
 
 def _lockstep_cells(r: dict) -> str:
     extra = (f"{r['messages_per_sample']:.1f} | {r['deliveries_per_sample']:.1f} | "
-             f"{_cpu_text(r['cpu_us_per_sample'])}" if "messages_per_sample" in r else " | | ")
+             f"{_cpu_text(r['cpu_us_per_sample'])} | {r['x_in_process']:.2f}"
+             if "messages_per_sample" in r else " | | | 1")
     return f"{r['steps_per_s']:.0f} | {r['fraction_of_ceiling']:.2f} | {extra}"
+
+
+def nodes_cpu_us(r: dict) -> float:
+    """CPU microseconds per sample of a run's node processes (all but the launcher)."""
+    return sum(v for k, v in r.get("cpu_us_per_sample", {}).items() if k != "launcher")
 
 
 _LAGS = ("command_lag_0", "command_lag_1", "command_lag_2_plus")
@@ -412,6 +523,10 @@ def main() -> int:
     ap.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenarios")
     ap.add_argument("--layouts", default="none,site,all", help="comma-separated --compose layouts")
     ap.add_argument("--rt-layout", default="auto", help="--compose layout of the realtime runs")
+    ap.add_argument("--intra", choices=("both", "on", "off"), default="both",
+                    help="lockstep runs of the layouts site/one/all with the intra-process "
+                         "path on, off or both (none: one process per node, no local path)")
+    ap.add_argument("--no-codec", action="store_true", help="skip the per-message costs")
     ap.add_argument("--rt-periods", default="0.001",
                     help="comma-separated sample periods [s] of the realtime runs (CPU per sample "
                          "against the period: what a wake-up costs)")
@@ -433,11 +548,27 @@ def main() -> int:
     results["pingpong"] = _pingpongs(args.round_trips, base)
     if not args.pingpong_only:
         rows = []
+        intras = {"both": (True, False), "on": (True,), "off": (False,)}[args.intra]
         for scenario in ([] if args.no_lockstep else scenarios):
+            before = in_process(scenario, args.duration)
+            graphs = []
             for layout in layouts:
-                rows.append((scenario, f"--compose {layout}", graph(scenario, args.duration, base, layout)))
-            rows.append((scenario, "in-process, no DDS", in_process(scenario, args.duration)))
-        results["lockstep"] = [{"scenario": s, "layout": l, **r} for s, l, r in rows]
+                for intra in ((True,) if layout == "none" else intras):
+                    label = f"--compose {layout}" + ("" if intra or layout == "none" else
+                                                     ", intra_process off")
+                    graphs.append((label, graph(scenario, args.duration, base, layout,
+                                                intra=intra)))
+            after = in_process(scenario, args.duration)
+            # the in-process time per sample, measured before and after the graphs
+            us = 0.5e6 * (1 / before["steps_per_s"] + 1 / after["steps_per_s"])
+            for label, r in graphs:
+                if "stopped" not in r:
+                    r["x_in_process"] = nodes_cpu_us(r) / us
+                rows.append((scenario, label, r))
+            rows.append((scenario, "in-process, no DDS", {
+                "steps_per_s": 1e6 / us, "wall_time_s": before["wall_time_s"],
+                "us_per_sample": us}))
+        results["lockstep"] = [{"scenario": s, **r, "layout": l} for s, l, r in rows]
         results["wake_floor"] = wake_floor()
         results["realtime"] = [
             {"scenario": s, **graph(s, args.rt_duration, base, args.rt_layout, "realtime",
@@ -446,6 +577,8 @@ def main() -> int:
         for r in results["realtime"]:
             r["layout"] = f"{r.get('layout') or args.rt_layout}, {r['period_ms']:g} ms"
         results["pingpong_after"] = _pingpongs(args.round_trips, base)
+        if not args.no_codec:
+            results["codec"] = codec_costs(base)
         if not args.no_wake_costs:
             results["wake_costs"] = wake_costs(base)
             results["publish_costs"] = publish_costs(base)
@@ -467,8 +600,8 @@ def main() -> int:
             if "stopped" not in r:
                 r["fraction_of_ceiling"] = r["steps_per_s"] / ceiling
         _table(["scenario", "layout", "steps/s", "fraction of ceiling", "messages/sample",
-                "deliveries/sample", "CPU us/sample per process"], results["lockstep"],
-               _lockstep_cells)
+                "deliveries/sample", "CPU us/sample per process",
+                "node CPU / in-process time"], results["lockstep"], _lockstep_cells)
     w = results["wake_floor"]
     print(f"realtime, {args.rt_duration:g} s per run, --compose {args.rt_layout}; "
           f"lateness = start of sample k - its deadline. Platform floor (bare Python loop sleeping "
@@ -478,6 +611,16 @@ def main() -> int:
             "slipped samples", "watchdog trips", "xi_max [deg]", "answered m / s",
             "master command lag 0 / 1 / 2+", "CPU us/sample per process"], results["realtime"],
            _realtime_cells)
+    if "codec" in results:
+        print("One loop message, CPU us per call (2 joints; DDS: one process, two readers):")
+        cols = ("bytes", "rclpy_serialize", "codec_encode", "rclpy_deserialize", "codec_decode",
+                "publish_typed_dds", "publish_raw_dds", "take_typed", "take_raw",
+                "local_publish_and_deliver")
+        print("| message | " + " | ".join(c.replace("_", " ") for c in cols) + " |")
+        print("|---" * (len(cols) + 1) + "|")
+        for kind, row in results["codec"].items():
+            print(f"| {kind} | " + " | ".join(f"{row[c]:.0f}" if c == "bytes" else f"{row[c]:.1f}"
+                                            for c in cols) + " |")
     if "wake_costs" in results:
         print("CPU per wake-up [us] (one process each; 2 s):")
         print("| loop | period [ms] | normal scheduler | SCHED_FIFO 50 |")

@@ -27,6 +27,7 @@ from .recorder_core import (RECORDER_PARAMS, TopicPlan, checked_params, receive_
 from .recorder_topics import GRAPH_TYPES, found_qos, message_class, start_qos
 
 _DRAIN_LIMIT = 200       # messages taken per callback beyond the one it was called with
+                         # (executors that run one message per callback)
 
 
 class RecorderNode(Node):
@@ -94,6 +95,8 @@ class RecorderNode(Node):
         if self.closed:
             return
         self._write(topic, msgtype, data, info)
+        if getattr(self.executor, "drains_subscriptions", False):
+            return      # our executor takes every waiting message (and the local path's)
         for _ in range(_DRAIN_LIMIT):
             if (taken := self._take(self.subs[topic])) is None:
                 break

@@ -33,9 +33,22 @@ def test_table_rows_and_stopped_runs(bench, capsys):
 
 
 def test_lockstep_cells_without_message_counts(bench):
-    """An in-process row has no message counts: its last three cells stay empty."""
+    """An in-process row has no message counts: its three cells stay empty, and it is 1x
+    itself."""
     cells = bench._lockstep_cells({"steps_per_s": 2250.0, "fraction_of_ceiling": 1.2})
-    assert cells.count("|") == 4 and cells.startswith("2250 | 1.20 | ")
+    assert cells.count("|") == 5 and cells.startswith("2250 | 1.20 | ") and cells.endswith("| 1")
+
+
+def test_lockstep_cells_of_a_graph_row(bench):
+    """A graph row: its node processes' CPU against the in-process time, the launcher not
+    counted."""
+    row = {"steps_per_s": 900.0, "fraction_of_ceiling": 0.4, "messages_per_sample": 8.0,
+           "deliveries_per_sample": 14.0,
+           "cpu_us_per_sample": {"launcher": 40.0, "master_site": 500.0, "slave_site": 300.0}}
+    assert bench.nodes_cpu_us(row) == 800.0
+    row["x_in_process"] = bench.nodes_cpu_us(row) / 400.0
+    cells = bench._lockstep_cells(row)
+    assert cells.count("|") == 5 and cells.endswith("| 2.00")
 
 
 def test_realtime_cells_fill_every_column_and_show_the_answered_fraction(bench):

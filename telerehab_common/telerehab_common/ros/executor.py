@@ -137,6 +137,8 @@ class _Entities:
 class WaitSetExecutor(Executor):
     """Single-threaded executor over one cached rcl wait set (see the module docstring)."""
 
+    drains_subscriptions = True   # a ready subscription runs every waiting message (DRAIN)
+
     def __init__(self, *, context=None, intra_process: bool = False) -> None:
         super().__init__(context=context)
         self._entities: Optional[_Entities] = None
