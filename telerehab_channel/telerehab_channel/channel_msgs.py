@@ -3,6 +3,7 @@ outputs and statistics encoded."""
 from __future__ import annotations
 
 from telerehab_common.checks import InputError, set_stamp, vector_or_error
+from telerehab_common.wire import maker, stamp_time, stamped_header
 from telerehab_msgs.msg import ChannelStats as ChannelStatsMsg
 from telerehab_msgs.msg import JointTorque, SiteMotion
 
@@ -11,6 +12,8 @@ from .laws import ChannelStats
 
 __all__ = ["vector", "master_state", "master_control", "master_torque", "slave_torque",
            "site_motion", "feedback_torque", "reflected_torque", "stats_msg"]
+
+_JOINT_TORQUE, _SITE_MOTION = maker(JointTorque), maker(SiteMotion)   # per-sample outputs
 
 
 def vector(values, n: int, topic: str, field: str):
@@ -41,9 +44,8 @@ def master_torque(msg, n: int, topics: dict):
 
 def feedback_torque(names: list, stamp_ns: int, torque: list) -> JointTorque:
     """What the therapist is to feel (role 'feedback'), stamped with the slave sample."""
-    msg = JointTorque(role="feedback", name=names, torque=torque)
-    set_stamp(msg.header.stamp, stamp_ns)
-    return msg
+    return _JOINT_TORQUE(header=stamped_header(stamp_ns), role="feedback", name=names,
+                         torque=torque)
 
 
 def slave_torque(msg, n: int, topics: dict):
@@ -53,20 +55,19 @@ def slave_torque(msg, n: int, topics: dict):
 
 def site_motion(names: list, out) -> SiteMotion:
     """m2s output: empty arrays and sent = 0 while nothing has arrived."""
-    msg = SiteMotion(name=names)
-    set_stamp(msg.header.stamp, out.stamp_ns)
-    if out.item is not None:
-        set_stamp(msg.sent, out.sent_ns)
-        msg.position, msg.velocity, msg.desired_position = out.item[:3]
-    return msg
+    if out.item is None:
+        return _SITE_MOTION(header=stamped_header(out.stamp_ns), name=names)
+    position, velocity, desired = out.item[:3]
+    return _SITE_MOTION(header=stamped_header(out.stamp_ns), sent=stamp_time(out.sent_ns),
+                        name=names, position=position, velocity=velocity,
+                        desired_position=desired)
 
 
 def reflected_torque(names: list, out) -> JointTorque:
     """s2m output: zeros while nothing has arrived."""
     torque = out.item if out.item is not None else [0.0] * len(names)
-    msg = JointTorque(role="reflected", name=names, torque=torque)
-    set_stamp(msg.header.stamp, out.stamp_ns)
-    return msg
+    return _JOINT_TORQUE(header=stamped_header(out.stamp_ns), role="reflected", name=names,
+                         torque=torque)
 
 
 def stats_msg(prefix: str, s: ChannelStats, ns: int, final: bool) -> ChannelStatsMsg:

@@ -32,7 +32,7 @@ from array import array
 from typing import Any, Callable
 
 __all__ = ["Codec", "CodecError", "TopicLayout", "codec_for", "ENCAPSULATION", "maker",
-           "stamped_header"]
+           "stamped_header", "stamp_time"]
 
 ENCAPSULATION = b"\x00\x01\x00\x00"          # CDR, little endian, XCDR1 (what Fast DDS writes)
 _LITTLE = sys.byteorder == "little"
@@ -435,9 +435,23 @@ def maker(cls: type) -> Callable[..., Any]:
     return _MAKERS[cls]
 
 
+def stamp_time(stamp_ns: int):
+    """A builtin_interfaces/Time of integer nanoseconds (maker-built)."""
+    global _TIME
+    if _TIME is None:
+        from builtin_interfaces.msg import Time
+        _TIME = maker(Time)
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return _TIME(sec=sec, nanosec=nsec)
+
+
 def stamped_header(stamp_ns: int, frame_id: str = ""):
     """A std_msgs/Header stamped with integer nanoseconds (maker-built)."""
-    from builtin_interfaces.msg import Time
-    from std_msgs.msg import Header
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return maker(Header)(stamp=maker(Time)(sec=sec, nanosec=nsec), frame_id=frame_id)
+    global _HEADER
+    if _HEADER is None:
+        from std_msgs.msg import Header
+        _HEADER = maker(Header)
+    return _HEADER(stamp=stamp_time(stamp_ns), frame_id=frame_id)
+
+
+_TIME = _HEADER = None

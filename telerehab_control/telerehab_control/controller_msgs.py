@@ -4,9 +4,12 @@
 before and after saturation, the estimates, the adaptation, saturation and fault flags)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from std_msgs.msg import Header
 
+from telerehab_common.wire import maker
 from telerehab_msgs.msg import ControllerState, JointTorque
 
 from .controller_core import ControlOutput
@@ -18,28 +21,29 @@ def _floats(values) -> list[float]:
     return np.asarray(values, dtype=float).tolist()
 
 
+_JOINT_TORQUE, _CONTROLLER_STATE = maker(JointTorque), maker(ControllerState)
+
+
 def step_msgs(header: Header, controller: str, names: list[str], out: ControlOutput,
               estimate_names: list[str]) -> tuple[JointTorque, ControllerState]:
     """The command and the state of one control step."""
     step, ref = out.step, out.reference
-    command = JointTorque(header=header, role="command", name=names,
-                          torque=step.command.tolist())
-    st = ControllerState(header=header, controller=controller, name=names,
-                         estimate_names=estimate_names, adapting=bool(step.adapting),
-                         saturated=bool(step.saturated), fault=bool(step.fault),
-                         fault_reason=step.fault)
-    st.position_desired = ref.position.tolist()
-    st.velocity_desired = ref.velocity.tolist()
-    st.acceleration_desired = ref.acceleration.tolist()
-    st.position_impedance = step.position_impedance.tolist()
-    st.velocity_impedance = step.velocity_impedance.tolist()
-    st.impedance_error = step.impedance_error.tolist()
-    st.impedance_error_rate = step.impedance_error_rate.tolist()
-    st.sliding_error = step.sliding_error.tolist()
-    st.tau_net = _floats(out.tau_net)
-    st.command_unsaturated = [float(x) if np.isfinite(x) else 0.0 for x in step.command_unsaturated]
-    st.command = step.command.tolist()
-    st.estimates = _floats(step.estimates)
+    torque = step.command.tolist()
+    command = _JOINT_TORQUE(header=header, role="command", name=names, torque=torque)
+    st = _CONTROLLER_STATE(
+        header=header, controller=controller, name=names, estimate_names=estimate_names,
+        adapting=bool(step.adapting), saturated=bool(step.saturated), fault=bool(step.fault),
+        fault_reason=step.fault,
+        position_desired=ref.position.tolist(), velocity_desired=ref.velocity.tolist(),
+        acceleration_desired=ref.acceleration.tolist(),
+        position_impedance=step.position_impedance.tolist(),
+        velocity_impedance=step.velocity_impedance.tolist(),
+        impedance_error=step.impedance_error.tolist(),
+        impedance_error_rate=step.impedance_error_rate.tolist(),
+        sliding_error=step.sliding_error.tolist(), tau_net=_floats(out.tau_net),
+        command_unsaturated=[x if math.isfinite(x) else 0.0
+                             for x in step.command_unsaturated.tolist()],
+        command=torque, estimates=_floats(step.estimates))
     return command, st
 
 

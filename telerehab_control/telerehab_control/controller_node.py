@@ -18,11 +18,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
-from telerehab_common.checks import InputError, finite_vector, set_stamp, stamp_ns, vector_or_error
+from telerehab_common.checks import InputError, finite_vector, stamp_ns, vector_or_error
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, REFERENCE_QOS, SAMPLE_QOS, loop_qos
 from telerehab_common.ros.ros_params import declare_params
+from telerehab_common.wire import stamped_header
 from telerehab_msgs.msg import ControllerState, JointTorque, SiteMotion
 
 from .config import CONTROLLER_PARAMS, build_controller
@@ -105,8 +106,7 @@ class ControllerNode(Node):
     # -- encode -----------------------------------------------------------------
     def _publish(self, outputs: list[ControlOutput]) -> None:
         for out in outputs:
-            header = Header()
-            set_stamp(header.stamp, out.stamp_ns)
+            header = stamped_header(out.stamp_ns)
             if out.rejected is not None:   # zero, and the last q_d,imp held
                 command, state = rejected_msgs(header, self.law, self.names, out.rejected,
                                                self.last_state)

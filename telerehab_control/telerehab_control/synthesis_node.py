@@ -11,16 +11,19 @@ from __future__ import annotations
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from telerehab_common.checks import set_stamp, stamp_ns, vector_or_error
+from telerehab_common.checks import stamp_ns, vector_or_error
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, loop_qos
 from telerehab_common.ros.ros_params import declare_params
+from telerehab_common.wire import maker, stamped_header
 from telerehab_msgs.msg import JointTorque
 
 from .config import SYNTHESIS_PARAMS, build_synthesis
 from .synthesis_core import SynthesisCore
 
+
+_JOINT_TORQUE = maker(JointTorque)   # the per-sample output, built without __init__
 
 class SynthesisNode(Node):
     def __init__(self, name: str = "synthesis", **kwargs):
@@ -49,9 +52,8 @@ class SynthesisNode(Node):
 
     def _publish(self, outputs) -> None:
         for ns, net in outputs:
-            msg = JointTorque(role="net", name=self.names, torque=net.tolist())
-            set_stamp(msg.header.stamp, ns)
-            self.pub.publish(msg)
+            self.pub.publish(_JOINT_TORQUE(header=stamped_header(ns), role="net",
+                                           name=self.names, torque=net.tolist()))
 
 
 def main(args=None) -> int:

@@ -6,34 +6,28 @@ from __future__ import annotations
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from telerehab_common.checks import set_stamp
 from telerehab_common.ros.endpoints import publisher
 from telerehab_common.ros.qos import CLOCK_QOS, SAMPLE_QOS
+from telerehab_common.wire import maker, stamp_time, stamped_header
 from telerehab_msgs.msg import JointTorque
 
 __all__ = ["sample_msgs", "clock_msg", "PlantPublishers"]
 
 
+_JOINT_STATE, _JOINT_TORQUE, _CLOCK = maker(JointState), maker(JointTorque), maker(Clock)
+
+
 def sample_msgs(stamp_ns: int, names: list[str], role: str, m) -> tuple[JointState, JointTorque]:
     """The joint state and human torque of measurement ``m`` (plants.Measurement)."""
-    js = JointState()
-    set_stamp(js.header.stamp, stamp_ns)
-    js.name = names
-    js.position = m.position.tolist()
-    js.velocity = m.velocity.tolist()
-    js.effort = m.applied_torque.tolist()
-    tau = JointTorque()
-    tau.header = js.header
-    tau.role = role
-    tau.name = names
-    tau.torque = m.human_torque.tolist()
+    header = stamped_header(stamp_ns)
+    js = _JOINT_STATE(header=header, name=names, position=m.position.tolist(),
+                      velocity=m.velocity.tolist(), effort=m.applied_torque.tolist())
+    tau = _JOINT_TORQUE(header=header, role=role, name=names, torque=m.human_torque.tolist())
     return js, tau
 
 
 def clock_msg(stamp_ns: int) -> Clock:
-    msg = Clock()
-    set_stamp(msg.clock, stamp_ns)
-    return msg
+    return _CLOCK(clock=stamp_time(stamp_ns))
 
 
 class PlantPublishers:

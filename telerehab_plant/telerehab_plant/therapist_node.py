@@ -24,11 +24,12 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Header
 
-from telerehab_common.checks import InputError, set_stamp, stamp_ns, vector_or_error
+from telerehab_common.checks import InputError, stamp_ns, vector_or_error
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, LOOP_QOS_REALTIME, SAMPLE_QOS, loop_qos
 from telerehab_common.ros.ros_params import declare_params
+from telerehab_common.wire import maker, stamped_header
 from telerehab_msgs.msg import JointTorque, SiteMotion
 
 from .axes import clip_torque
@@ -38,6 +39,8 @@ from .therapist_core import SAME_AS_STATE, TherapistCore
 
 __all__ = ["TherapistNode", "THERAPIST_PARAMS", "main"]
 
+
+_JOINT_TORQUE = maker(JointTorque)   # the per-sample output, built without __init__
 
 class TherapistNode(Node):
     def __init__(self, name: str = "therapist", **kwargs):
@@ -99,10 +102,9 @@ class TherapistNode(Node):
     # -- encode -----------------------------------------------------------------------
     def _publish(self, outputs) -> None:
         for ns, tau in outputs:
-            msg = JointTorque(role="therapist", name=self.names,
-                              torque=clip_torque(tau, self.cfg.torque_max).tolist())
-            set_stamp(msg.header.stamp, ns)
-            self.pub.publish(msg)
+            self.pub.publish(_JOINT_TORQUE(
+                header=stamped_header(ns), role="therapist", name=self.names,
+                torque=clip_torque(tau, self.cfg.torque_max).tolist()))
 
     def destroy_node(self):
         if self.device is not None:

@@ -207,7 +207,14 @@ def test_an_empty_sequence_fits_any_layout_and_the_first_length_fixes_it():
 
 
 def test_the_codec_needs_no_rclpy():
-    """The codec is plain Python over the generated classes: no rclpy in its namespace."""
-    import telerehab_common.wire as wire
-    assert "rclpy" not in wire.__dict__ and not any(
-        getattr(v, "__module__", "").startswith("rclpy") for v in vars(wire).values())
+    """The codec is plain Python over the generated classes: importing it and coding a loop
+    message in a fresh interpreter loads no rclpy."""
+    import subprocess
+    import sys
+    code = ("import sys; from telerehab_common.wire import codec_for; "
+            "from telerehab_msgs.msg import JointTorque; "
+            "c = codec_for(JointTorque); c.decode(c.encode(JointTorque(name=['a'], torque=[1.0]))); "
+            "print('rclpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False"]
