@@ -63,6 +63,7 @@ class _Gen:
 
     def __init__(self) -> None:
         self.lines: list[str] = []
+        self.al4 = True          # encoding: the offset is known to be a multiple of 4
         self.env: dict[str, Any] = {"struct": struct, "array": array, "CodecError": CodecError,
                                     "NEW": object.__new__}
         self.n = 0
@@ -98,10 +99,17 @@ def _kind(t) -> str:
 
 
 # -- encoding ------------------------------------------------------------------------------
+# The generator tracks whether the offset is a multiple of 4 where that is known without
+# running (g.al4): after 4- and 8-byte values that started so, and after sequences of them;
+# an alignment to 4 that is known costs no code.
 def _enc_align(g: _Gen, ind: int, size: int) -> None:
-    if size > 1:
-        g.emit(ind, f"r = (len(b) - 4) & {size - 1}")
-        g.emit(ind, f"if r: b += Z[{size} - r]")
+    if size == 1 or (size == 4 and g.al4):
+        return
+    if size == 2 and g.al4:
+        return
+    g.emit(ind, f"r = (len(b) - 4) & {size - 1}")
+    g.emit(ind, f"if r: b += Z[{size} - r]")
+    g.al4 = size >= 4
 
 
 def _enc_value(g: _Gen, ind: int, t, expr: str, path: str) -> None:
@@ -115,11 +123,13 @@ def _enc_value(g: _Gen, ind: int, t, expr: str, path: str) -> None:
             g.emit(ind, f"b += {s}.pack(x[0] if isinstance(x, (bytes, bytearray)) else (ord(x) if isinstance(x, str) else x))")
         else:
             g.emit(ind, f"b += {s}.pack({expr})")
+        g.al4 = g.al4 and size >= 4
     elif kind == "string":
         x = g.var("s")
         _enc_align(g, ind, 4)
         g.emit(ind, f"{x} = {expr}.encode()")
         g.emit(ind, f"b += U32.pack(len({x}) + 1); b += {x}; b += NUL")
+        g.al4 = False
     elif kind == "nested":
         x = g.var("m")
         g.emit(ind, f"{x} = {expr}")
@@ -137,14 +147,18 @@ def _enc_value(g: _Gen, ind: int, t, expr: str, path: str) -> None:
         vt = t.value_type
         if _kind(vt) == "basic" and _BASIC[vt.typename][2] is not None and _LITTLE:
             code, size, tc = _BASIC[vt.typename]
+            before = g.al4
             g.emit(ind, f"if len({x}):")
             _enc_align(g, ind + 1, size)
             g.emit(ind + 1, f"b += ({x} if isinstance({x}, array) and {x}.typecode == '{tc}' "
                             f"else array('{tc}', {x})).tobytes()")
+            g.al4 = before and size >= 4     # empty or not, still a multiple of 4
         else:
             e = g.var("e")
+            g.al4 = False
             g.emit(ind, f"for {e} in {x}:")
             _enc_value(g, ind + 1, vt, e, f"{path}[]")
+            g.al4 = False
     else:
         raise TypeError(f"{path}: {kind} is not supported by the wire codec")
 
