@@ -176,7 +176,7 @@ def test_cli_sweep_runs_and_prints_the_table():
     assert lines[0].split()[:2] == ["delay", "stable"]
     assert [ln.split()[0] for ln in lines[1:3]] == ["0.05", "0.1"]
     bad = subprocess.run(cmd[:3] + ["speed", "1.0"], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 1 and "unknown sweep parameter" in bad.stderr
+    assert bad.returncode == 2 and "unknown sweep parameter" in bad.stderr
 
 
 def test_cli_map_prints_the_grid_and_draws_the_png(tmp_path):

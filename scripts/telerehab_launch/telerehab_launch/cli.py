@@ -7,7 +7,7 @@ import math
 import os
 import sys
 
-from .launcher import LAYOUTS, RunError, RunOptions, format_table, run_scenario
+from .launcher import LAYOUTS, RunError, RunInputError, RunOptions, format_table, run_scenario
 from .scenario import ScenarioError, available, load
 
 __all__ = ["main"]
@@ -75,7 +75,8 @@ def _run_options(args, **extra) -> RunOptions:
                       strategy=args.strategy, case=args.case, seed=args.seed,
                       duration=args.duration, out=args.out, sets=args.set or [],
                       domain_id=args.domain_id, quiet=args.quiet, progress=not args.no_progress,
-                      rt_priority=args.rt_priority, record=not args.no_record, **extra)
+                      rt_priority=args.rt_priority, record=not args.no_record,
+                      force=args.force, **extra)
 
 
 def _cmd_scenarios(args) -> int:
@@ -94,6 +95,8 @@ def _cmd_run(args) -> int:
     opts = _run_options(args, compose=args.compose, plot=not args.no_plot)
     try:
         metrics = run_scenario(opts)
+    except RunInputError as exc:
+        return _error(exc, 2)
     except RunError as exc:
         return _error(exc, 1)
     print(format_table(metrics))
@@ -148,8 +151,10 @@ def _cmd_sweep(args) -> int:
                          xi_bound_deg=args.xi_bound, lockup_s=args.lockup,
                          progress=not args.no_progress, by=args.by, pool=args.pool,
                          scheduler=args.scheduler)
-    except (ScenarioError, ValueError, PoolError) as exc:
+    except PoolError as exc:
         return _error(exc, 1)
+    except (ScenarioError, ValueError) as exc:       # refused before any run
+        return _error(exc, 2)
     if not args.by:
         print(format_sweep(args.param, rows))
         return 0
@@ -222,6 +227,8 @@ def _cmd_reproduce(args) -> int:
                         scheduler=args.scheduler)
     except PoolError as exc:
         return _error(exc, 1)
+    except (ScenarioError, ValueError) as exc:       # refused before any run
+        return _error(exc, 2)
     except OSError as exc:
         return _error(f"{args.out}: {exc.strerror}", 1)
     meta = doc["meta"]
@@ -243,6 +250,8 @@ def _cmd_site(args) -> int:
     opts = _run_options(args, site=site, compose=args.compose)
     try:
         result = run_scenario(opts)
+    except RunInputError as exc:
+        return _error(exc, 2)
     except RunError as exc:
         return _error(exc, 1)
     if args.role == "master":
@@ -278,7 +287,10 @@ def _add_run_parser(sub) -> None:
                    help="lockstep: simulated /clock, deterministic; realtime: wall clock")
     p.add_argument("--seed", type=int, help="seed of the sensor noise")
     p.add_argument("--duration", type=_seconds, help="simulated seconds (default: the scenario's)")
-    p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<time>)")
+    p.add_argument("--out", help="output folder, new or empty (default runs/<scenario>-"
+                   "<controller>-<mode>-<time>)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that "
+                   "holds an earlier run's output, whole")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE",
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
     p.add_argument("--compose", nargs="?", const="all", default="auto", choices=LAYOUTS,
@@ -325,7 +337,10 @@ def _add_site_parser(sub) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"))
     p.add_argument("--seed", type=int)
     p.add_argument("--duration", type=_seconds)
-    p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<role>-<time>)")
+    p.add_argument("--out", help="output folder, new or empty (default runs/<scenario>-"
+                   "<controller>-<mode>-<role>-<time>)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that "
+                   "holds an earlier run's output, whole")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE")
     p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID, the same on both sites (default 0)")

@@ -30,10 +30,10 @@ from telerehab_common.process import die_with_parent, set_fifo_priority, set_nor
 from telerehab_common.spec import ParamError
 
 from .container import container_argv
-from .registry import NODES, check_buildable, node_class, ros_args, specs_of
+from .registry import NODES, node_class, ros_args, validate
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
-__all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
+__all__ = ["RunOptions", "RunError", "RunInputError", "claim_output", "prepare", "run_scenario", "LAUNCHER_NODE"]
 
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
@@ -76,6 +76,11 @@ class RunError(RuntimeError):
     """A run that could not start or did not finish (message is one line)."""
 
 
+class RunInputError(RunError):
+    """A run refused before any process started: its scenario, parameters or output folder
+    (message is one line; exit code 2, as argparse's)."""
+
+
 @dataclass
 class RunOptions:
     scenario: str
@@ -94,6 +99,7 @@ class RunOptions:
     rt_priority: int | None = None
     record: bool = True
     plot: bool = True
+    force: bool = False               # replace an --out folder that holds an earlier run
     stall_timeout: float = 60.0
     site: object | None = None        # site.SiteOptions: start only that site's nodes (issue #5)
     # never all digits: a ROS parameter file would read "155047994e70" as a float
@@ -108,7 +114,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     """Load the scenario, apply the options and ``--set`` overrides, validate everything."""
     sc = load(opts.scenario)
     unknown = [n for n in sc.nodes if n not in NODES]
-    if unknown:
+    if unknown:      # (before the recorder is added; validate() says it again)
         raise ScenarioError(f"scenario '{sc.name}': unknown node '{unknown[0]}' "
                             f"(known: {', '.join(NODES)})")
     bilateral = "synthesis" in sc.nodes
@@ -170,15 +176,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
             if plant in sc.nodes and mine:
                 sc.set(plant, "recorder_node", RECORDER)
                 sc.set(plant, "recorded_topics", mine)
-    values = sc.validate({n: specs_of(n) for n in sc.nodes})
-    for name in sc.nodes:
-        try:
-            check_buildable(name, values[name])
-        except ParamError as exc:
-            raise ParamError(f"{name}.{exc}") from None
-        except ValueError as exc:
-            raise ParamError(f"{name}: {exc}") from None
-    return sc, values
+    return sc, validate(sc)
 
 
 def _recorded_topics(sc: Scenario) -> list[str]:
@@ -196,6 +194,50 @@ def _run_id(opts: RunOptions) -> str:
     and refuse any other (telerehab_common.identity.StartCheck)."""
     slave = opts.site is not None and opts.site.role == "slave"
     return "" if slave else opts.run_id
+
+
+# what a run writes into its folder (DIR/metrics.json, ...): --force replaces only that
+RUN_OUTPUT = frozenset({"params.yaml", "metrics.json", "site.json", "logs", "bag", "plots"})
+
+
+def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
+    """The run's output folder, created empty: a folder is never written twice. ``out``
+    (--out) holding anything is refused, or with ``force`` replaced whole (said once) when
+    it holds only what a run writes (RUN_OUTPUT); None takes ``default``, made unique with
+    a ``-2``, ``-3``... suffix. RunInputError (one line) otherwise."""
+    if out is None:
+        for n in range(1, 1000):
+            path = default if n == 1 else default.with_name(f"{default.name}-{n}")
+            try:
+                path.mkdir(parents=True)
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise RunInputError(f"cannot create output folder {path}: {exc.strerror}") from None
+            (path / "logs").mkdir()
+            return path
+        raise RunInputError(f"cannot find a free output folder name like {default}")
+    if out.is_dir() and any(out.iterdir()):
+        held = sorted(p.name for p in out.iterdir())
+        if not force:
+            raise RunInputError(f"{out} holds an earlier output ({', '.join(held)}); a run "
+                                "folder is never written twice: choose another --out, or "
+                                "--force to replace it whole")
+        foreign = [name for name in held if name not in RUN_OUTPUT]
+        if foreign:
+            raise RunInputError(f"--force: {out} holds {foreign[0]}, which no run writes; "
+                                "not replacing it (choose another --out)")
+        import shutil
+        try:
+            shutil.rmtree(out)
+        except OSError as exc:
+            raise RunInputError(f"--force: cannot remove {out}: {exc.strerror}") from None
+        _say(f"--force: replacing {out} (its earlier output is removed)")
+    try:
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunInputError(f"cannot create output folder {out}: {exc.strerror}") from None
+    return out
 
 
 def _free_domain_id() -> int:
@@ -459,7 +501,7 @@ class _Run:
         try:
             self.sc, self.values = sc, values = prepare(opts)
         except (ScenarioError, ParamError) as exc:
-            raise RunError(str(exc)) from None
+            raise RunInputError(str(exc)) from None
         self.opts = opts
         self.mode = values["master_plant"]["mode"]
         self.duration = values["master_plant"]["duration"]
@@ -482,19 +524,15 @@ class _Run:
 
     # -- before any process ---------------------------------------------------
     def _output_folder(self) -> Path:
-        """DIR (created), DIR/params.yaml written, the recorder's DIR/bag set."""
+        """DIR (created, never written twice: claim_output), DIR/params.yaml written, the
+        recorder's DIR/bag set."""
         sc, site = self.sc, self.site
-        stamp = time.strftime("%Y%m%d-%H%M%S")
         tag = f"-{site.role}" if site is not None else ""
-        out = Path(self.opts.out or Path("runs") / f"{sc.name}-{self.controller}-{self.mode}"
-                   f"{tag}-{stamp}")
-        try:
-            (out / "logs").mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
+        default = Path("runs") / f"{sc.name}-{self.controller}-{self.mode}{tag}-" \
+            f"{time.strftime('%Y%m%d-%H%M%S')}"
+        out = claim_output(Path(self.opts.out) if self.opts.out else None, default,
+                           self.opts.force)
         if RECORDER in self.started:
-            if (out / "bag").exists():
-                raise RunError(f"{out / 'bag'} exists already; choose another --out")
             sc.set(RECORDER, "output", str(out / "bag"))
         self.params_file = out / "params.yaml"
         self.params_file.write_text(sc.to_yaml())

@@ -4,7 +4,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import import_module
 
-__all__ = ["NodeKind", "NODES", "specs_of", "node_class", "check_buildable", "ros_args"]
+from telerehab_common.spec import ParamError, resolve
+
+__all__ = ["NodeKind", "NODES", "specs_of", "node_class", "check_buildable", "check_names",
+           "validate",
+           "ros_args"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,40 @@ def check_buildable(name: str, values: dict) -> None:
     if kind.builder:
         module, func = kind.builder.split(":")
         getattr(import_module(module), func)(values)
+
+
+def check_names(sc) -> None:
+    """The names half of :func:`validate`: every node known and every parameter a node is
+    given in its ParamSpec table, refused with validate's own line (values unchecked)."""
+    from .scenario import ScenarioError
+    unknown = [n for n in sc.nodes if n not in NODES]
+    if unknown:
+        raise ScenarioError(f"scenario '{sc.name}': unknown node '{unknown[0]}' "
+                            f"(known: {', '.join(NODES)})")
+    for node in sc.nodes:
+        table = specs_of(node)
+        known = {s.name for s in table}
+        stray = {k: v for k, v in sc.params.get(node, {}).items() if k not in known}
+        if stray:
+            resolve(table, stray, owner=node, strict=True)   # raises the strict line
+
+
+def validate(sc) -> dict[str, dict]:
+    """The one parameter check of every command that starts nodes or engines (run, site,
+    sweep, reproduce): each node of the loaded scenario ``sc`` known, its parameters against
+    its ParamSpec table (an unknown NODE.PARAM is refused, naming the known ones) and its
+    law built once. Returns the resolved values per node; raises ScenarioError or
+    ParamError (one line)."""
+    check_names(sc)
+    values = sc.validate({n: specs_of(n) for n in sc.nodes})
+    for name in sc.nodes:
+        try:
+            check_buildable(name, values[name])
+        except ParamError as exc:
+            raise ParamError(f"{name}.{exc}") from None
+        except ValueError as exc:
+            raise ParamError(f"{name}: {exc}") from None
+    return values
 
 
 def node_class(name: str):

@@ -152,6 +152,16 @@ def _overrides(job: Job, sc, quick: bool, extra=()) -> list[tuple[str, str, obje
     return sets + list(extra)
 
 
+def check_job(job: Job, quick: bool, extra=()) -> None:
+    """The parameter check of ``telerehab run`` (registry.validate) on a job's scenario
+    with its overrides: ScenarioError or ParamError (one line) naming what is refused."""
+    from .registry import validate
+    sc = load(job.scenario)
+    for node, param, value in _overrides(job, sc, quick, extra):
+        sc.set(node, param, value)
+    validate(sc)
+
+
 def _inprocess(job: Job, quick: bool, extra=()) -> dict:
     from .bilateral_sim import simulate_bilateral
     from .simulate import simulate_single
@@ -172,7 +182,8 @@ def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
     from telerehab_eval.bag import Bag
     # (no plots: the rows are the report, as with the in-process engine)
     args = [sys.executable, "-m", "telerehab_launch.cli", "run", job.scenario, "--out",
-            str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress", "--no-plot"]
+            str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress", "--no-plot",
+            "--force"]       # (the row's folder of an earlier reproduce into the same --out)
     sets = _overrides(job, load(job.scenario), quick, extra)
     args += [a for node, param, value in sets
              for a in ("--set", f"{node}.{param}:={json.dumps(value)}")]
@@ -325,6 +336,8 @@ def reproduce(out: str | Path, quick: bool = False, engine: str = "inprocess",
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     todo = jobs_for(quick)
+    for job in todo:          # the graph's parameter check, before any run (as run, sweep)
+        check_job(job, quick)
     workers = max(1, jobs or os.cpu_count() or 1)
     # the longest runs first, so that the last ones left to a pool of few workers are short
     # (the rows keep their order)

@@ -161,13 +161,19 @@ def _loaded(scenario: str, sets: list[str]):
 
 
 def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple) -> None:
-    """Refuse a point whose parameters the runs would refuse (a jitter wider than the delay,
-    a value out of range) before any run starts, naming the point."""
+    """Refuse a point whose parameters the runs would refuse before any run starts, with
+    the graph's own check (registry.validate): an unknown NODE.PARAM with the line ``run``
+    gives; a value the nodes or the channel's streams refuse (out of range, a jitter wider
+    than the delay) naming the point."""
     from telerehab_channel.config import build_streams
 
     from .bilateral_sim import resolve_bilateral
+    from .registry import check_names, validate
+    sc = _loaded(scenario, sets)
+    check_names(sc)
     try:
-        build_streams(resolve_bilateral(_loaded(scenario, sets))["channel"])
+        validate(sc)
+        build_streams(resolve_bilateral(sc)["channel"])
     except ValueError as exc:
         where = ", ".join(f"{a.param} {v:g}" for a, v in zip(axes, point))
         raise ValueError(f"{where}: {exc}") from None
