@@ -19,7 +19,9 @@ arrived and says when they did. The samples' own times are their header stamps (
 """
 from __future__ import annotations
 
+import struct
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,10 +29,11 @@ from pathlib import Path
 from telerehab_common.run_params import COMMON_PARAMS
 from telerehab_common.spec import ParamError, ParamSpec
 
-from .recorder_topics import DEFAULT_TOPICS
+from .recorder_topics import DEFAULT_TOPICS, GRAPH_TYPES
 
 __all__ = ["RECORDER_PARAMS", "Found", "TopicPlan", "receive_time", "checked_params",
-           "wait_quiet", "summary"]
+           "wait_quiet", "summary", "RunFilter", "STAMPED_STREAMS", "cdr_stamp",
+           "cdr_header"]
 
 RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("output", "", "Bag folder to create (must not exist yet)"),
@@ -128,6 +131,110 @@ class TopicPlan:
         return [t for t in self.wanted if t not in self.skipped and not counts.get(t)]
 
 
+START = "/telerehab/start"
+# the graph's per-sample streams: one publishing node each, one message per sample, their
+# header stamps (/clock: its time) strictly increasing within a run
+STAMPED_STREAMS = frozenset(
+    t for t in GRAPH_TYPES
+    if t.startswith(("/master/", "/slave/")) and t != "/master/reference") | {"/clock"}
+
+
+def _endian(data: bytes) -> str | None:
+    """struct byte order of a CDR message (its encapsulation header), None if not CDR."""
+    if len(data) < 12 or data[0] != 0:
+        return None
+    return {0: ">", 1: "<"}.get(data[1])
+
+
+def cdr_stamp(data: bytes) -> int | None:
+    """The time [ns] at the start of a serialized message whose first field is a
+    builtin_interfaces/Time (a std_msgs/Header's stamp, rosgraph_msgs/Clock's clock);
+    None if it cannot be read."""
+    order = _endian(data)
+    if order is None:
+        return None
+    sec, nsec = struct.unpack_from(order + "iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def cdr_header(data: bytes) -> tuple[int, str] | None:
+    """(stamp [ns], frame_id) of a serialized std_msgs/Header; None if unreadable."""
+    stamp = cdr_stamp(data)
+    if stamp is None or len(data) < 16:
+        return None
+    (n,) = struct.unpack_from(_endian(data) + "I", data, 12)
+    raw = data[16:16 + n]
+    if n == 0 or len(raw) != n:
+        return None
+    return stamp, raw[:-1].decode("utf-8", "replace")
+
+
+class RunFilter:
+    """Which messages belong to the recorder's own run (``run_id``; empty: the first run
+    whose /telerehab/start arrives), so a second graph or a replayed bag on the domain is
+    not mixed into the bag:
+
+    * a /telerehab/start of another run id (or another epoch) is not written;
+    * a sample of a per-sample stream (STAMPED_STREAMS) is written only when its stamp
+      moves the stream forward: another run's samples repeat stamps (every lockstep run
+      starts at 0) or run behind; while another run's start has been seen and the own
+      run's has not, none is written.
+
+    Everything not written is counted per topic; ``report()`` names it (the recorder's
+    last line); ``warn`` is called once, at the first such message."""
+
+    def __init__(self, run_id: str = "", warn: Callable[[str], None] | None = None,
+                 streams: frozenset = STAMPED_STREAMS):
+        self.run_id = run_id
+        self.warn = warn
+        self.streams = streams
+        self.own: tuple[int, str] | None = None
+        self.last: dict[str, int] = {}
+        self.others: dict[str, int] = {}     # run id -> epoch [ns] of the other runs seen
+        self.dropped: Counter = Counter()
+
+    def keep(self, topic: str, data: bytes) -> bool:
+        if topic == START:
+            start = cdr_header(data)
+            if start is None:
+                return True          # unreadable: written, the scoring names it
+            if self.own is None and (not self.run_id or start[1] == self.run_id):
+                self.own = start
+            if start == self.own:
+                return True
+            self.others.setdefault(start[1], start[0])
+            return self._drop(topic, f"a /telerehab/start of another run (run id "
+                                     f"'{start[1] or '-'}')")
+        if topic not in self.streams:
+            return True
+        ns = cdr_stamp(data)
+        if ns is None:
+            return True
+        if self.own is None and self.others:
+            return self._drop(topic, f"{topic} samples while another run is on the domain")
+        last = self.last.get(topic)
+        if last is not None and ns <= last:
+            return self._drop(topic, f"{topic} samples at stamps already recorded (a second "
+                                     "publisher: another run or a replayed bag)")
+        self.last[topic] = ns
+        return True
+
+    def _drop(self, topic: str, what: str) -> bool:
+        if not self.dropped and self.warn is not None:
+            self.warn(f"not recording {what}: only this run's messages are recorded")
+        self.dropped[topic] += 1
+        return False
+
+    def report(self) -> str:
+        """What was not written, or '' (nothing)."""
+        if not self.dropped:
+            return ""
+        runs = (" of run " + ", ".join(f"'{r or '-'}'" for r in self.others)) if self.others else ""
+        parts = ", ".join(f"{n} on {t}" for t, n in sorted(self.dropped.items()))
+        return (f"not recorded {sum(self.dropped.values())} messages of another "
+                f"publisher{runs} ({parts})")
+
+
 def receive_time(info: Mapping | None, now_ns: int) -> tuple[int, int]:
     """(time to write a message with, its wait before writing [ns]): the middleware's
     receive time if it gives one, else ``now_ns`` (wait 0)."""
@@ -166,8 +273,9 @@ def wait_quiet(step: Callable[[], None], count: Callable[[], int], quiet: float,
 
 
 def summary(count: int, n_topics: int, output: Path, max_lag_ns: int,
-            silent: Sequence[str]) -> str:
-    """The recorder's last line."""
+            silent: Sequence[str], foreign: str = "") -> str:
+    """The recorder's last line (``foreign``: RunFilter.report())."""
     lag = (f" (longest wait before writing {max_lag_ns * 1e-6:.0f} ms)" if max_lag_ns else "")
     return (f"recorded {count} messages on {n_topics} topics into {output}{lag}"
-            + (f"; nothing received on {', '.join(silent)}" if silent else ""))
+            + (f"; nothing received on {', '.join(silent)}" if silent else "")
+            + (f"; {foreign}" if foreign else ""))

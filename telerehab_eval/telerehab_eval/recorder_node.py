@@ -22,8 +22,8 @@ from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.spec import ParamError
 
 from .bag import BagError, BagSink, make_typestore
-from .recorder_core import (RECORDER_PARAMS, TopicPlan, checked_params, receive_time, summary,
-                            wait_quiet)
+from .recorder_core import (RECORDER_PARAMS, RunFilter, TopicPlan, checked_params, receive_time,
+                            summary, wait_quiet)
 from .recorder_topics import GRAPH_TYPES, found_qos, message_class, start_qos
 
 _DRAIN_LIMIT = 200       # messages taken per callback beyond the one it was called with
@@ -47,6 +47,7 @@ class RecorderNode(Node):
         self.failed: BagError | None = None
         self.closed = False
         self.max_lag_ns = 0                   # longest receive-to-write delay seen
+        self.runs = RunFilter(p["run_id"], self.get_logger().warning)   # only this run's
         for topic, msgtype in self.plan.at_start():
             self._create(topic, msgtype, *start_qos(topic, p["queue_depth"]))
         wall = Clock(clock_type=ClockType.STEADY_TIME)   # discovery runs on /clock-less time
@@ -77,6 +78,8 @@ class RecorderNode(Node):
         self.get_logger().debug(f"recording {topic} ({msgtype})")
 
     def _write(self, topic: str, msgtype: str, data: bytes, info) -> None:
+        if not self.runs.keep(topic, data):
+            return
         t_ns, lag_ns = receive_time(info, time.time_ns())
         self.max_lag_ns = max(self.max_lag_ns, lag_ns)
         try:
@@ -138,7 +141,8 @@ class RecorderNode(Node):
         except BagError as exc:
             return self.get_logger().error(f"recording stopped: {exc}")
         self.get_logger().info(summary(self.sink.message_count, len(self.subs), self.output,
-                                       self.max_lag_ns, self.plan.silent(self.sink.counts)))
+                                       self.max_lag_ns, self.plan.silent(self.sink.counts),
+                                       self.runs.report()))
 
     def destroy_node(self):
         self.close()

@@ -3,6 +3,10 @@ their own domains."""
 from __future__ import annotations
 
 import json
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 from harness import telerehab
 
@@ -32,3 +36,52 @@ def test_a_second_run_into_the_same_folder_changes_nothing(tmp_path, domain_id):
     assert json.loads((out / "metrics.json").read_text())["seed"] == 7
     assert not (out / "bag").exists()       # nothing of the first run is left beside it
     assert forced.stderr.count("--force: replacing") == 1
+
+
+def _launch(out, domain_id, *args):
+    exe = str(Path(sys.prefix) / "bin" / "telerehab")
+    return subprocess.Popen([exe, "run", "qube-single", "--out", str(out), "--domain-id",
+                             str(domain_id), "--no-plot", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _until_started(proc) -> list[str]:
+    """The launcher's stderr up to its plant's start line (the run's time started)."""
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if "[master_plant]" in line and "start:" in line:
+            return lines
+    raise AssertionError(f"the run ended (code {proc.wait()}) before time started:\n"
+                         + "".join(lines))
+
+
+def _rtfs(text: str) -> list[float]:
+    return [float(x) for x in re.findall(r"RTF (\d+\.\d+)", text)]
+
+
+def test_a_bag_replayed_onto_a_live_run_is_kept_out_of_its_bag(tmp_path, domain_id):
+    """The issue's reproduction, made deterministic: another run's bag replayed onto a
+    live run's domain (its /telerehab/start of another run id, its samples from stamp 0).
+    The live run stops with a graph fault; its bag holds only its own start and samples
+    (it scores: no 'holds 2 runs', no repeated stamps), its recorder names what it left
+    out, and its progress shows no impossible real-time factor."""
+    other = telerehab("run", "qube-single", "--duration", "1", "--out", str(tmp_path / "other"),
+                      "--domain-id", str(domain_id), *QUIET)
+    assert other.returncode == 0, other.stderr[-2000:]
+    live = _launch(tmp_path / "A", domain_id, "--duration", "60")
+    head = _until_started(live)
+    replay = telerehab("replay", str(tmp_path / "other" / "bag"), "--rate", "0",
+                       "--domain-id", str(domain_id), "--no-progress")
+    err = "".join(head) + live.communicate()[1]
+    assert replay.returncode == 0, replay.stderr[-2000:]
+    assert live.returncode == 1 and "another" in err.splitlines()[-1], err[-3000:]
+    log = (tmp_path / "A" / "logs" / "graph.log").read_text()
+    assert re.search(r"not recorded \d+ messages of another publisher of run 'run-", log), \
+        log[-3000:]
+    score = telerehab("score", str(tmp_path / "A" / "bag"), "--json")
+    assert score.returncode == 0, score.stderr
+    result = json.loads(score.stdout)
+    assert result["joints"][0]["samples"] > 0
+    assert not any("repeat a stamp" in w for w in result["warnings"]), result["warnings"]
+    assert all(r < 20.0 for r in _rtfs(err)), _rtfs(err)

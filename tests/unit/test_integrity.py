@@ -85,3 +85,84 @@ def test_reproduce_checks_its_rows_as_run_does():
     check_job(job, True)
     with pytest.raises(ParamError, match="unknown parameter 'nosuch'"):
         check_job(job, True, [("master_controller", "nosuch", 1.0)])
+
+
+# -- the recorder keeps only its own run --------------------------------------------------
+def _cdr(msg) -> bytes:
+    from rclpy.serialization import serialize_message
+    return serialize_message(msg)
+
+
+def _state(ns: int) -> bytes:
+    from sensor_msgs.msg import JointState
+    msg = JointState(name=["q"], position=[0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    return _cdr(msg)
+
+
+def _start(run_id: str, ns: int = 0) -> bytes:
+    from std_msgs.msg import Header
+    msg = Header(frame_id=run_id)
+    msg.stamp.sec, msg.stamp.nanosec = divmod(ns, 1_000_000_000)
+    return _cdr(msg)
+
+
+def test_cdr_stamp_and_header_read_the_serialized_fields():
+    """The stamp and frame_id come out of the raw bytes the recorder writes."""
+    from telerehab_eval.recorder_core import cdr_header, cdr_stamp
+    assert cdr_stamp(_state(3_000_000_007)) == 3_000_000_007
+    assert cdr_header(_start("run-abc", 5)) == (5, "run-abc")
+    assert cdr_stamp(b"\x00\x01") is None and cdr_header(b"junk") is None
+
+
+def test_another_runs_start_and_samples_are_not_written_and_are_named():
+    """Two lockstep runs on one domain: the second run's start and its samples (stamps
+    from 0 again, behind the first run's) are left out, counted and named."""
+    from telerehab_eval.recorder_core import RunFilter
+    warned = []
+    f = RunFilter("run-a", warned.append)
+    js = "/master/joint_states"
+    assert f.keep("/telerehab/start", _start("run-a"))
+    assert all(f.keep(js, _state(k * 1_000_000)) for k in range(1, 1500))
+    assert not f.keep("/telerehab/start", _start("run-b"))
+    assert [f.keep(js, _state(k * 1_000_000)) for k in (1, 1500, 2, 1501)] == \
+        [False, True, False, True]
+    assert f.keep("/eval/score", b"\x00\x01\x00\x00" + bytes(8))   # not a sample stream
+    assert len(warned) == 1 and "another run" in warned[0]
+    assert f.report() == ("not recorded 3 messages of another publisher of run 'run-b' "
+                          "(2 on /master/joint_states, 1 on /telerehab/start)")
+
+
+def test_samples_of_a_run_already_on_the_domain_are_not_taken_for_the_own():
+    """A latched start of another run arrives first: its samples are not written until
+    the own run starts; the own run's samples are."""
+    from telerehab_eval.recorder_core import RunFilter
+    f = RunFilter("run-b")
+    js = "/master/joint_states"
+    assert not f.keep("/telerehab/start", _start("run-a"))
+    assert not f.keep(js, _state(6_000_000_000))
+    assert f.keep("/telerehab/start", _start("run-b"))
+    assert f.keep(js, _state(1_000_000)) and f.keep(js, _state(2_000_000))
+    assert f.report().startswith("not recorded 2 messages of another publisher of run 'run-a'")
+
+
+def test_a_recorder_without_run_id_takes_the_first_run():
+    """A slave site's recorder (no run id yet) keeps the first start, refuses another."""
+    from telerehab_eval.recorder_core import RunFilter
+    f = RunFilter("")
+    assert f.keep("/telerehab/start", _start("run-x")) and f.keep("/telerehab/start", _start("run-x"))
+    assert not f.keep("/telerehab/start", _start("run-y"))
+    assert f.report() == ("not recorded 1 messages of another publisher of run 'run-y' "
+                          "(1 on /telerehab/start)")
+
+
+def test_the_progress_clock_ignores_another_runs_clock():
+    """Another run's /clock far ahead (or behind) does not move the own run's progress."""
+    from telerehab_launch.launcher import ClockFollower
+    c = ClockFollower(max_rtf=20.0)
+    assert not c.update(1.0, 0.0)            # before the own start
+    c.start(0.0, wall=100.0)
+    assert c.update(0.001, 100.0)
+    assert not c.update(6.0, 100.01)          # 6 s of sim time in 10 ms: another run's
+    assert c.update(0.5, 100.1) and not c.update(0.2, 100.2)
+    assert c.t == 0.5

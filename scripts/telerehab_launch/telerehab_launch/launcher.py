@@ -376,7 +376,7 @@ class _Monitor:
     """The launcher's own node: start signal, progress, final score, loop statistics."""
 
     def __init__(self, context, mode: str, name: str = LAUNCHER_NODE,
-                 plant: str = "master_plant"):
+                 plant: str = "master_plant", run_id: str = "", period: float = 0.001):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -395,6 +395,10 @@ class _Monitor:
         self.plant_stats = None
         self.mode = mode
         self.epoch_ns = None
+        self.run_id = run_id
+        # the own run's /clock (realtime: diagnostics); 20000 steps/s is 15x what a
+        # lockstep qube-single gives on this machine (docs/results.md "Speed")
+        self.clock = ClockFollower(max_rtf=20000.0 * period)
         n = self.node
         n.create_subscription(Header, "/telerehab/start", self._on_start, LATCHED_QOS)
         n.create_subscription(Clock, "/clock", self._on_clock,
@@ -403,15 +407,16 @@ class _Monitor:
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS_QOS)
 
     def _on_start(self, msg) -> None:
-        if self.started_wall is None:
+        # only the own run's start (another graph's is the nodes' fault to name)
+        if self.started_wall is None and (not self.run_id or msg.frame_id == self.run_id):
             self.started_wall = time.monotonic()
             self.epoch_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
             self.last_progress = self.started_wall
+            self.clock.start(0.0, self.started_wall)    # (lockstep: /clock from 0)
 
     def _on_clock(self, msg) -> None:
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
-        if t > self.sim_time:
-            self.sim_time = t
+        if self.clock.update(msg.clock.sec + msg.clock.nanosec * 1e-9, time.monotonic()):
+            self.sim_time = self.clock.t
             self.last_progress = time.monotonic()
 
     def _on_score(self, msg) -> None:
@@ -428,11 +433,40 @@ class _Monitor:
                 sim = float(values.get("sim_time_s", self.sim_time))
             except ValueError:
                 sim = self.sim_time
-            if sim > self.sim_time or values.get("final") == "True":
+            if self.started_wall is None:
+                continue          # another run's plant (the own one has not started)
+            # lockstep: the own /clock is the progress (another run's plant has this
+            # name too); realtime: no faster than the wall clock since the own start
+            plausible = self.mode != "lockstep" and (
+                sim <= time.monotonic() - self.started_wall + 2.0)
+            if (sim > self.sim_time and plausible) or values.get("final") == "True":
                 self.sim_time = max(sim, self.sim_time)
                 self.last_progress = time.monotonic()
             if values.get("final") == "True":
                 self.plant_stats = {k: _parse(v) for k, v in values.items() if k != "final"}
+
+
+class ClockFollower:
+    """The simulated time of the own run's progress: from the run's start it moves forward
+    no faster than ``max_rtf`` times the wall clock (plus ``slack_s``), so another run's
+    /clock on the domain, ahead or behind, is not taken for the own run's (no impossible
+    real-time factor in the progress)."""
+
+    def __init__(self, max_rtf: float = 100.0, slack_s: float = 0.5):
+        self.max_rtf = max_rtf
+        self.slack_s = slack_s
+        self.t: float | None = None
+        self.wall = 0.0
+
+    def start(self, t: float, wall: float) -> None:
+        self.t, self.wall = t, wall
+
+    def update(self, t: float, wall: float) -> bool:
+        """Take ``t`` (at monotonic time ``wall``) if it continues the own clock."""
+        if self.t is None or not 0.0 < t - self.t <= self.slack_s + self.max_rtf * (wall - self.wall):
+            return False
+        self.t, self.wall = t, wall
+        return True
 
 
 def _parse(text: str):
@@ -573,7 +607,8 @@ class _Run:
         from telerehab_common.ros.graph_guard import GraphGuard
         sc, site = self.sc, self.site
         self.monitor = _Monitor(self.context, self.mode, self.opts.launcher_node,
-                                "slave_plant" if self.slave else "master_plant")
+                                "slave_plant" if self.slave else "master_plant",
+                                _run_id(self.opts), self.values["master_plant"]["period"])
         if self.values[self.started[0]].get("graph_check", True):
             # the run's supervisor checks every topic of the map whose node is in the
             # scenario, also those no node reads (a stray there spoils the bag)
