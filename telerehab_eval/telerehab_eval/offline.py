@@ -31,7 +31,7 @@ from .bag import Bag, BagError
 from .config import EVAL_PARAMS
 from .metrics import BAD, RunScore, SampleJoin, TelepresenceScore, longest_run_s
 
-__all__ = ["score_bag", "load_params", "OFFLINE_PARAMS", "STATE", "CONTROLLER_STATE",
+__all__ = ["score_bag", "load_params", "run_folder", "check_match", "OFFLINE_PARAMS", "STATE", "CONTROLLER_STATE",
            "SLAVE_CONTROLLER_STATE", "HUMAN_TORQUE", "TAU_REFL", "START", "SCORE", "JOINT_KEYS"]
 
 STATE = "/master/joint_states"
@@ -59,7 +59,7 @@ def load_params(path: str | Path) -> dict:
     the ``params.yaml`` next to it is read)."""
     path = Path(path)
     is_file = path.suffix in (".yaml", ".yml") and not path.is_dir()
-    file = path if is_file else path.parent / "params.yaml"
+    file = path if is_file else run_folder(path) / "params.yaml"
     try:
         doc = yaml.safe_load(file.read_text())
     except FileNotFoundError:
@@ -78,6 +78,32 @@ def load_params(path: str | Path) -> dict:
             raise BagError(f"{file}: section '{section}' has no 'ros__parameters' mapping")
         out.update(flatten(params or {}))
     return out
+
+
+def run_folder(bag: Path) -> Path:
+    """The run folder of a bag: DIR of ``DIR/bag`` and of its file ``DIR/bag/bag.mcap``
+    (a .mcap inside a rosbag2 folder); the folder of a lone .mcap file."""
+    bag = Path(bag)
+    if bag.suffix == ".mcap" and not bag.is_dir():
+        return bag.parent.parent if (bag.parent / "metadata.yaml").exists() else bag.parent
+    return bag.parent
+
+
+def check_match(path: Path, given: dict, names: list[str], score, period: float) -> None:
+    """BagError naming the first way the parameters ``given`` are not the bag's run:
+    another scenario than the evaluator's ``score`` in the bag, other joints than its
+    /master/joint_states, another duration than its final score's. (A bag without a
+    final score, of a killed run, is checked on scenario and joints only.)"""
+    def refuse(what: str) -> None:
+        raise BagError(f"{path}: the parameters are not this bag's run: {what}")
+    if score is not None and given.get("scenario") and given["scenario"] != score.scenario:
+        refuse(f"scenario '{given['scenario']}', the bag's is '{score.scenario}'")
+    if "joint_names" in given and list(given["joint_names"]) != list(names):
+        refuse(f"joints {list(given['joint_names'])}, the bag's {list(names)}")
+    if "duration" in given and score is not None and score.final and \
+            abs(score.duration_s - float(given["duration"])) > period / 2:
+        refuse(f"duration {float(given['duration']):g} s, the bag's run "
+               f"{score.duration_s:g} s")
 
 
 def _resolve(params: dict) -> dict:
@@ -133,10 +159,12 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
     with bag:
         _check_topics(path, bag, list(topic_part) + ([START] if bilateral else []), bilateral)
         names = _joint_names(path, bag, list(p["joint_names"]) if "joint_names" in given else None)
+        recorded = _joint_names(path, bag, None) if "joint_names" in given else names
         rec = _read_samples(bag, topic_part, len(names))
     _check_one_run(path, rec.starts)
     stamps = sorted(rec.complete)
     grid = _sample_grid(path, p, rec.epoch_ns, stamps, bilateral)
+    check_match(path, given, recorded, rec.final or rec.last_score, p["period"])
     expected = grid.steps(p["duration"])
     score = RunScore(names, _telepresence_score(p, names) if bilateral else None)
     last_ns = _feed(score, grid, stamps, rec.complete, expected)

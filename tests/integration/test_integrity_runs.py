@@ -85,3 +85,30 @@ def test_a_bag_replayed_onto_a_live_run_is_kept_out_of_its_bag(tmp_path, domain_
     assert result["joints"][0]["samples"] > 0
     assert not any("repeat a stamp" in w for w in result["warnings"]), result["warnings"]
     assert all(r < 20.0 for r in _rtfs(err)), _rtfs(err)
+
+
+def test_score_refuses_another_runs_parameters_and_takes_the_mcap_file(tmp_path, domain_id):
+    """The issue's reproductions: DIR/bag/bag.mcap scores with DIR/params.yaml (as the
+    bag folder does); an exo parameter file on a QUBE bag, or the run's own file with
+    another duration, is refused with one line and exit 2."""
+    import yaml
+    from telerehab_launch.scenario import available
+    out = tmp_path / "R"
+    run = telerehab("run", "qube-single", "--duration", "0.5", "--out", str(out),
+                    "--domain-id", str(domain_id), *QUIET)
+    assert run.returncode == 0, run.stderr[-2000:]
+    folder = telerehab("score", str(out / "bag"), "--json")
+    mcap = telerehab("score", str(out / "bag" / "bag.mcap"), "--json")
+    assert folder.returncode == 0 and mcap.returncode == 0, mcap.stderr
+    assert json.loads(mcap.stdout)["joints"] == json.loads(folder.stdout)["joints"]
+    exo = telerehab("score", str(out / "bag"), "--params", str(available()["exo-single"]))
+    assert exo.returncode == 2
+    assert exo.stderr.strip().splitlines() == [
+        f"telerehab: error: {out / 'bag'}: the parameters are not this bag's run: scenario "
+        "'exo-single', the bag's is 'qube-single'"]
+    doc = yaml.safe_load((out / "params.yaml").read_text())
+    doc["/**"]["ros__parameters"]["duration"] = 2.0
+    (tmp_path / "other.yaml").write_text(yaml.safe_dump(doc))
+    longer = telerehab("score", str(out / "bag"), "--params", str(tmp_path / "other.yaml"))
+    assert longer.returncode == 2 and len(longer.stderr.strip().splitlines()) == 1
+    assert "duration 2 s, the bag's run 0.5 s" in longer.stderr

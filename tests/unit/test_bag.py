@@ -175,7 +175,8 @@ def test_score_bag_equals_the_metric_classes(tmp_path):
 def test_score_bag_reads_params_yaml_next_to_the_bag(tmp_path):
     """Without params, the launcher's DIR/params.yaml (/** and evaluator sections) is used."""
     run = Run(n=400)
-    bag = write_bag(tmp_path / "bag", run.records())
+    # (no final score: its 1 s is not the 0.35 s of these parameters, which score refuses)
+    bag = write_bag(tmp_path / "bag", run.records(score=False))
     doc = {"telerehab": {"ros__parameters": {"nodes": ["evaluator"]}},
            "/**": {"ros__parameters": {"joint_names": NAMES, "period": 0.001, "duration": 0.35,
                                         "bilateral_start": [0.1, 0.2]}},

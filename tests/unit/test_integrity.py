@@ -166,3 +166,44 @@ def test_the_progress_clock_ignores_another_runs_clock():
     assert not c.update(6.0, 100.01)          # 6 s of sim time in 10 ms: another run's
     assert c.update(0.5, 100.1) and not c.update(0.2, 100.2)
     assert c.t == 0.5
+
+
+# -- score takes only the bag's own parameters ----------------------------------------------
+class _Score:
+    def __init__(self, scenario="qube-tele", duration_s=3.0, final=True):
+        self.scenario, self.duration_s, self.final = scenario, duration_s, final
+
+
+@pytest.mark.parametrize("given, score, message", [
+    ({"scenario": "qube-single"}, _Score(), "scenario 'qube-single', the bag's is 'qube-tele'"),
+    ({"joint_names": ["elbow", "wrist"]}, None, "joints ['elbow', 'wrist'], the bag's ['q']"),
+    ({"duration": 2.0}, _Score(), "duration 2 s, the bag's run 3 s"),
+])
+def test_score_refuses_parameters_of_another_run(given, score, message, tmp_path):
+    """Another scenario, other joints or another duration than the bag's: one line."""
+    from telerehab_eval.bag import BagError
+    from telerehab_eval.offline import check_match
+    with pytest.raises(BagError, match="the parameters are not this bag's run: "
+                       + message.replace("[", r"\[").replace("]", r"\]")):
+        check_match(tmp_path, given, ["q"], score, 0.001)
+
+
+def test_score_takes_the_bags_own_parameters_and_a_killed_runs():
+    """The matching parameters pass; a killed run (no final score) is not held to a
+    duration it did not reach."""
+    from telerehab_eval.offline import check_match
+    check_match("b", {"scenario": "qube-tele", "joint_names": ["q"], "duration": 3.0},
+                ["q"], _Score(), 0.001)
+    check_match("b", {"duration": 150.0}, ["q"], _Score(duration_s=2.0, final=False), 0.001)
+
+
+def test_the_run_folder_of_a_bag_and_of_its_mcap_file(tmp_path):
+    """DIR/bag and DIR/bag/bag.mcap both have their parameters in DIR."""
+    from telerehab_eval.offline import run_folder
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("x")
+    (tmp_path / "bag" / "bag.mcap").write_bytes(b"")
+    (tmp_path / "lone.mcap").write_bytes(b"")
+    assert run_folder(tmp_path / "bag") == tmp_path
+    assert run_folder(tmp_path / "bag" / "bag.mcap") == tmp_path
+    assert run_folder(tmp_path / "lone.mcap") == tmp_path
