@@ -112,3 +112,15 @@ def test_score_refuses_another_runs_parameters_and_takes_the_mcap_file(tmp_path,
     longer = telerehab("score", str(out / "bag"), "--params", str(tmp_path / "other.yaml"))
     assert longer.returncode == 2 and len(longer.stderr.strip().splitlines()) == 1
     assert "duration 2 s, the bag's run 0.5 s" in longer.stderr
+
+
+def test_a_graph_run_whose_channel_clips_says_so(tmp_path, domain_id):
+    """channel.m2s.mean 3 s past the 2 s maximum: the result names the clipping."""
+    out = tmp_path / "clip"
+    res = telerehab("run", "qube-tele", "--duration", "1", "--set", "channel.m2s.mean:=3.0",
+                    "--out", str(out), "--domain-id", str(domain_id), *QUIET)
+    assert res.returncode == 0, res.stderr[-2000:]
+    channel = json.loads((out / "metrics.json").read_text())["channel"]
+    assert channel["master_to_slave"]["clipped"] == channel["master_to_slave"]["received"] > 0
+    assert channel["slave_to_master"]["clipped"] == 0
+    assert "warning: channel master_to_slave: " in res.stdout

@@ -207,3 +207,36 @@ def test_the_run_folder_of_a_bag_and_of_its_mcap_file(tmp_path):
     assert run_folder(tmp_path / "bag") == tmp_path
     assert run_folder(tmp_path / "bag" / "bag.mcap") == tmp_path
     assert run_folder(tmp_path / "lone.mcap") == tmp_path
+
+
+# -- the channel's maximum ------------------------------------------------------------------
+@pytest.mark.parametrize("param, values, by, message", [
+    ("delay", [1.0, 5.0], None, "delay 5: channel.m2s: a delay mean 5 s is beyond the "
+     "channel's maximum 2 s \\(channel.m2s.maximum\\), which clips it"),
+    ("jitter", [0.0], ("delay", [1.0, 2.5]), "jitter 0, delay 2.5: channel.m2s: a delay "
+     "mean 2.5 s is beyond the channel's maximum 2 s"),
+])
+def test_a_sweep_value_past_the_channels_maximum_is_refused_before_any_run(param, values, by,
+                                                                           message):
+    """A row labelled 5 s would have run at the 2 s the channel clips to."""
+    with pytest.raises(ValueError, match=message):
+        run_sweep("qube-tele", param, values, [], progress=False, by=by)
+
+
+def test_a_raised_maximum_lets_the_value_through():
+    """The bound is the channel's parameter: raised, the value is honoured."""
+    from telerehab_launch.sweep import beyond_maximum
+    channel = {f"{d}.{k}": v for d in ("m2s", "s2m")
+               for k, v in (("kind", "constant"), ("mean", 5.0), ("jitter", 0.0),
+                            ("maximum", 6.0))}
+    assert beyond_maximum(channel) is None
+    assert "s2m" in beyond_maximum(dict(channel, **{"s2m.maximum": 4.0}))
+
+
+def test_clipped_delays_are_a_warning_of_the_result():
+    """A graph run whose channel clipped its delays says so under its table."""
+    from telerehab_launch.launcher import clip_warnings
+    assert clip_warnings({"master_to_slave": {"received": 10, "clipped": 10},
+                          "slave_to_master": {"received": 10, "clipped": 0}}) == [
+        "channel master_to_slave: 10 of 10 delays clipped to its maximum (every sample): "
+        "the run did not have the delay it was given"]

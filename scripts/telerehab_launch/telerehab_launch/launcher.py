@@ -384,7 +384,7 @@ class _Monitor:
         from std_msgs.msg import Header
 
         from telerehab_common.ros.qos import LATCHED_QOS, STATUS_QOS
-        from telerehab_msgs.msg import Score
+        from telerehab_msgs.msg import ChannelStats, Score
 
         self.node = Node(name, context=context)
         self.plant = plant
@@ -405,6 +405,8 @@ class _Monitor:
                               QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         n.create_subscription(Score, "/eval/score", self._on_score, LATCHED_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS_QOS)
+        self.channel: dict[str, dict] = {}   # stream -> its newest statistics
+        n.create_subscription(ChannelStats, "/channel/stats", self._on_channel, STATUS_QOS)
 
     def _on_start(self, msg) -> None:
         # only the own run's start (another graph's is the nodes' fault to name)
@@ -423,6 +425,15 @@ class _Monitor:
         if msg.final:
             self.score = msg
             self.last_progress = time.monotonic()
+
+    def _on_channel(self, msg) -> None:
+        # the statistics are cumulative: the newest of each stream (its final one at the
+        # end) says what the run's channel did
+        if self.started_wall is not None and msg.received >= self.channel.get(
+                msg.stream, {}).get("received", 0):
+            self.channel[msg.stream] = {"received": int(msg.received),
+                                        "delivered": int(msg.delivered),
+                                        "clipped": int(msg.clipped)}
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
@@ -799,6 +810,7 @@ class _Run:
                            "cpu_us_per_sample": _cpu_per_sample(self.cpu0, self.cpu,
                                                                 self.monitor.plant_stats),
                            "subscribers": self.subscribers},
+                   "channel": self.monitor.channel,
                    "thesis": sc.launcher.get("thesis", "")}
         if (self.mode == "lockstep" and joints
                 and joints[0]["samples"] + metrics["unscored_samples"] != expected):
@@ -862,6 +874,15 @@ def _finish_barrier(executor, link, site) -> None:
              f"({'lost' if link.watch.lost else 'timeout'}); stopping")
 
 
+def clip_warnings(channel: dict) -> list[str]:
+    """One line per channel stream whose delays were clipped to its maximum (the run did
+    not have the delay its parameters asked for)."""
+    return [f"channel {stream}: {st['clipped']} of {st['received']} delays clipped to its "
+            f"maximum ({'every sample' if st['clipped'] >= st['received'] else 'some samples'}"
+            "): the run did not have the delay it was given"
+            for stream, st in sorted(channel.items()) if st.get("clipped")]
+
+
 def format_table(m: dict) -> str:
     lines = [f"{m['scenario']}  controller={m['controller']}  strategy={m['strategy']}  "
              f"mode={m['mode']}  seed={m['seed']}  {m['duration_s']:g} s",
@@ -884,6 +905,8 @@ def format_table(m: dict) -> str:
         lines.append(f"warning: {m.get('rejected_samples', 0)} samples rejected by the controller "
                      f"(zero command, scored with q_d,imp held), {m.get('unscored_samples', 0)} "
                      "unusable (not scored)")
+    for line in clip_warnings(m.get("channel") or {}):
+        lines.append(f"warning: {line}")
     plant = m.get("run", {}).get("plant", {})
     if plant:
         line = (f"wall {plant.get('wall_time_s', float('nan')):.1f} s, "

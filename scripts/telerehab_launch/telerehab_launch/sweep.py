@@ -173,10 +173,27 @@ def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple)
     check_names(sc)
     try:
         validate(sc)
-        build_streams(resolve_bilateral(sc)["channel"])
+        channel = resolve_bilateral(sc)["channel"]
+        build_streams(channel)
+        beyond = beyond_maximum(channel)
+        if beyond:
+            raise ValueError(beyond)
     except ValueError as exc:
         where = ", ".join(f"{a.param} {v:g}" for a, v in zip(axes, point))
         raise ValueError(f"{where}: {exc}") from None
+
+
+def beyond_maximum(channel: dict) -> str | None:
+    """Why the channel cannot honour its delay law (resolved channel values), or None: a
+    constant, uniform or normal delay whose mean is past the stream's ``maximum``, where
+    the channel clips every sample (or most) to the maximum and a sweep row would show
+    another delay than its label. (A jitter reaching past it clips only its tail.)"""
+    for d in ("m2s", "s2m"):
+        mean, maximum = channel[f"{d}.mean"], channel[f"{d}.maximum"]
+        if channel[f"{d}.kind"] != "trace" and mean > maximum:
+            return (f"channel.{d}: a delay mean {mean:g} s is beyond the channel's maximum "
+                    f"{maximum:g} s (channel.{d}.maximum), which clips it")
+    return None
 
 
 def _one(job) -> SweepRow:
