@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from harness import telerehab
 
@@ -124,3 +127,34 @@ def test_a_graph_run_whose_channel_clips_says_so(tmp_path, domain_id):
     assert channel["master_to_slave"]["clipped"] == channel["master_to_slave"]["received"] > 0
     assert channel["slave_to_master"]["clipped"] == 0
     assert "warning: channel master_to_slave: " in res.stdout
+
+
+def _children_of(out: Path) -> list[int]:
+    res = subprocess.run(["pgrep", "-f", str(out / "params.yaml")], capture_output=True,
+                         text=True)
+    return [int(x) for x in res.stdout.split()]
+
+
+@pytest.mark.parametrize("sig, moment", [
+    (signal.SIGINT, "telerehab: qube-single"),     # the nodes just spawned, importing
+    (signal.SIGTERM, "telerehab: qube-single"),
+    (signal.SIGTERM, "start:"),                    # time running
+])
+def test_a_signal_at_any_moment_is_one_line_and_a_defined_exit_code(tmp_path, domain_id, sig,
+                                                                     moment):
+    """SIGINT or SIGTERM while the nodes start up or while the run runs, one process per
+    node: no traceback (the launcher's or a node's), the last line 'telerehab: error:
+    interrupted (SIG...)', exit code 128 + the signal, no node process left."""
+    out = tmp_path / "sig"
+    proc = _launch(out, domain_id, "--duration", "60", "--compose", "none", "--no-progress")
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if moment in line:
+            break
+    proc.send_signal(sig)
+    err = "".join(lines) + proc.communicate()[1]
+    assert proc.returncode == 128 + sig, err[-3000:]
+    assert "Traceback" not in err and "C extension" not in err, err[-3000:]
+    assert err.strip().splitlines()[-1] == f"telerehab: error: interrupted ({sig.name})"
+    assert _children_of(out) == []

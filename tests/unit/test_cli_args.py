@@ -76,7 +76,8 @@ def test_duration_0_starts_nothing(capsys, monkeypatch):
     """`telerehab run qube-single --duration 0` ends in the parser: no run is prepared."""
     def started(opts):
         raise AssertionError("run_scenario was called")
-    monkeypatch.setattr(cli, "run_scenario", started)
+    from telerehab_launch import launcher
+    monkeypatch.setattr(launcher, "run_scenario", started)   # (cli imports it when it runs)
     with pytest.raises(SystemExit) as done:
         cli.main(["run", "qube-single", "--duration", "0"])
     assert done.value.code == 2

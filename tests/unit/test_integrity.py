@@ -240,3 +240,28 @@ def test_clipped_delays_are_a_warning_of_the_result():
                           "slave_to_master": {"received": 10, "clipped": 0}}) == [
         "channel master_to_slave: 10 of 10 delays clipped to its maximum (every sample): "
         "the run did not have the delay it was given"]
+
+
+# -- signals ----------------------------------------------------------------------------
+def test_a_second_signal_does_not_cut_the_stop_short():
+    """The first SIGINT/SIGTERM raises where the command is; one during the stop is noted."""
+    import signal
+    signals = cli._Signals()
+    with pytest.raises(KeyboardInterrupt):
+        signals(signal.SIGTERM, None)
+    signals(signal.SIGINT, None)          # no raise
+    assert signals.first == signal.SIGTERM
+
+
+def test_sigterm_in_a_command_is_its_one_line_and_143(monkeypatch, capsys):
+    """A SIGTERM anywhere in a subcommand ends it with one line and 128 + 15."""
+    import os
+    import signal
+
+    def scenarios(args):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("not interrupted")
+    monkeypatch.setattr(cli, "_cmd_scenarios", scenarios)
+    assert cli.main(["scenarios"]) == 143
+    assert capsys.readouterr().err == "telerehab: error: interrupted (SIGTERM)\n"
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL    # handlers restored

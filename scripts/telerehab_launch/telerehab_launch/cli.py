@@ -5,12 +5,15 @@ import argparse
 import functools
 import math
 import os
+import signal
 import sys
 
-from .launcher import LAYOUTS, RunError, RunInputError, RunOptions, format_table, run_scenario
-from .scenario import ScenarioError, available, load
+__all__ = ["main", "EXIT_CODES"]
 
-__all__ = ["main"]
+# the exit codes of every subcommand (README "Exit codes")
+EXIT_CODES = {0: "done", 1: "the work started and failed (a run, a node, a pool)",
+              2: "refused before anything ran: arguments, parameters, scenario, bag, output "
+                 "folder", 130: "interrupted by SIGINT (Ctrl-C)", 143: "stopped by SIGTERM"}
 
 
 def _error(text, code: int) -> int:
@@ -69,8 +72,9 @@ class _AxisAction(argparse.Action):
         setattr(namespace, self.dest, (tokens[0], values))
 
 
-def _run_options(args, **extra) -> RunOptions:
+def _run_options(args, **extra):
     """RunOptions from the arguments ``run`` and ``site`` share, plus ``extra``."""
+    from .launcher import RunOptions
     return RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
                       strategy=args.strategy, case=args.case, seed=args.seed,
                       duration=args.duration, out=args.out, sets=args.set or [],
@@ -80,6 +84,7 @@ def _run_options(args, **extra) -> RunOptions:
 
 
 def _cmd_scenarios(args) -> int:
+    from .scenario import ScenarioError, available, load
     table = available()
     width = max((len(n) for n in table), default=0)
     for name in table:
@@ -92,6 +97,7 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    from .launcher import RunError, RunInputError, format_table, run_scenario
     opts = _run_options(args, compose=args.compose, plot=not args.no_plot)
     try:
         metrics = run_scenario(opts)
@@ -112,6 +118,8 @@ def _cmd_score(args) -> int:
     from telerehab_common.spec import ParamError
     from telerehab_eval.bag import BagError
     from telerehab_eval.offline import load_params, score_bag
+
+    from .launcher import format_table
     try:
         params = load_params(args.params) if args.params else None
         result = score_bag(args.bag, params)
@@ -135,6 +143,7 @@ def _cmd_score(args) -> int:
 
 def _cmd_sweep(args) -> int:
     from .pools import PoolError
+    from .scenario import ScenarioError
     from .sweep import format_grid, format_sweep, run_sweep
     if args.map and not args.by:
         return _error("--map draws a two-parameter sweep: add --by PARAM VALUE ...", 2)
@@ -197,12 +206,8 @@ def _cmd_plot(args) -> int:
 @_bag_errors
 def _cmd_replay(args) -> int:
     from telerehab_eval.replay import replay_bag
-    try:
-        stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
-                           domain_id=args.domain_id, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print("telerehab: replay interrupted", file=sys.stderr)
-        return 130
+    stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
+                       domain_id=args.domain_id, progress=not args.no_progress)
     print(stats.summary())
     return 0
 
@@ -221,6 +226,7 @@ def _cmd_view(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .pools import PoolError
     from .reproduce import reproduce
+    from .scenario import ScenarioError
     try:
         doc = reproduce(args.out, quick=args.quick, engine="graph" if args.graph else "inprocess",
                         jobs=args.jobs, progress=not args.no_progress, pool=args.pool,
@@ -239,6 +245,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_site(args) -> int:
+    from .launcher import RunError, RunInputError, format_table, run_scenario
     from .site import SiteError, SiteOptions
     site = SiteOptions(role=args.role, channel=args.channel, peers=args.peer or [],
                        discovery=args.discovery, transport=args.transport,
@@ -276,6 +283,7 @@ def _add_scenarios_parser(sub) -> None:
 
 def _add_run_parser(sub) -> None:
     """``telerehab run``: a scenario as a ROS 2 graph on this host."""
+    from .launcher import LAYOUTS
     p = sub.add_parser("run", help="run a scenario as a ROS 2 graph and print its metrics")
     p.add_argument("scenario", help="scenario name (see 'telerehab scenarios') or a YAML path")
     p.add_argument("--controller", choices=("arii", "rbfnn"), help="adaptive impedance method")
@@ -479,9 +487,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Signals:
+    """SIGINT and SIGTERM alike: the first one raises KeyboardInterrupt where the command
+    is (a run then stops its nodes, its recorder closes the bag); one during that stop is
+    noted, not raised, so the stop is not cut short."""
+
+    def __init__(self):
+        self.first: int | None = None
+
+    def __call__(self, signum, _frame) -> None:
+        if self.first is None:
+            self.first = signum
+            raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """The ``telerehab`` command: one line ``telerehab: error: ...`` on failure and the
+    exit codes of EXIT_CODES, a signal at any moment included (no traceback)."""
+    signals = _Signals()
+    previous = {s: signal.signal(s, signals) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except KeyboardInterrupt:
+        signum = signals.first or signal.SIGINT
+        for s in previous:                  # the line and the exit are not interrupted
+            signal.signal(s, signal.SIG_IGN)
+        return _error(f"interrupted ({signal.Signals(signum).name})", 128 + signum)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

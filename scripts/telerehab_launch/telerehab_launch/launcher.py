@@ -310,12 +310,18 @@ class _Child:
         self.log.close()
 
 
-def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = False) -> None:
-    """SIGINT every node. At the end of a run the recorder first: while the publishers are
+def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = False,
+                   started: bool = True) -> None:
+    """Stop every node. At the end of a run the recorder first: while the publishers are
     still alive nothing they sent is lost in flight, and the recorder drains its reader
     cache before it closes the bag (stopping it last lost the final sample under load).
     After a fault the plants first (zero torque now), the recorder last (it then keeps
-    what the others sent until they stopped)."""
+    what the others sent until they stopped). Before the run's time started (``started``
+    False) SIGTERM, which a node still importing ends on silently (SIGINT there is a
+    KeyboardInterrupt traceback per node) and a spinning one takes as SIGINT (rclpy's
+    shutdown, the containers' flag); once time runs SIGINT, which stops a node between
+    two callbacks."""
+    sig = signal.SIGINT if started else signal.SIGTERM
     if fault:      # (a site process with a plant and the recorder: with the plants)
         plants = [c for c in children if c.has_plant]
         recorder = [c for c in children if RECORDER in c.members and c not in plants]
@@ -325,7 +331,7 @@ def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = Fal
         groups = [recorder, [c for c in children if c not in recorder]]
     for group in groups:
         for c in group:
-            c.signal(signal.SIGINT)
+            c.signal(sig)
         deadline = time.monotonic() + grace
         for c in group:
             try:
@@ -529,10 +535,8 @@ def run_scenario(opts: RunOptions) -> dict:
         run.announce()
         run.supervise()
         run.finish()
-    except KeyboardInterrupt:
-        raise RunError("interrupted") from None
-    finally:
-        run.close()
+    finally:             # (a KeyboardInterrupt, SIGINT or SIGTERM, goes to the caller
+        run.close()      # once every node is stopped and the bag closed)
     return run.report()
 
 
@@ -761,7 +765,8 @@ class _Run:
         set_normal_scheduler()         # (site/compose realtime raised this process itself)
         self.progress.close()
         # (a tripped guard keeps them demoted)
-        _stop_children(self.children, fault=not self.finished)
+        _stop_children(self.children, fault=not self.finished,
+                       started=self.monitor is not None and self.monitor.started_wall is not None)
         if self.guard is not None:
             self.guard.stop()
         for node in self.composed:
