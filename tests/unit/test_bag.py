@@ -309,6 +309,31 @@ def test_repair_rejects_non_mcap(tmp_path):
         repair(tmp_path / "x.mcap", tmp_path / "out")
 
 
+def test_a_failed_repair_leaves_nothing_behind(tmp_path):
+    """repair of an empty .mcap into --out: one line, and no stub bag at --out."""
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    with pytest.raises(BagError, match="not an MCAP file"):
+        repair(tmp_path / "empty.mcap", tmp_path / "out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.mcap"]
+
+
+@pytest.mark.parametrize("into", [None, "out"])
+def test_a_repair_that_keeps_nothing_says_so_and_changes_nothing(tmp_path, into):
+    """An MCAP cut inside its first chunk has no complete message: repair says so plainly
+    (no '0 messages' success), writes nothing and leaves the cut bag as it was."""
+    path = tmp_path / "bag"
+    _sink_bag(path, n=300)
+    mcap = path / "bag.mcap"
+    cut = mcap.read_bytes()[:3000]
+    mcap.write_bytes(cut)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    with pytest.raises(BagError, match="no complete message to keep .*inside its first chunk"
+                                       ".*nothing written"):
+        repair(path, tmp_path / into if into else None)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
+    assert mcap.read_bytes() == cut
+
+
 class _FullDiskWriter:
     """A rosbags-Writer stand-in whose write fails like a full disk."""
 

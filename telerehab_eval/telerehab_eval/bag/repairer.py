@@ -135,11 +135,15 @@ def repair(path: str | Path, out: str | Path | None = None) -> RepairResult:
         for f in files:
             t, r = _copy_mcap(f, sink, store)
             truncated, reason = truncated or t, reason or r
+        if not sink.message_count:
+            why = (f"the recording was cut ({reason}) inside its first chunk" if truncated
+                   else "the MCAP holds none")
+            raise BagError(f"{path}: no complete message to keep ({why}); nothing written, "
+                           f"{path} left as it was")
         sink.close()
     except BaseException:
-        sink.abort()
-        if tmp_root is not None:
-            shutil.rmtree(tmp_root, ignore_errors=True)
+        sink.abort()       # nothing of a failed repair is left behind, the source untouched
+        shutil.rmtree(tmp_root if tmp_root is not None else build, ignore_errors=True)
         raise
     counts = dict(sink.counts)
     if tmp_root is None:
