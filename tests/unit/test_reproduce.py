@@ -128,3 +128,25 @@ def test_longest_runs_go_first():
     kinds = [(j.bilateral, j.scenario.split("-")[0]) for j in jobs]
     assert kinds[0] == (True, "exo") and kinds[-1] == (False, "qube")
     assert kinds.index((True, "qube")) > kinds.index((True, "exo"))
+
+
+# The one row whose checks do not hold on the quick timeline, and why: compress() steps the
+# exoskeleton's wrist at 30 s (1.5 s ramp), 0.4 s after the elbow's HTR region F begins
+# (30.38 s); the coupling of that fast step peaks the elbow's |tau_p + tau_refl| at 0.317 N m
+# (t = 30.56 s), after 32 s it is <= 0.083 N m and from 36 s <= 0.037 N m. On the 150 s
+# protocol (wrist step 6 s into the elbow's region F, slower steps) the row holds: TP_max
+# 0.039 N m (docs/reproduce.md).
+QUICK_EXCEPTION = ("exo-tele-rbfnn-htr", "HTR TP ≤ 0.05")
+
+
+def test_every_quick_check_holds_but_the_pinned_one(quick):
+    """reproduce --quick: every check of every row holds, except QUICK_EXCEPTION, which
+    fails for its reason only (the elbow's TP_max at the wrist's step; RMSE and the wrist
+    within the bound)."""
+    _, doc, rows = quick
+    failing = {(name, k) for name, r in rows.items() for k, ok in r["checks"].items() if not ok}
+    assert failing == {QUICK_EXCEPTION}
+    assert doc["meta"]["rows_passed"] == len(rows) - 1
+    elbow, wrist = rows[QUICK_EXCEPTION[0]]["joints"]
+    assert 0.2 < elbow["tp_max_nm"] < 0.5 and elbow["tp_rmse_nm"] <= 0.05
+    assert wrist["tp_max_nm"] <= 0.05 and wrist["tp_rmse_nm"] <= 0.05
