@@ -18,6 +18,7 @@ from rclpy.node import Node
 
 from telerehab_common.ros.node_main import NodeExit, run_nodes
 from telerehab_common.ros.ros_params import declare_params
+from telerehab_common.spec import ParamError
 
 from .bag import BagError, make_typestore
 from .recorder_core import TopicPlan, receive_time
@@ -81,6 +82,28 @@ class ViewNode(Node):
 def main(args=None) -> int:
     """The view alone in its process until SIGINT/SIGTERM (node_main.run_nodes)."""
     return run_nodes([("view", ViewNode)], args=args)
+
+
+class ViewStartError(Exception):
+    """The view could not start (a parameter, the port): ``code`` and a one-line ``reason``."""
+
+    def __init__(self, code: int, reason: str):
+        super().__init__(reason)
+        self.code = code
+        self.reason = reason
+
+
+def serve(args=None) -> int:
+    """``telerehab view``: :func:`main`, but a view that cannot start raises
+    ViewStartError, for the command's own one line (``telerehab: error: ...``)."""
+    def make():
+        try:
+            return ViewNode()
+        except ParamError as exc:
+            raise ViewStartError(2, str(exc)) from None
+        except NodeExit as done:
+            raise ViewStartError(done.code, done.reason) from None
+    return run_nodes([("view", make)], args=args)
 
 
 if __name__ == "__main__":

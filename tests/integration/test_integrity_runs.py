@@ -158,3 +158,17 @@ def test_a_signal_at_any_moment_is_one_line_and_a_defined_exit_code(tmp_path, do
     assert "Traceback" not in err and "C extension" not in err, err[-3000:]
     assert err.strip().splitlines()[-1] == f"telerehab: error: interrupted ({sig.name})"
     assert _children_of(out) == []
+
+
+def test_view_errors_have_the_commands_prefix(domain_id):
+    """`telerehab view` on a taken port: one line with the prefix of every subcommand."""
+    import socket
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        res = telerehab("view", "--port", str(port), "--domain-id", str(domain_id))
+    lines = [line for line in res.stderr.splitlines() if "error" in line.lower()]
+    assert res.returncode == 1, res.stderr
+    assert len(lines) == 1 and lines[0].startswith(
+        f"telerehab: error: view: cannot serve on 127.0.0.1:{port}: "), res.stderr

@@ -24,31 +24,31 @@ def _refused(capsys, argv) -> str:
 
 @pytest.mark.parametrize("argv, line", [
     (["run", "qube-single", "--domain-id", "300"],
-     "telerehab run: error: argument --domain-id: 300 is out of range 0-232"),
+     "telerehab: error: run: argument --domain-id: 300 is out of range 0-232"),
     (["run", "qube-single", "--domain-id", "-1"],
-     "telerehab run: error: argument --domain-id: -1 is out of range 0-232"),
+     "telerehab: error: run: argument --domain-id: -1 is out of range 0-232"),
     (["run", "qube-tele", "--case", "9"],
-     "telerehab run: error: argument --case: 9 is out of range 1-5"),
+     "telerehab: error: run: argument --case: 9 is out of range 1-5"),
     (["run", "qube-tele", "--case", "0"],
-     "telerehab run: error: argument --case: 0 is out of range 1-5"),
+     "telerehab: error: run: argument --case: 0 is out of range 1-5"),
     (["run", "qube-single", "--rt-priority", "100"],
-     "telerehab run: error: argument --rt-priority: 100 is out of range 0-99"),
+     "telerehab: error: run: argument --rt-priority: 100 is out of range 0-99"),
     (["site", "master", "qube-tele", "--domain-id", "233"],
-     "telerehab site: error: argument --domain-id: 233 is out of range 0-232"),
+     "telerehab: error: site: argument --domain-id: 233 is out of range 0-232"),
     (["site", "slave", "qube-tele", "--case", "6"],
-     "telerehab site: error: argument --case: 6 is out of range 1-5"),
+     "telerehab: error: site: argument --case: 6 is out of range 1-5"),
     (["site", "master", "qube-tele", "--rt-priority", "-5"],
-     "telerehab site: error: argument --rt-priority: -5 is out of range 0-99"),
+     "telerehab: error: site: argument --rt-priority: -5 is out of range 0-99"),
     (["replay", "bag", "--domain-id", "1000"],
-     "telerehab replay: error: argument --domain-id: 1000 is out of range 0-232"),
+     "telerehab: error: replay: argument --domain-id: 1000 is out of range 0-232"),
     (["view", "--port", "65536"],
-     "telerehab view: error: argument --port: 65536 is out of range 0-65535"),
+     "telerehab: error: view: argument --port: 65536 is out of range 0-65535"),
     (["view", "--domain-id", "233"],
-     "telerehab view: error: argument --domain-id: 233 is out of range 0-232"),
+     "telerehab: error: view: argument --domain-id: 233 is out of range 0-232"),
     (["run", "qube-single", "--domain-id", "seven"],
-     "telerehab run: error: argument --domain-id: invalid int value: 'seven'"),
+     "telerehab: error: run: argument --domain-id: invalid int value: 'seven'"),
     (["run", "qube-tele", "--case", "1.5"],
-     "telerehab run: error: argument --case: invalid int value: '1.5'"),
+     "telerehab: error: run: argument --case: invalid int value: '1.5'"),
 ])
 def test_out_of_range_integer_is_one_short_line(capsys, argv, line):
     assert _refused(capsys, argv) == line
@@ -56,17 +56,17 @@ def test_out_of_range_integer_is_one_short_line(capsys, argv, line):
 
 @pytest.mark.parametrize("argv, line", [
     (["run", "qube-single", "--duration", "0"],
-     "telerehab run: error: argument --duration: must be > 0 s, got 0"),
+     "telerehab: error: run: argument --duration: must be > 0 s, got 0"),
     (["run", "qube-single", "--duration", "-2.5"],
-     "telerehab run: error: argument --duration: must be > 0 s, got -2.5"),
+     "telerehab: error: run: argument --duration: must be > 0 s, got -2.5"),
     (["run", "qube-single", "--duration", "nan"],
-     "telerehab run: error: argument --duration: must be a finite number of seconds, got nan"),
+     "telerehab: error: run: argument --duration: must be a finite number of seconds, got nan"),
     (["run", "qube-single", "--duration", "two"],
-     "telerehab run: error: argument --duration: invalid float value: 'two'"),
+     "telerehab: error: run: argument --duration: invalid float value: 'two'"),
     (["site", "master", "qube-tele", "--duration", "0"],
-     "telerehab site: error: argument --duration: must be > 0 s, got 0"),
+     "telerehab: error: site: argument --duration: must be > 0 s, got 0"),
     (["sweep", "qube-tele", "delay", "0.1", "--duration", "0"],
-     "telerehab sweep: error: argument --duration: must be > 0 s, got 0"),
+     "telerehab: error: sweep: argument --duration: must be > 0 s, got 0"),
 ])
 def test_non_positive_duration_is_refused(capsys, argv, line):
     assert _refused(capsys, argv) == line
@@ -82,7 +82,7 @@ def test_duration_0_starts_nothing(capsys, monkeypatch):
         cli.main(["run", "qube-single", "--duration", "0"])
     assert done.value.code == 2
     assert capsys.readouterr().err.strip() == \
-        "telerehab run: error: argument --duration: must be > 0 s, got 0"
+        "telerehab: error: run: argument --duration: must be > 0 s, got 0"
 
 
 def test_values_in_range_are_taken():
@@ -101,7 +101,7 @@ def test_view_defaults_and_its_node_parameters(monkeypatch):
     args = cli.build_parser().parse_args(["view"])
     assert (args.port, args.host, args.topics, args.domain_id) == (8765, "127.0.0.1", None, None)
     seen = []
-    monkeypatch.setattr("telerehab_eval.view_node.main", seen.append)
+    monkeypatch.setattr("telerehab_eval.view_node.serve", seen.append)
     monkeypatch.setenv("ROS_DOMAIN_ID", "3")
     cli.main(["view", "--port", "0", "--host", "0.0.0.0", "--domain-id", "17",
               "--topics", "/master/joint_states", "/channel/stats"])

@@ -265,3 +265,32 @@ def test_sigterm_in_a_command_is_its_one_line_and_143(monkeypatch, capsys):
     assert cli.main(["scenarios"]) == 143
     assert capsys.readouterr().err == "telerehab: error: interrupted (SIGTERM)\n"
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL    # handlers restored
+
+
+# -- one prefix, one exit-code convention ---------------------------------------------------
+@pytest.mark.parametrize("argv", [
+    ["run", "no-such-scenario"],
+    ["run", "qube-single", "--set", "master_plant.period:=-1"],
+    ["run", "qube-single", "--set", "nobody.x:=1"],
+    ["site", "master", "no-such-scenario"],
+    ["sweep", "no-such-scenario", "delay", "0.1"],
+    ["sweep", "qube-tele", "speed", "1"],
+    ["score", "no/such/bag"],
+    ["repair", "no/such/bag"],
+    ["plot", "no/such/bag"],
+    ["replay", "no/such/bag"],
+    ["run", "qube-single", "--duration", "0"],
+    ["nosuch"],
+])
+def test_every_refusal_is_one_line_with_one_prefix_and_exit_2(argv, capsys, tmp_path,
+                                                              monkeypatch):
+    """Bad input to any subcommand: 'telerehab: error: ...', one line, exit code 2
+    (cli.EXIT_CODES, README "Exit codes")."""
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = cli.main(argv + (["--no-progress"] if argv[0] == "sweep" else []))
+    except SystemExit as done:        # argparse's own refusals
+        code = done.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("telerehab: error: "), (code, err)
+    assert cli.EXIT_CODES[2].startswith("refused")

@@ -23,11 +23,13 @@ def _error(text, code: int) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with the command's one-line errors: ``telerehab run: error: ...`` and exit
-    code 2, without the usage block before it (``-h`` shows the usage)."""
+    """argparse with the command's one-line errors, with the prefix of every other error:
+    ``telerehab: error: run: ...`` and exit code 2, without the usage block before it
+    (``-h`` shows the usage)."""
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        self.exit(2, f"telerehab: error: {command}{message}\n")
 
 
 def _int_in(low: int, high: int):
@@ -213,14 +215,17 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_view(args) -> int:
-    from telerehab_eval.view_node import main as view_main
+    from telerehab_eval.view_node import ViewStartError, serve
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # as `telerehab run`
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     ros = ["-p", f"port:={args.port}", "-p", f"host:={args.host}"]
     if args.topics:
         ros += ["-p", f"topics:=[{','.join(args.topics)}]"]
-    return view_main(["telerehab view", "--ros-args", *ros])
+    try:
+        return serve(["telerehab view", "--ros-args", *ros])   # until SIGINT/SIGTERM: 0
+    except ViewStartError as exc:
+        return _error(exc.reason, exc.code)
 
 
 def _cmd_reproduce(args) -> int:
