@@ -294,3 +294,26 @@ def test_every_refusal_is_one_line_with_one_prefix_and_exit_2(argv, capsys, tmp_
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("telerehab: error: "), (code, err)
     assert cli.EXIT_CODES[2].startswith("refused")
+
+
+# -- a run that will not fit ------------------------------------------------------------------
+def test_a_day_long_run_is_refused_before_it_starts_naming_time_and_disk(tmp_path, capsys):
+    """The issue's `run qube-tele --duration 86400`: wall time and bag size said before
+    anything starts, exit 2, no folder created; --force is the way to start it."""
+    out = tmp_path / "long"
+    assert cli.main(["run", "qube-tele", "--duration", "86400", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("telerehab: error: this run would take about ")
+    assert "days of wall time" in err[0] and err[0].endswith("; --force to start it anyway")
+    assert not out.exists()
+
+
+def test_the_estimate_follows_the_measured_rates():
+    """Lockstep from the measured steps/s, realtime at the wall clock; the bag per sample."""
+    from telerehab_launch.launcher import estimate, size_refusal
+    wall, size = estimate(True, "qube", "lockstep", "one", 86400.0, 0.001, True)
+    assert wall == pytest.approx(86_400_000 / 591.0) and size == 86_400_000 * 1890
+    assert estimate(False, "exo", "realtime", "site", 600.0, 0.001, False) == (600.0, 0)
+    assert size_refusal(600.0, 10**6, 10**9) is None
+    assert size_refusal(600.0, 2 * 10**9, 10**9) == \
+        "this run would take a bag of about 2.0 GB with 1.0 GB free"

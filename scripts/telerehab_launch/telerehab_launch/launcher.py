@@ -196,6 +196,44 @@ def _run_id(opts: RunOptions) -> str:
     return "" if slave else opts.run_id
 
 
+# lockstep steps/s of the one-process graph (docs/results.md "Speed", quiet 2-core machine;
+# one process per node about 0.4 of it) and recorded bytes per sample (bags of 1-3 s runs)
+_STEPS_PER_S = {(False, "qube"): 1907.0, (False, "exo"): 1419.0, (True, "qube"): 591.0,
+                (True, "exo"): 446.0}
+_BAG_BYTES_PER_SAMPLE = {(False, "qube"): 790, (False, "exo"): 990, (True, "qube"): 1890,
+                         (True, "exo"): 2430}
+MAX_WALL_S = 24 * 3600.0
+
+
+def estimate(bilateral: bool, testbed: str, mode: str, layout: str, duration: float,
+             period: float, record: bool) -> tuple[float, int]:
+    """(wall time [s], bag size [bytes]) of a run, from the rates measured here: realtime
+    runs at the wall clock, lockstep at _STEPS_PER_S (0.4 of it one process per node)."""
+    key, samples = (bilateral, testbed), duration / period
+    rate = _STEPS_PER_S[key] * (0.4 if layout == "none" else 1.0)
+    wall_s = samples / rate if mode == "lockstep" else duration
+    return wall_s, int(samples * _BAG_BYTES_PER_SAMPLE[key]) if record else 0
+
+
+def _human(seconds: float) -> str:
+    if seconds >= 86400:
+        return f"{seconds / 86400:.1f} days"
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
+
+
+def size_refusal(wall_s: float, bag_bytes: int, free_bytes: int) -> str | None:
+    """Why a run of this estimated wall time and bag size will not fit, or None."""
+    parts = []
+    if wall_s > MAX_WALL_S:
+        parts.append(f"about {_human(wall_s)} of wall time (more than {_human(MAX_WALL_S)})")
+    if bag_bytes > free_bytes:
+        parts.append(f"a bag of about {bag_bytes / 1e9:.1f} GB with {free_bytes / 1e9:.1f} GB "
+                     "free")
+    if not parts:
+        return None
+    return "this run would take " + " and ".join(parts)
+
+
 # what a run writes into its folder (DIR/metrics.json, ...): --force replaces only that
 RUN_OUTPUT = frozenset({"params.yaml", "metrics.json", "site.json", "logs", "bag", "plots"})
 
@@ -562,6 +600,7 @@ class _Run:
             raise RunError(f"site: scenario '{sc.name}' is not bilateral (no slave_plant)")
         self.started = site.nodes(sc.nodes) if site is not None else list(sc.nodes)
         self.slave = site is not None and site.role == "slave"
+        self._check_size()
         self.out = self._output_folder()
         self.domain, self.env = self._environment()
         self.children: list[_Child] = []
@@ -572,6 +611,24 @@ class _Run:
         self.subscribers: dict = {}
 
     # -- before any process ---------------------------------------------------
+    def _check_size(self) -> None:
+        """Refuse (without --force) a run whose estimated wall time or bag will not fit:
+        longer than MAX_WALL_S, or a bag larger than the free disk."""
+        sc, where = self.sc, Path(self.opts.out or "runs").absolute()
+        while not where.exists():
+            where = where.parent
+        import shutil
+        plant = self.values["master_plant"]
+        wall_s, bag_bytes = estimate("slave_plant" in sc.nodes, plant["testbed"], self.mode,
+                                     self.layout, self.duration, plant["period"],
+                                     RECORDER in self.started)
+        free = shutil.disk_usage(where).free
+        why = size_refusal(wall_s, bag_bytes, free)
+        if why and not self.opts.force:
+            raise RunInputError(f"{why}; --force to start it anyway")
+        if why:
+            _say(f"warning: {why} (--force)")
+
     def _output_folder(self) -> Path:
         """DIR (created, never written twice: claim_output), DIR/params.yaml written, the
         recorder's DIR/bag set."""
