@@ -128,9 +128,9 @@ def test_channel_laws_graph_equals_in_process(tmp_path, domain_id, scenario, str
 
 def test_case_and_strategy_options(tmp_path, domain_id):
     bad = telerehab("run", "qube-single", "--strategy", "htr", "--duration", "1")
-    assert bad.returncode == 1 and "not bilateral" in bad.stderr
+    assert bad.returncode == 2 and "not bilateral" in bad.stderr      # refused (README)
     bad = telerehab("run", "qube-tele", "--case", "4", "--set", "no_such_node.x:=1")
-    assert bad.returncode == 1 and "no_such_node" in bad.stderr
+    assert bad.returncode == 2 and "no_such_node" in bad.stderr
     # case 4 triples the delays: the params the nodes got say so
     metrics, out = _run(tmp_path, domain_id, "--case", "4", "--duration", "1", sets=[])
     params = (out / "params.yaml").read_text()
