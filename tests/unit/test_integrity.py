@@ -317,3 +317,22 @@ def test_the_estimate_follows_the_measured_rates():
     assert size_refusal(600.0, 10**6, 10**9) is None
     assert size_refusal(600.0, 2 * 10**9, 10**9) == \
         "this run would take a bag of about 2.0 GB with 1.0 GB free"
+
+
+def _long_row(_):
+    import time
+    time.sleep(600)      # a row that would outlive the command
+
+
+def test_a_stopped_local_pool_leaves_no_worker():
+    """Ctrl-C or SIGTERM in sweep/reproduce (a KeyboardInterrupt in the pool's block):
+    the workers are stopped at once, not waited for, and none is left."""
+    from telerehab_launch.pools import open_pool
+    with pytest.raises(KeyboardInterrupt):
+        with open_pool("local", 2) as pool:
+            futures = [pool.executor.submit(_long_row, i) for i in range(2)]
+            workers = list(pool.executor._processes.values())
+            assert len(workers) == 2 and all(w.is_alive() for w in workers)
+            raise KeyboardInterrupt
+    assert not any(w.is_alive() for w in workers)
+    assert all(f.done() for f in futures)

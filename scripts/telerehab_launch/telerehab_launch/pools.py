@@ -16,6 +16,7 @@ never on the process that runs it, so every pool gives the same rows in the same
 from __future__ import annotations
 
 import logging
+import signal
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -53,14 +54,29 @@ def open_pool(kind: str = "local", jobs: int = 1, scheduler: Optional[str] = Non
         raise PoolError(f"unknown pool '{kind}' (use {' or '.join(POOLS)})")
     jobs = max(1, int(jobs))
     if kind == "local":
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_signals)
+        try:
             yield Pool(pool, "local", jobs, f"local process pool, {jobs} processes")
+        except BaseException:       # (Ctrl-C, SIGTERM, a failed row): the workers stop now
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
         return
     timeout = CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
     with _dask_client(jobs, scheduler, timeout) as (client, description):
         workers = len(client.nthreads())
         yield Pool(client.get_executor(pure=False), "dask", workers,
                    f"{description}, {workers} worker{'s' if workers != 1 else ''}")
+
+
+def _worker_signals() -> None:
+    """A local pool worker leaves signals to the command: Ctrl-C (the terminal's process
+    group) is the command's to handle, and it stops the workers with SIGTERM, which ends
+    one at once, without a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 @contextmanager

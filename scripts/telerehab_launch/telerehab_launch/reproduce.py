@@ -25,6 +25,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from telerehab_common.process import die_with_parent
+
 from .pools import open_pool
 from .scenario import load, parse_set
 
@@ -187,7 +189,8 @@ def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
     sets = _overrides(job, load(job.scenario), quick, extra)
     args += [a for node, param, value in sets
              for a in ("--set", f"{node}.{param}:={json.dumps(value)}")]
-    res = subprocess.run(args, capture_output=True, text=True)
+    # (the run ends with its worker: a stopped reproduce leaves no graph behind)
+    res = subprocess.run(args, capture_output=True, text=True, preexec_fn=die_with_parent())
     if res.returncode != 0:
         tail = (res.stderr.strip().splitlines() or ["(no output)"])[-1]
         return {"joints": [], "fault": f"run failed: {tail}"}
