@@ -510,7 +510,8 @@ def main(argv=None) -> int:
     """The ``telerehab`` command: one line ``telerehab: error: ...`` on failure and the
     exit codes of EXIT_CODES, a signal at any moment included (no traceback)."""
     signals = _Signals()
-    previous = {s: signal.signal(s, signals) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, signals) for s in (signal.SIGINT, signal.SIGTERM)
+                if signal.getsignal(s) is not signal.SIG_IGN}     # (nohup, a background job)
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
