@@ -172,3 +172,20 @@ def test_view_errors_have_the_commands_prefix(domain_id):
     assert res.returncode == 1, res.stderr
     assert len(lines) == 1 and lines[0].startswith(
         f"telerehab: error: view: cannot serve on 127.0.0.1:{port}: "), res.stderr
+
+
+def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_id):
+    """The issue's 'RTF 453.39': a second run on the domain of one whose time is 6 s in
+    took the first one's start and /clock for its own. It fails with its graph fault and
+    shows no progress of the other run."""
+    first = _launch(tmp_path / "A", domain_id, "--duration", "60")
+    for line in first.stderr:             # its first progress line: 6 s simulated
+        if line.startswith("progress:"):
+            break
+    second = _launch(tmp_path / "B", domain_id, "--duration", "60")
+    err = second.communicate()[1]
+    first.send_signal(signal.SIGINT)
+    first.communicate()
+    assert second.returncode == 1 and "another" in err, err[-2000:]
+    assert all(r < 20.0 for r in _rtfs(err)), err[-2000:]
+    assert "progress:" not in err, err[-2000:]
