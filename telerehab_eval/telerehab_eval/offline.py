@@ -100,8 +100,11 @@ def check_match(path: Path, given: dict, names: list[str], score, period: float)
         refuse(f"scenario '{given['scenario']}', the bag's is '{score.scenario}'")
     if "joint_names" in given and list(given["joint_names"]) != list(names):
         refuse(f"joints {list(given['joint_names'])}, the bag's {list(names)}")
+    # (a final score covers the run to its last scored sample: unusable samples at the end
+    # move it by a few periods)
     if "duration" in given and score is not None and score.final and \
-            abs(score.duration_s - float(given["duration"])) > period / 2:
+            abs(score.duration_s - float(given["duration"])) > max(
+                10 * period, 0.05 * float(given["duration"])):
         refuse(f"duration {float(given['duration']):g} s, the bag's run "
                f"{score.duration_s:g} s")
 
