@@ -175,7 +175,8 @@ def test_score_bag_equals_the_metric_classes(tmp_path):
 def test_score_bag_reads_params_yaml_next_to_the_bag(tmp_path):
     """Without params, the launcher's DIR/params.yaml (/** and evaluator sections) is used."""
     run = Run(n=400)
-    bag = write_bag(tmp_path / "bag", run.records())
+    # (no final score: its 1 s is not the 0.35 s of these parameters, which score refuses)
+    bag = write_bag(tmp_path / "bag", run.records(score=False))
     doc = {"telerehab": {"ros__parameters": {"nodes": ["evaluator"]}},
            "/**": {"ros__parameters": {"joint_names": NAMES, "period": 0.001, "duration": 0.35,
                                         "bilateral_start": [0.1, 0.2]}},
@@ -306,6 +307,31 @@ def test_repair_rejects_non_mcap(tmp_path):
     (tmp_path / "x.mcap").write_text("hello")
     with pytest.raises(BagError, match="not an MCAP file"):
         repair(tmp_path / "x.mcap", tmp_path / "out")
+
+
+def test_a_failed_repair_leaves_nothing_behind(tmp_path):
+    """repair of an empty .mcap into --out: one line, and no stub bag at --out."""
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    with pytest.raises(BagError, match="not an MCAP file"):
+        repair(tmp_path / "empty.mcap", tmp_path / "out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.mcap"]
+
+
+@pytest.mark.parametrize("into", [None, "out"])
+def test_a_repair_that_keeps_nothing_says_so_and_changes_nothing(tmp_path, into):
+    """An MCAP cut inside its first chunk has no complete message: repair says so plainly
+    (no '0 messages' success), writes nothing and leaves the cut bag as it was."""
+    path = tmp_path / "bag"
+    _sink_bag(path, n=300)
+    mcap = path / "bag.mcap"
+    cut = mcap.read_bytes()[:3000]
+    mcap.write_bytes(cut)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    with pytest.raises(BagError, match="no complete message to keep .*inside its first chunk"
+                                       ".*nothing written"):
+        repair(path, tmp_path / into if into else None)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
+    assert mcap.read_bytes() == cut
 
 
 class _FullDiskWriter:

@@ -5,12 +5,15 @@ import argparse
 import functools
 import math
 import os
+import signal
 import sys
 
-from .launcher import LAYOUTS, RunError, RunOptions, format_table, run_scenario
-from .scenario import ScenarioError, available, load
+__all__ = ["main", "EXIT_CODES"]
 
-__all__ = ["main"]
+# the exit codes of every subcommand (README "Exit codes")
+EXIT_CODES = {0: "done", 1: "the work started and failed (a run, a node, a pool)",
+              2: "refused before anything ran: arguments, parameters, scenario, bag, output "
+                 "folder", 130: "interrupted by SIGINT (Ctrl-C)", 143: "stopped by SIGTERM"}
 
 
 def _error(text, code: int) -> int:
@@ -20,11 +23,13 @@ def _error(text, code: int) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with the command's one-line errors: ``telerehab run: error: ...`` and exit
-    code 2, without the usage block before it (``-h`` shows the usage)."""
+    """argparse with the command's one-line errors, with the prefix of every other error:
+    ``telerehab: error: run: ...`` and exit code 2, without the usage block before it
+    (``-h`` shows the usage)."""
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        self.exit(2, f"telerehab: error: {command}{message}\n")
 
 
 def _int_in(low: int, high: int):
@@ -69,16 +74,19 @@ class _AxisAction(argparse.Action):
         setattr(namespace, self.dest, (tokens[0], values))
 
 
-def _run_options(args, **extra) -> RunOptions:
+def _run_options(args, **extra):
     """RunOptions from the arguments ``run`` and ``site`` share, plus ``extra``."""
+    from .launcher import RunOptions
     return RunOptions(scenario=args.scenario, controller=args.controller, mode=args.mode,
                       strategy=args.strategy, case=args.case, seed=args.seed,
                       duration=args.duration, out=args.out, sets=args.set or [],
                       domain_id=args.domain_id, quiet=args.quiet, progress=not args.no_progress,
-                      rt_priority=args.rt_priority, record=not args.no_record, **extra)
+                      rt_priority=args.rt_priority, record=not args.no_record,
+                      force=args.force, **extra)
 
 
 def _cmd_scenarios(args) -> int:
+    from .scenario import ScenarioError, available, load
     table = available()
     width = max((len(n) for n in table), default=0)
     for name in table:
@@ -91,9 +99,12 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    from .launcher import RunError, RunInputError, format_table, run_scenario
     opts = _run_options(args, compose=args.compose, plot=not args.no_plot)
     try:
         metrics = run_scenario(opts)
+    except RunInputError as exc:
+        return _error(exc, 2)
     except RunError as exc:
         return _error(exc, 1)
     print(format_table(metrics))
@@ -109,6 +120,8 @@ def _cmd_score(args) -> int:
     from telerehab_common.spec import ParamError
     from telerehab_eval.bag import BagError
     from telerehab_eval.offline import load_params, score_bag
+
+    from .launcher import format_table
     try:
         params = load_params(args.params) if args.params else None
         result = score_bag(args.bag, params)
@@ -132,6 +145,7 @@ def _cmd_score(args) -> int:
 
 def _cmd_sweep(args) -> int:
     from .pools import PoolError
+    from .scenario import ScenarioError
     from .sweep import format_grid, format_sweep, run_sweep
     if args.map and not args.by:
         return _error("--map draws a two-parameter sweep: add --by PARAM VALUE ...", 2)
@@ -148,8 +162,10 @@ def _cmd_sweep(args) -> int:
                          xi_bound_deg=args.xi_bound, lockup_s=args.lockup,
                          progress=not args.no_progress, by=args.by, pool=args.pool,
                          scheduler=args.scheduler)
-    except (ScenarioError, ValueError, PoolError) as exc:
+    except PoolError as exc:
         return _error(exc, 1)
+    except (ScenarioError, ValueError) as exc:       # refused before any run
+        return _error(exc, 2)
     if not args.by:
         print(format_sweep(args.param, rows))
         return 0
@@ -192,36 +208,38 @@ def _cmd_plot(args) -> int:
 @_bag_errors
 def _cmd_replay(args) -> int:
     from telerehab_eval.replay import replay_bag
-    try:
-        stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
-                           domain_id=args.domain_id, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print("telerehab: replay interrupted", file=sys.stderr)
-        return 130
+    stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
+                       domain_id=args.domain_id, progress=not args.no_progress)
     print(stats.summary())
     return 0
 
 
 def _cmd_view(args) -> int:
-    from telerehab_eval.view_node import main as view_main
+    from telerehab_eval.view_node import ViewStartError, serve
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # as `telerehab run`
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     ros = ["-p", f"port:={args.port}", "-p", f"host:={args.host}"]
     if args.topics:
         ros += ["-p", f"topics:=[{','.join(args.topics)}]"]
-    return view_main(["telerehab view", "--ros-args", *ros])
+    try:
+        return serve(["telerehab view", "--ros-args", *ros])   # until SIGINT/SIGTERM: 0
+    except ViewStartError as exc:
+        return _error(exc.reason, exc.code)
 
 
 def _cmd_reproduce(args) -> int:
     from .pools import PoolError
     from .reproduce import reproduce
+    from .scenario import ScenarioError
     try:
         doc = reproduce(args.out, quick=args.quick, engine="graph" if args.graph else "inprocess",
                         jobs=args.jobs, progress=not args.no_progress, pool=args.pool,
                         scheduler=args.scheduler)
     except PoolError as exc:
         return _error(exc, 1)
+    except (ScenarioError, ValueError) as exc:       # refused before any run
+        return _error(exc, 2)
     except OSError as exc:
         return _error(f"{args.out}: {exc.strerror}", 1)
     meta = doc["meta"]
@@ -232,6 +250,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_site(args) -> int:
+    from .launcher import RunError, RunInputError, format_table, run_scenario
     from .site import SiteError, SiteOptions
     site = SiteOptions(role=args.role, channel=args.channel, peers=args.peer or [],
                        discovery=args.discovery, transport=args.transport,
@@ -243,6 +262,8 @@ def _cmd_site(args) -> int:
     opts = _run_options(args, site=site, compose=args.compose)
     try:
         result = run_scenario(opts)
+    except RunInputError as exc:
+        return _error(exc, 2)
     except RunError as exc:
         return _error(exc, 1)
     if args.role == "master":
@@ -267,6 +288,7 @@ def _add_scenarios_parser(sub) -> None:
 
 def _add_run_parser(sub) -> None:
     """``telerehab run``: a scenario as a ROS 2 graph on this host."""
+    from .launcher import LAYOUTS
     p = sub.add_parser("run", help="run a scenario as a ROS 2 graph and print its metrics")
     p.add_argument("scenario", help="scenario name (see 'telerehab scenarios') or a YAML path")
     p.add_argument("--controller", choices=("arii", "rbfnn"), help="adaptive impedance method")
@@ -278,7 +300,10 @@ def _add_run_parser(sub) -> None:
                    help="lockstep: simulated /clock, deterministic; realtime: wall clock")
     p.add_argument("--seed", type=int, help="seed of the sensor noise")
     p.add_argument("--duration", type=_seconds, help="simulated seconds (default: the scenario's)")
-    p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<time>)")
+    p.add_argument("--out", help="output folder, new or empty (default runs/<scenario>-"
+                   "<controller>-<mode>-<time>)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that "
+                   "holds an earlier run's output, whole")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE",
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
     p.add_argument("--compose", nargs="?", const="all", default="auto", choices=LAYOUTS,
@@ -325,7 +350,10 @@ def _add_site_parser(sub) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"))
     p.add_argument("--seed", type=int)
     p.add_argument("--duration", type=_seconds)
-    p.add_argument("--out", help="output folder (default runs/<scenario>-<controller>-<mode>-<role>-<time>)")
+    p.add_argument("--out", help="output folder, new or empty (default runs/<scenario>-"
+                   "<controller>-<mode>-<role>-<time>)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that "
+                   "holds an earlier run's output, whole")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE")
     p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID, the same on both sites (default 0)")
@@ -464,9 +492,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Signals:
+    """SIGINT and SIGTERM alike: the first one raises KeyboardInterrupt where the command
+    is (a run then stops its nodes, its recorder closes the bag); one during that stop is
+    noted, not raised, so the stop is not cut short."""
+
+    def __init__(self):
+        self.first: int | None = None
+
+    def __call__(self, signum, _frame) -> None:
+        if self.first is None:
+            self.first = signum
+            raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """The ``telerehab`` command: one line ``telerehab: error: ...`` on failure and the
+    exit codes of EXIT_CODES, a signal at any moment included (no traceback)."""
+    signals = _Signals()
+    previous = {s: signal.signal(s, signals) for s in (signal.SIGINT, signal.SIGTERM)
+                if signal.getsignal(s) is not signal.SIG_IGN}     # (nohup, a background job)
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except KeyboardInterrupt:
+        signum = signals.first or signal.SIGINT
+        for s in previous:                  # the line and the exit are not interrupted
+            signal.signal(s, signal.SIG_IGN)
+        return _error(f"interrupted ({signal.Signals(signum).name})", 128 + signum)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

@@ -30,10 +30,10 @@ from telerehab_common.process import die_with_parent, set_fifo_priority, set_nor
 from telerehab_common.spec import ParamError
 
 from .container import container_argv
-from .registry import NODES, check_buildable, node_class, ros_args, specs_of
+from .registry import NODES, node_class, ros_args, validate
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
-__all__ = ["RunOptions", "RunError", "prepare", "run_scenario", "LAUNCHER_NODE"]
+__all__ = ["RunOptions", "RunError", "RunInputError", "claim_output", "prepare", "run_scenario", "LAUNCHER_NODE"]
 
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
@@ -76,6 +76,11 @@ class RunError(RuntimeError):
     """A run that could not start or did not finish (message is one line)."""
 
 
+class RunInputError(RunError):
+    """A run refused before any process started: its scenario, parameters or output folder
+    (message is one line; exit code 2, as argparse's)."""
+
+
 @dataclass
 class RunOptions:
     scenario: str
@@ -94,6 +99,7 @@ class RunOptions:
     rt_priority: int | None = None
     record: bool = True
     plot: bool = True
+    force: bool = False               # replace an --out folder that holds an earlier run
     stall_timeout: float = 60.0
     site: object | None = None        # site.SiteOptions: start only that site's nodes (issue #5)
     # never all digits: a ROS parameter file would read "155047994e70" as a float
@@ -108,7 +114,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     """Load the scenario, apply the options and ``--set`` overrides, validate everything."""
     sc = load(opts.scenario)
     unknown = [n for n in sc.nodes if n not in NODES]
-    if unknown:
+    if unknown:      # (before the recorder is added; validate() says it again)
         raise ScenarioError(f"scenario '{sc.name}': unknown node '{unknown[0]}' "
                             f"(known: {', '.join(NODES)})")
     bilateral = "synthesis" in sc.nodes
@@ -170,15 +176,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
             if plant in sc.nodes and mine:
                 sc.set(plant, "recorder_node", RECORDER)
                 sc.set(plant, "recorded_topics", mine)
-    values = sc.validate({n: specs_of(n) for n in sc.nodes})
-    for name in sc.nodes:
-        try:
-            check_buildable(name, values[name])
-        except ParamError as exc:
-            raise ParamError(f"{name}.{exc}") from None
-        except ValueError as exc:
-            raise ParamError(f"{name}: {exc}") from None
-    return sc, values
+    return sc, validate(sc)
 
 
 def _recorded_topics(sc: Scenario) -> list[str]:
@@ -196,6 +194,88 @@ def _run_id(opts: RunOptions) -> str:
     and refuse any other (telerehab_common.identity.StartCheck)."""
     slave = opts.site is not None and opts.site.role == "slave"
     return "" if slave else opts.run_id
+
+
+# lockstep steps/s of the one-process graph (docs/results.md "Speed", quiet 2-core machine;
+# one process per node about 0.4 of it) and recorded bytes per sample (bags of 1-3 s runs)
+_STEPS_PER_S = {(False, "qube"): 1907.0, (False, "exo"): 1419.0, (True, "qube"): 591.0,
+                (True, "exo"): 446.0}
+_BAG_BYTES_PER_SAMPLE = {(False, "qube"): 790, (False, "exo"): 990, (True, "qube"): 1890,
+                         (True, "exo"): 2430}
+MAX_WALL_S = 24 * 3600.0
+
+
+def estimate(bilateral: bool, testbed: str, mode: str, layout: str, duration: float,
+             period: float, record: bool) -> tuple[float, int]:
+    """(wall time [s], bag size [bytes]) of a run, from the rates measured here: realtime
+    runs at the wall clock, lockstep at _STEPS_PER_S (0.4 of it one process per node)."""
+    key, samples = (bilateral, testbed), duration / period
+    rate = _STEPS_PER_S[key] * (0.4 if layout == "none" else 1.0)
+    wall_s = samples / rate if mode == "lockstep" else duration
+    return wall_s, int(samples * _BAG_BYTES_PER_SAMPLE[key]) if record else 0
+
+
+def _human(seconds: float) -> str:
+    if seconds >= 86400:
+        return f"{seconds / 86400:.1f} days"
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
+
+
+def size_refusal(wall_s: float, bag_bytes: int, free_bytes: int) -> str | None:
+    """Why a run of this estimated wall time and bag size will not fit, or None."""
+    parts = []
+    if wall_s > MAX_WALL_S:
+        parts.append(f"about {_human(wall_s)} of wall time (more than {_human(MAX_WALL_S)})")
+    if bag_bytes > free_bytes:
+        parts.append(f"a bag of about {bag_bytes / 1e9:.1f} GB with {free_bytes / 1e9:.1f} GB "
+                     "free")
+    if not parts:
+        return None
+    return "this run would take " + " and ".join(parts)
+
+
+# what a run writes into its folder (DIR/metrics.json, ...): --force replaces only that
+RUN_OUTPUT = frozenset({"params.yaml", "metrics.json", "site.json", "logs", "bag", "plots"})
+
+
+def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
+    """The run's output folder, created empty: a folder is never written twice. ``out``
+    (--out) holding anything is refused, or with ``force`` replaced whole (said once) when
+    it holds only what a run writes (RUN_OUTPUT); None takes ``default``, made unique with
+    a ``-2``, ``-3``... suffix. RunInputError (one line) otherwise."""
+    if out is None:
+        for n in range(1, 1000):
+            path = default if n == 1 else default.with_name(f"{default.name}-{n}")
+            try:
+                path.mkdir(parents=True)
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise RunInputError(f"cannot create output folder {path}: {exc.strerror}") from None
+            (path / "logs").mkdir()
+            return path
+        raise RunInputError(f"cannot find a free output folder name like {default}")
+    if out.is_dir() and any(out.iterdir()):
+        held = sorted(p.name for p in out.iterdir())
+        if not force:
+            raise RunInputError(f"{out} holds an earlier output ({', '.join(held)}); a run "
+                                "folder is never written twice: choose another --out, or "
+                                "--force to replace it whole")
+        foreign = [name for name in held if name not in RUN_OUTPUT]
+        if foreign:
+            raise RunInputError(f"--force: {out} holds {foreign[0]}, which no run writes; "
+                                "not replacing it (choose another --out)")
+        import shutil
+        try:
+            shutil.rmtree(out)
+        except OSError as exc:
+            raise RunInputError(f"--force: cannot remove {out}: {exc.strerror}") from None
+        _say(f"--force: replacing {out} (its earlier output is removed)")
+    try:
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunInputError(f"cannot create output folder {out}: {exc.strerror}") from None
+    return out
 
 
 def _free_domain_id() -> int:
@@ -268,12 +348,18 @@ class _Child:
         self.log.close()
 
 
-def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = False) -> None:
-    """SIGINT every node. At the end of a run the recorder first: while the publishers are
+def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = False,
+                   started: bool = True) -> None:
+    """Stop every node. At the end of a run the recorder first: while the publishers are
     still alive nothing they sent is lost in flight, and the recorder drains its reader
     cache before it closes the bag (stopping it last lost the final sample under load).
     After a fault the plants first (zero torque now), the recorder last (it then keeps
-    what the others sent until they stopped)."""
+    what the others sent until they stopped). Before the run's time started (``started``
+    False) SIGTERM, which a node still importing ends on silently (SIGINT there is a
+    KeyboardInterrupt traceback per node) and a spinning one takes as SIGINT (rclpy's
+    shutdown, the containers' flag); once time runs SIGINT, which stops a node between
+    two callbacks."""
+    sig = signal.SIGINT if started else signal.SIGTERM
     if fault:      # (a site process with a plant and the recorder: with the plants)
         plants = [c for c in children if c.has_plant]
         recorder = [c for c in children if RECORDER in c.members and c not in plants]
@@ -283,7 +369,7 @@ def _stop_children(children: list[_Child], grace: float = 5.0, fault: bool = Fal
         groups = [recorder, [c for c in children if c not in recorder]]
     for group in groups:
         for c in group:
-            c.signal(signal.SIGINT)
+            c.signal(sig)
         deadline = time.monotonic() + grace
         for c in group:
             try:
@@ -334,7 +420,7 @@ class _Monitor:
     """The launcher's own node: start signal, progress, final score, loop statistics."""
 
     def __init__(self, context, mode: str, name: str = LAUNCHER_NODE,
-                 plant: str = "master_plant"):
+                 plant: str = "master_plant", run_id: str = "", period: float = 0.001):
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -342,7 +428,7 @@ class _Monitor:
         from std_msgs.msg import Header
 
         from telerehab_common.ros.qos import LATCHED_QOS, STATUS_QOS
-        from telerehab_msgs.msg import Score
+        from telerehab_msgs.msg import ChannelStats, Score
 
         self.node = Node(name, context=context)
         self.plant = plant
@@ -353,29 +439,45 @@ class _Monitor:
         self.plant_stats = None
         self.mode = mode
         self.epoch_ns = None
+        self.run_id = run_id
+        # the own run's /clock (realtime: diagnostics); 20000 steps/s is 15x what a
+        # lockstep qube-single gives on this machine (docs/results.md "Speed")
+        self.clock = ClockFollower(max_rtf=20000.0 * period)
         n = self.node
         n.create_subscription(Header, "/telerehab/start", self._on_start, LATCHED_QOS)
         n.create_subscription(Clock, "/clock", self._on_clock,
                               QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         n.create_subscription(Score, "/eval/score", self._on_score, LATCHED_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS_QOS)
+        self.channel: dict[str, dict] = {}   # stream -> its newest statistics
+        n.create_subscription(ChannelStats, "/channel/stats", self._on_channel, STATUS_QOS)
 
     def _on_start(self, msg) -> None:
-        if self.started_wall is None:
+        # only the own run's start (another graph's is the nodes' fault to name)
+        if self.started_wall is None and (not self.run_id or msg.frame_id == self.run_id):
             self.started_wall = time.monotonic()
             self.epoch_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
             self.last_progress = self.started_wall
+            self.clock.start(0.0, self.started_wall)    # (lockstep: /clock from 0)
 
     def _on_clock(self, msg) -> None:
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
-        if t > self.sim_time:
-            self.sim_time = t
+        if self.clock.update(msg.clock.sec + msg.clock.nanosec * 1e-9, time.monotonic()):
+            self.sim_time = self.clock.t
             self.last_progress = time.monotonic()
 
     def _on_score(self, msg) -> None:
         if msg.final:
             self.score = msg
             self.last_progress = time.monotonic()
+
+    def _on_channel(self, msg) -> None:
+        # the statistics are cumulative: the newest of each stream (its final one at the
+        # end) says what the run's channel did
+        if self.started_wall is not None and msg.received >= self.channel.get(
+                msg.stream, {}).get("received", 0):
+            self.channel[msg.stream] = {"received": int(msg.received),
+                                        "delivered": int(msg.delivered),
+                                        "clipped": int(msg.clipped)}
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
@@ -386,11 +488,40 @@ class _Monitor:
                 sim = float(values.get("sim_time_s", self.sim_time))
             except ValueError:
                 sim = self.sim_time
-            if sim > self.sim_time or values.get("final") == "True":
+            if self.started_wall is None:
+                continue          # another run's plant (the own one has not started)
+            # lockstep: the own /clock is the progress (another run's plant has this
+            # name too); realtime: no faster than the wall clock since the own start
+            plausible = self.mode != "lockstep" and (
+                sim <= time.monotonic() - self.started_wall + 2.0)
+            if (sim > self.sim_time and plausible) or values.get("final") == "True":
                 self.sim_time = max(sim, self.sim_time)
                 self.last_progress = time.monotonic()
             if values.get("final") == "True":
                 self.plant_stats = {k: _parse(v) for k, v in values.items() if k != "final"}
+
+
+class ClockFollower:
+    """The simulated time of the own run's progress: from the run's start it moves forward
+    no faster than ``max_rtf`` times the wall clock (plus ``slack_s``), so another run's
+    /clock on the domain, ahead or behind, is not taken for the own run's (no impossible
+    real-time factor in the progress)."""
+
+    def __init__(self, max_rtf: float = 100.0, slack_s: float = 0.5):
+        self.max_rtf = max_rtf
+        self.slack_s = slack_s
+        self.t: float | None = None
+        self.wall = 0.0
+
+    def start(self, t: float, wall: float) -> None:
+        self.t, self.wall = t, wall
+
+    def update(self, t: float, wall: float) -> bool:
+        """Take ``t`` (at monotonic time ``wall``) if it continues the own clock."""
+        if self.t is None or not 0.0 < t - self.t <= self.slack_s + self.max_rtf * (wall - self.wall):
+            return False
+        self.t, self.wall = t, wall
+        return True
 
 
 def _parse(text: str):
@@ -442,10 +573,8 @@ def run_scenario(opts: RunOptions) -> dict:
         run.announce()
         run.supervise()
         run.finish()
-    except KeyboardInterrupt:
-        raise RunError("interrupted") from None
-    finally:
-        run.close()
+    finally:             # (a KeyboardInterrupt, SIGINT or SIGTERM, goes to the caller
+        run.close()      # once every node is stopped and the bag closed)
     return run.report()
 
 
@@ -459,7 +588,7 @@ class _Run:
         try:
             self.sc, self.values = sc, values = prepare(opts)
         except (ScenarioError, ParamError) as exc:
-            raise RunError(str(exc)) from None
+            raise RunInputError(str(exc)) from None
         self.opts = opts
         self.mode = values["master_plant"]["mode"]
         self.duration = values["master_plant"]["duration"]
@@ -471,6 +600,7 @@ class _Run:
             raise RunError(f"site: scenario '{sc.name}' is not bilateral (no slave_plant)")
         self.started = site.nodes(sc.nodes) if site is not None else list(sc.nodes)
         self.slave = site is not None and site.role == "slave"
+        self._check_size()
         self.out = self._output_folder()
         self.domain, self.env = self._environment()
         self.children: list[_Child] = []
@@ -481,20 +611,34 @@ class _Run:
         self.subscribers: dict = {}
 
     # -- before any process ---------------------------------------------------
+    def _check_size(self) -> None:
+        """Refuse (without --force) a run whose estimated wall time or bag will not fit:
+        longer than MAX_WALL_S, or a bag larger than the free disk."""
+        sc, where = self.sc, Path(self.opts.out or "runs").absolute()
+        while not where.exists():
+            where = where.parent
+        import shutil
+        plant = self.values["master_plant"]
+        wall_s, bag_bytes = estimate("slave_plant" in sc.nodes, plant["testbed"], self.mode,
+                                     self.layout, self.duration, plant["period"],
+                                     RECORDER in self.started)
+        free = shutil.disk_usage(where).free
+        why = size_refusal(wall_s, bag_bytes, free)
+        if why and not self.opts.force:
+            raise RunInputError(f"{why}; --force to start it anyway")
+        if why:
+            _say(f"warning: {why} (--force)")
+
     def _output_folder(self) -> Path:
-        """DIR (created), DIR/params.yaml written, the recorder's DIR/bag set."""
+        """DIR (created, never written twice: claim_output), DIR/params.yaml written, the
+        recorder's DIR/bag set."""
         sc, site = self.sc, self.site
-        stamp = time.strftime("%Y%m%d-%H%M%S")
         tag = f"-{site.role}" if site is not None else ""
-        out = Path(self.opts.out or Path("runs") / f"{sc.name}-{self.controller}-{self.mode}"
-                   f"{tag}-{stamp}")
-        try:
-            (out / "logs").mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise RunError(f"cannot create output folder {out}: {exc.strerror}") from None
+        default = Path("runs") / f"{sc.name}-{self.controller}-{self.mode}{tag}-" \
+            f"{time.strftime('%Y%m%d-%H%M%S')}"
+        out = claim_output(Path(self.opts.out) if self.opts.out else None, default,
+                           self.opts.force)
         if RECORDER in self.started:
-            if (out / "bag").exists():
-                raise RunError(f"{out / 'bag'} exists already; choose another --out")
             sc.set(RECORDER, "output", str(out / "bag"))
         self.params_file = out / "params.yaml"
         self.params_file.write_text(sc.to_yaml())
@@ -541,7 +685,8 @@ class _Run:
         from telerehab_common.ros.graph_guard import GraphGuard
         sc, site = self.sc, self.site
         self.monitor = _Monitor(self.context, self.mode, self.opts.launcher_node,
-                                "slave_plant" if self.slave else "master_plant")
+                                "slave_plant" if self.slave else "master_plant",
+                                _run_id(self.opts), self.values["master_plant"]["period"])
         if self.values[self.started[0]].get("graph_check", True):
             # the run's supervisor checks every topic of the map whose node is in the
             # scenario, also those no node reads (a stray there spoils the bag)
@@ -684,7 +829,8 @@ class _Run:
         set_normal_scheduler()         # (site/compose realtime raised this process itself)
         self.progress.close()
         # (a tripped guard keeps them demoted)
-        _stop_children(self.children, fault=not self.finished)
+        _stop_children(self.children, fault=not self.finished,
+                       started=self.monitor is not None and self.monitor.started_wall is not None)
         if self.guard is not None:
             self.guard.stop()
         for node in self.composed:
@@ -733,6 +879,7 @@ class _Run:
                            "cpu_us_per_sample": _cpu_per_sample(self.cpu0, self.cpu,
                                                                 self.monitor.plant_stats),
                            "subscribers": self.subscribers},
+                   "channel": self.monitor.channel,
                    "thesis": sc.launcher.get("thesis", "")}
         if (self.mode == "lockstep" and joints
                 and joints[0]["samples"] + metrics["unscored_samples"] != expected):
@@ -796,6 +943,15 @@ def _finish_barrier(executor, link, site) -> None:
              f"({'lost' if link.watch.lost else 'timeout'}); stopping")
 
 
+def clip_warnings(channel: dict) -> list[str]:
+    """One line per channel stream whose delays were clipped to its maximum (the run did
+    not have the delay its parameters asked for)."""
+    return [f"channel {stream}: {st['clipped']} of {st['received']} delays clipped to its "
+            f"maximum ({'every sample' if st['clipped'] >= st['received'] else 'some samples'}"
+            "): the run did not have the delay it was given"
+            for stream, st in sorted(channel.items()) if st.get("clipped")]
+
+
 def format_table(m: dict) -> str:
     lines = [f"{m['scenario']}  controller={m['controller']}  strategy={m['strategy']}  "
              f"mode={m['mode']}  seed={m['seed']}  {m['duration_s']:g} s",
@@ -818,6 +974,8 @@ def format_table(m: dict) -> str:
         lines.append(f"warning: {m.get('rejected_samples', 0)} samples rejected by the controller "
                      f"(zero command, scored with q_d,imp held), {m.get('unscored_samples', 0)} "
                      "unusable (not scored)")
+    for line in clip_warnings(m.get("channel") or {}):
+        lines.append(f"warning: {line}")
     plant = m.get("run", {}).get("plant", {})
     if plant:
         line = (f"wall {plant.get('wall_time_s', float('nan')):.1f} s, "

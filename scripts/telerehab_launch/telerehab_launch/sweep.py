@@ -161,16 +161,39 @@ def _loaded(scenario: str, sets: list[str]):
 
 
 def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple) -> None:
-    """Refuse a point whose parameters the runs would refuse (a jitter wider than the delay,
-    a value out of range) before any run starts, naming the point."""
+    """Refuse a point whose parameters the runs would refuse before any run starts, with
+    the graph's own check (registry.validate): an unknown NODE.PARAM with the line ``run``
+    gives; a value the nodes or the channel's streams refuse (out of range, a jitter wider
+    than the delay) naming the point."""
     from telerehab_channel.config import build_streams
 
     from .bilateral_sim import resolve_bilateral
+    from .registry import check_names, validate
+    sc = _loaded(scenario, sets)
+    check_names(sc)
     try:
-        build_streams(resolve_bilateral(_loaded(scenario, sets))["channel"])
+        validate(sc)
+        channel = resolve_bilateral(sc)["channel"]
+        build_streams(channel)
+        beyond = beyond_maximum(channel)
+        if beyond:
+            raise ValueError(beyond)
     except ValueError as exc:
         where = ", ".join(f"{a.param} {v:g}" for a, v in zip(axes, point))
         raise ValueError(f"{where}: {exc}") from None
+
+
+def beyond_maximum(channel: dict) -> str | None:
+    """Why the channel cannot honour its delay law (resolved channel values), or None: a
+    constant, uniform or normal delay whose mean is past the stream's ``maximum``, where
+    the channel clips every sample (or most) to the maximum and a sweep row would show
+    another delay than its label. (A jitter reaching past it clips only its tail.)"""
+    for d in ("m2s", "s2m"):
+        mean, maximum = channel[f"{d}.mean"], channel[f"{d}.maximum"]
+        if channel[f"{d}.kind"] != "trace" and mean > maximum:
+            return (f"channel.{d}: a delay mean {mean:g} s is beyond the channel's maximum "
+                    f"{maximum:g} s (channel.{d}.maximum), which clips it")
+    return None
 
 
 def _one(job) -> SweepRow:

@@ -1,0 +1,338 @@
+"""Nothing lost, nothing mixed, nothing silently ignored (issue 23): the pure parts."""
+from __future__ import annotations
+
+import pytest
+
+from telerehab_launch import cli
+from telerehab_launch.launcher import RunInputError, claim_output
+from telerehab_launch.reproduce import check_job, jobs_for
+from telerehab_launch.sweep import run_sweep
+from telerehab_common.spec import ParamError
+
+
+# -- a run folder is never written twice ----------------------------------------------
+def test_an_out_folder_with_earlier_output_is_refused_and_left_as_it_was(tmp_path):
+    """--out naming a folder that holds anything is refused, its content untouched."""
+    out = tmp_path / "R"
+    (out / "logs").mkdir(parents=True)
+    (out / "metrics.json").write_text('{"seed": 1}')
+    with pytest.raises(RunInputError, match="never written twice.*--force"):
+        claim_output(out, tmp_path / "default")
+    assert (out / "metrics.json").read_text() == '{"seed": 1}'
+
+
+def test_force_replaces_a_run_folder_whole(tmp_path):
+    """--force removes every earlier file of a run folder, so nothing of it is mixed in."""
+    out = tmp_path / "R"
+    (out / "bag").mkdir(parents=True)
+    (out / "bag" / "bag.mcap").write_bytes(b"old")
+    (out / "metrics.json").write_text("{}")
+    assert claim_output(out, tmp_path / "default", force=True) == out
+    assert sorted(p.name for p in out.iterdir()) == ["logs"]
+
+
+def test_force_does_not_remove_a_folder_that_is_not_a_run(tmp_path):
+    """--force on a folder holding files no run writes is refused, naming one."""
+    out = tmp_path / "home"
+    out.mkdir()
+    (out / "thesis.tex").write_text("mine")
+    with pytest.raises(RunInputError, match="thesis.tex, which no run writes"):
+        claim_output(out, tmp_path / "default", force=True)
+    assert (out / "thesis.tex").read_text() == "mine"
+
+
+def test_an_empty_out_folder_is_taken(tmp_path):
+    """An existing empty folder holds nothing to lose."""
+    (tmp_path / "R").mkdir()
+    assert claim_output(tmp_path / "R", tmp_path / "d") == tmp_path / "R"
+
+
+def test_the_default_folder_name_stays_unique(tmp_path):
+    """Two runs in the same second get two folders."""
+    default = tmp_path / "runs" / "qube-single-arii-lockstep-20261220-062400"
+    a = claim_output(None, default)
+    b = claim_output(None, default)
+    assert a == default and b == default.with_name(default.name + "-2")
+    assert (b / "logs").is_dir()
+
+
+# -- one parameter check for every command ----------------------------------------------
+RUN_LINE = "master_controller: unknown parameter 'nosuch' (known: "
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "qube-tele", "--set", "master_controller.nosuch:=1", "--duration", "1"],
+    ["sweep", "qube-tele", "master_controller.nosuch", "0.5", "--duration", "1"],
+    ["sweep", "qube-tele", "delay", "0.5", "--set", "master_controller.nosuch:=1"],
+    ["site", "master", "qube-tele", "--set", "master_controller.nosuch:=1"],
+])
+def test_every_command_refuses_an_unknown_parameter_with_the_line_of_run(argv, capsys):
+    """run, sweep (PARAM and --set) and site give the same one line and exit code 2."""
+    assert cli.main(argv + ["--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("telerehab: error: " + RUN_LINE), err
+
+
+def test_sweep_refuses_a_misspelt_channel_parameter_before_any_run():
+    """channel.m2s.meen is not swept as repeated baselines."""
+    with pytest.raises(ParamError, match="channel: unknown parameter 'm2s.meen'"):
+        run_sweep("qube-tele", "channel.m2s.meen", [0.5], [], progress=False)
+
+
+def test_reproduce_checks_its_rows_as_run_does():
+    """reproduce's rows pass the graph's check; an unknown override is refused."""
+    job = jobs_for(True)[0]
+    check_job(job, True)
+    with pytest.raises(ParamError, match="unknown parameter 'nosuch'"):
+        check_job(job, True, [("master_controller", "nosuch", 1.0)])
+
+
+# -- the recorder keeps only its own run --------------------------------------------------
+def _cdr(msg) -> bytes:
+    from rclpy.serialization import serialize_message
+    return serialize_message(msg)
+
+
+def _state(ns: int) -> bytes:
+    from sensor_msgs.msg import JointState
+    msg = JointState(name=["q"], position=[0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    return _cdr(msg)
+
+
+def _start(run_id: str, ns: int = 0) -> bytes:
+    from std_msgs.msg import Header
+    msg = Header(frame_id=run_id)
+    msg.stamp.sec, msg.stamp.nanosec = divmod(ns, 1_000_000_000)
+    return _cdr(msg)
+
+
+def test_cdr_stamp_and_header_read_the_serialized_fields():
+    """The stamp and frame_id come out of the raw bytes the recorder writes."""
+    from telerehab_eval.recorder_core import cdr_header, cdr_stamp
+    assert cdr_stamp(_state(3_000_000_007)) == 3_000_000_007
+    assert cdr_header(_start("run-abc", 5)) == (5, "run-abc")
+    assert cdr_stamp(b"\x00\x01") is None and cdr_header(b"junk") is None
+
+
+def test_another_runs_start_and_samples_are_not_written_and_are_named():
+    """Two lockstep runs on one domain: the second run's start and its samples (stamps
+    from 0 again, behind the first run's) are left out, counted and named."""
+    from telerehab_eval.recorder_core import RunFilter
+    warned = []
+    f = RunFilter("run-a", warned.append)
+    js = "/master/joint_states"
+    assert f.keep("/telerehab/start", _start("run-a"))
+    assert all(f.keep(js, _state(k * 1_000_000)) for k in range(1, 1500))
+    assert not f.keep("/telerehab/start", _start("run-b"))
+    assert [f.keep(js, _state(k * 1_000_000)) for k in (1, 1500, 2, 1501)] == \
+        [False, True, False, True]
+    assert f.keep("/eval/score", b"\x00\x01\x00\x00" + bytes(8))   # not a sample stream
+    assert len(warned) == 1 and "another run" in warned[0]
+    assert f.report() == ("not recorded 3 messages of another publisher of run 'run-b' "
+                          "(2 on /master/joint_states, 1 on /telerehab/start)")
+
+
+def test_samples_of_a_run_already_on_the_domain_are_not_taken_for_the_own():
+    """A latched start of another run arrives first: its samples are not written until
+    the own run starts; the own run's samples are."""
+    from telerehab_eval.recorder_core import RunFilter
+    f = RunFilter("run-b")
+    js = "/master/joint_states"
+    assert not f.keep("/telerehab/start", _start("run-a"))
+    assert not f.keep(js, _state(6_000_000_000))
+    assert f.keep("/telerehab/start", _start("run-b"))
+    assert f.keep(js, _state(1_000_000)) and f.keep(js, _state(2_000_000))
+    assert f.report().startswith("not recorded 2 messages of another publisher of run 'run-a'")
+
+
+def test_a_recorder_without_run_id_takes_the_first_run():
+    """A slave site's recorder (no run id yet) keeps the first start, refuses another."""
+    from telerehab_eval.recorder_core import RunFilter
+    f = RunFilter("")
+    assert f.keep("/telerehab/start", _start("run-x")) and f.keep("/telerehab/start", _start("run-x"))
+    assert not f.keep("/telerehab/start", _start("run-y"))
+    assert f.report() == ("not recorded 1 messages of another publisher of run 'run-y' "
+                          "(1 on /telerehab/start)")
+
+
+def test_the_progress_clock_ignores_another_runs_clock():
+    """Another run's /clock far ahead (or behind) does not move the own run's progress."""
+    from telerehab_launch.launcher import ClockFollower
+    c = ClockFollower(max_rtf=20.0)
+    assert not c.update(1.0, 0.0)            # before the own start
+    c.start(0.0, wall=100.0)
+    assert c.update(0.001, 100.0)
+    assert not c.update(6.0, 100.01)          # 6 s of sim time in 10 ms: another run's
+    assert c.update(0.5, 100.1) and not c.update(0.2, 100.2)
+    assert c.t == 0.5
+
+
+# -- score takes only the bag's own parameters ----------------------------------------------
+class _Score:
+    def __init__(self, scenario="qube-tele", duration_s=3.0, final=True):
+        self.scenario, self.duration_s, self.final = scenario, duration_s, final
+
+
+@pytest.mark.parametrize("given, score, message", [
+    ({"scenario": "qube-single"}, _Score(), "scenario 'qube-single', the bag's is 'qube-tele'"),
+    ({"joint_names": ["elbow", "wrist"]}, None, "joints ['elbow', 'wrist'], the bag's ['q']"),
+    ({"duration": 2.0}, _Score(), "duration 2 s, the bag's run 3 s"),
+])
+def test_score_refuses_parameters_of_another_run(given, score, message, tmp_path):
+    """Another scenario, other joints or another duration than the bag's: one line."""
+    from telerehab_eval.bag import BagError
+    from telerehab_eval.offline import check_match
+    with pytest.raises(BagError, match="the parameters are not this bag's run: "
+                       + message.replace("[", r"\[").replace("]", r"\]")):
+        check_match(tmp_path, given, ["q"], score, 0.001)
+
+
+def test_score_takes_the_bags_own_parameters_and_a_killed_runs():
+    """The matching parameters pass; a killed run (no final score) is not held to a
+    duration it did not reach."""
+    from telerehab_eval.offline import check_match
+    check_match("b", {"scenario": "qube-tele", "joint_names": ["q"], "duration": 3.0},
+                ["q"], _Score(), 0.001)
+    check_match("b", {"duration": 150.0}, ["q"], _Score(duration_s=2.0, final=False), 0.001)
+
+
+def test_the_run_folder_of_a_bag_and_of_its_mcap_file(tmp_path):
+    """DIR/bag and DIR/bag/bag.mcap both have their parameters in DIR."""
+    from telerehab_eval.offline import run_folder
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("x")
+    (tmp_path / "bag" / "bag.mcap").write_bytes(b"")
+    (tmp_path / "lone.mcap").write_bytes(b"")
+    assert run_folder(tmp_path / "bag") == tmp_path
+    assert run_folder(tmp_path / "bag" / "bag.mcap") == tmp_path
+    assert run_folder(tmp_path / "lone.mcap") == tmp_path
+
+
+# -- the channel's maximum ------------------------------------------------------------------
+@pytest.mark.parametrize("param, values, by, message", [
+    ("delay", [1.0, 5.0], None, "delay 5: channel.m2s: a delay mean 5 s is beyond the "
+     "channel's maximum 2 s \\(channel.m2s.maximum\\), which clips it"),
+    ("jitter", [0.0], ("delay", [1.0, 2.5]), "jitter 0, delay 2.5: channel.m2s: a delay "
+     "mean 2.5 s is beyond the channel's maximum 2 s"),
+])
+def test_a_sweep_value_past_the_channels_maximum_is_refused_before_any_run(param, values, by,
+                                                                           message):
+    """A row labelled 5 s would have run at the 2 s the channel clips to."""
+    with pytest.raises(ValueError, match=message):
+        run_sweep("qube-tele", param, values, [], progress=False, by=by)
+
+
+def test_a_raised_maximum_lets_the_value_through():
+    """The bound is the channel's parameter: raised, the value is honoured."""
+    from telerehab_launch.sweep import beyond_maximum
+    channel = {f"{d}.{k}": v for d in ("m2s", "s2m")
+               for k, v in (("kind", "constant"), ("mean", 5.0), ("jitter", 0.0),
+                            ("maximum", 6.0))}
+    assert beyond_maximum(channel) is None
+    assert "s2m" in beyond_maximum(dict(channel, **{"s2m.maximum": 4.0}))
+
+
+def test_clipped_delays_are_a_warning_of_the_result():
+    """A graph run whose channel clipped its delays says so under its table."""
+    from telerehab_launch.launcher import clip_warnings
+    assert clip_warnings({"master_to_slave": {"received": 10, "clipped": 10},
+                          "slave_to_master": {"received": 10, "clipped": 0}}) == [
+        "channel master_to_slave: 10 of 10 delays clipped to its maximum (every sample): "
+        "the run did not have the delay it was given"]
+
+
+# -- signals ----------------------------------------------------------------------------
+def test_a_second_signal_does_not_cut_the_stop_short():
+    """The first SIGINT/SIGTERM raises where the command is; one during the stop is noted."""
+    import signal
+    signals = cli._Signals()
+    with pytest.raises(KeyboardInterrupt):
+        signals(signal.SIGTERM, None)
+    signals(signal.SIGINT, None)          # no raise
+    assert signals.first == signal.SIGTERM
+
+
+def test_sigterm_in_a_command_is_its_one_line_and_143(monkeypatch, capsys):
+    """A SIGTERM anywhere in a subcommand ends it with one line and 128 + 15."""
+    import os
+    import signal
+
+    def scenarios(args):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("not interrupted")
+    monkeypatch.setattr(cli, "_cmd_scenarios", scenarios)
+    assert cli.main(["scenarios"]) == 143
+    assert capsys.readouterr().err == "telerehab: error: interrupted (SIGTERM)\n"
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL    # handlers restored
+
+
+# -- one prefix, one exit-code convention ---------------------------------------------------
+@pytest.mark.parametrize("argv", [
+    ["run", "no-such-scenario"],
+    ["run", "qube-single", "--set", "master_plant.period:=-1"],
+    ["run", "qube-single", "--set", "nobody.x:=1"],
+    ["site", "master", "no-such-scenario"],
+    ["sweep", "no-such-scenario", "delay", "0.1"],
+    ["sweep", "qube-tele", "speed", "1"],
+    ["score", "no/such/bag"],
+    ["repair", "no/such/bag"],
+    ["plot", "no/such/bag"],
+    ["replay", "no/such/bag"],
+    ["run", "qube-single", "--duration", "0"],
+    ["nosuch"],
+])
+def test_every_refusal_is_one_line_with_one_prefix_and_exit_2(argv, capsys, tmp_path,
+                                                              monkeypatch):
+    """Bad input to any subcommand: 'telerehab: error: ...', one line, exit code 2
+    (cli.EXIT_CODES, README "Exit codes")."""
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = cli.main(argv + (["--no-progress"] if argv[0] == "sweep" else []))
+    except SystemExit as done:        # argparse's own refusals
+        code = done.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("telerehab: error: "), (code, err)
+    assert cli.EXIT_CODES[2].startswith("refused")
+
+
+# -- a run that will not fit ------------------------------------------------------------------
+def test_a_day_long_run_is_refused_before_it_starts_naming_time_and_disk(tmp_path, capsys):
+    """The issue's `run qube-tele --duration 86400`: wall time and bag size said before
+    anything starts, exit 2, no folder created; --force is the way to start it."""
+    out = tmp_path / "long"
+    assert cli.main(["run", "qube-tele", "--duration", "86400", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("telerehab: error: this run would take about ")
+    assert "days of wall time" in err[0] and err[0].endswith("; --force to start it anyway")
+    assert not out.exists()
+
+
+def test_the_estimate_follows_the_measured_rates():
+    """Lockstep from the measured steps/s, realtime at the wall clock; the bag per sample."""
+    from telerehab_launch.launcher import estimate, size_refusal
+    wall, size = estimate(True, "qube", "lockstep", "one", 86400.0, 0.001, True)
+    assert wall == pytest.approx(86_400_000 / 591.0) and size == 86_400_000 * 1890
+    assert estimate(False, "exo", "realtime", "site", 600.0, 0.001, False) == (600.0, 0)
+    assert size_refusal(600.0, 10**6, 10**9) is None
+    assert size_refusal(600.0, 2 * 10**9, 10**9) == \
+        "this run would take a bag of about 2.0 GB with 1.0 GB free"
+
+
+def _long_row(_):
+    import time
+    time.sleep(600)      # a row that would outlive the command
+
+
+def test_a_stopped_local_pool_leaves_no_worker():
+    """Ctrl-C or SIGTERM in sweep/reproduce (a KeyboardInterrupt in the pool's block):
+    the workers are stopped at once, not waited for, and none is left."""
+    from telerehab_launch.pools import open_pool
+    with pytest.raises(KeyboardInterrupt):
+        with open_pool("local", 2) as pool:
+            futures = [pool.executor.submit(_long_row, i) for i in range(2)]
+            workers = list(pool.executor._processes.values())
+            assert len(workers) == 2 and all(w.is_alive() for w in workers)
+            raise KeyboardInterrupt
+    assert not any(w.is_alive() for w in workers)
+    assert all(f.done() for f in futures)
