@@ -365,9 +365,9 @@ class WaitSetExecutor(Executor):
                 callback(taken[0])
 
     def _run_decoded(self, sub, callback, whole: bool) -> None:
-        """A loop topic from another process: its bytes, decoded by the wire codec (the
-        topic's layout fixed by its first message); what does not fit is refused, counted
-        and logged, never half-read."""
+        """A loop topic from another process: its bytes, decoded by the wire codec
+        (wire.TopicLayout); bytes that are not a well-formed message are refused, counted in
+        ``refused`` and logged with the topic and the reason, never half-read."""
         layout = self._layouts.get(sub)
         if layout is None:
             layout = self._layouts[sub] = TopicLayout(sub.topic_name, codec_for(sub.msg_type))
