@@ -41,6 +41,17 @@ def _int_in(low: int, high: int):
     return parse
 
 
+def _positive_int(text: str) -> int:
+    """argparse type of a count that must be at least 1 (--jobs)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def _seconds(text: str) -> float:
     """argparse type of --duration: a finite number of seconds > 0."""
     try:
@@ -130,33 +141,72 @@ def _cmd_score(args) -> int:
     return 0
 
 
-def _cmd_sweep(args) -> int:
-    from .pools import PoolError
-    from .sweep import format_grid, format_sweep, run_sweep
-    if args.map and not args.by:
-        return _error("--map draws a two-parameter sweep: add --by PARAM VALUE ...", 2)
+def _sweep_sets(args) -> list[str]:
+    """The --set lines of a sweep's options (--strategy, --controller, --duration); the
+    slave's controller and the synthesis only where the scenario has them."""
+    from .sweep_runs import is_bilateral
+    bilateral = is_bilateral(load(args.scenario))
+    if args.strategy and not bilateral:
+        raise ScenarioError(f"--strategy: '{args.scenario}' is a single system (no torque "
+                            "synthesis)")
     sets = list(args.set or [])
     if args.strategy:
         sets.append(f"synthesis.strategy:={args.strategy}")
     if args.controller:
-        sets += [f"master_controller.controller:={args.controller}",
-                 f"slave_controller.controller:={args.controller}"]
+        sets.append(f"master_controller.controller:={args.controller}")
+        if bilateral:
+            sets.append(f"slave_controller.controller:={args.controller}")
     if args.duration is not None:
         sets.append(f"/**.duration:={args.duration!r}")
-    try:
-        rows = run_sweep(args.scenario, args.param, args.values, sets, jobs=args.jobs,
-                         xi_bound_deg=args.xi_bound, lockup_s=args.lockup,
-                         progress=not args.no_progress, by=args.by, pool=args.pool,
-                         scheduler=args.scheduler)
-    except (ScenarioError, ValueError, PoolError) as exc:
-        return _error(exc, 1)
-    if not args.by:
-        print(format_sweep(args.param, rows))
-        return 0
-    print(format_grid(args.param, args.by[0], rows, args.metric))
+    return sets
+
+
+def _cmd_sweep(args) -> int:
+    import tempfile
+
+    from .pools import PoolError
+    from .sweep import format_grid, format_sweep, run_sweep
+    if args.map and not args.by:
+        return _error("--map draws a two-parameter sweep: add --by PARAM VALUE ...", 2)
+    engine = "graph" if args.graph else "inprocess"
+    with tempfile.TemporaryDirectory(prefix="telerehab-sweep-") as tmp:
+        runs = (os.path.join(args.out, "runs") if args.out else tmp) if args.graph else None
+        try:
+            rows = run_sweep(args.scenario, args.param, args.values, _sweep_sets(args),
+                             jobs=args.jobs, xi_bound_deg=args.xi_bound, lockup_s=args.lockup,
+                             progress=not args.no_progress, by=args.by, pool=args.pool,
+                             scheduler=args.scheduler, engine=engine, runs_dir=runs,
+                             base_domain=1 + os.getpid() % 100)
+        except (ScenarioError, ValueError, PoolError) as exc:
+            return _error(exc, 1)
+    table = (format_grid(args.param, args.by[0], rows, args.metric) if args.by
+             else format_sweep(args.param, rows))
+    print(table)
+    if args.out:
+        from .sweep_data import write_sweep
+        paths = write_sweep(args.out, rows, table)
+        print(f"sweep: {paths['jsonl']}, {paths['csv']}, {paths['table']}")
     if args.map:
         from .sweep_map import draw_map
         print(f"map: {draw_map(args.param, args.by[0], rows, args.map, args.metric)}")
+    return 0
+
+
+def _cmd_map(args) -> int:
+    from .sweep_data import SweepFileError, read_sweep
+    from .sweep_map import draw_map
+    try:
+        axes, rows = read_sweep(args.file)
+        if len(axes) != 2:
+            return _error(f"{args.file}: a map needs a two-parameter sweep (this one sweeps "
+                          f"{', '.join(axes)})", 2)
+        out = args.out or os.path.splitext(
+            os.path.join(args.file, "sweep") if os.path.isdir(args.file) else args.file)[0] + ".png"
+        path = draw_map(axes[0], axes[1], rows, out, args.metric, title=args.title or "",
+                        cmap=args.cmap, vmin=args.vmin, vmax=args.vmax)
+    except (SweepFileError, ValueError) as exc:
+        return _error(exc, 2)
+    print(f"map: {path}")
     return 0
 
 
@@ -315,9 +365,9 @@ def _add_site_parser(sub) -> None:
                    help="Fast DDS transport; auto: UDPv4 when --peer/--discovery subnet is given")
     p.add_argument("--channel", choices=("master", "slave"), default="master",
                    help="site that runs the delay channel node (default master)")
-    p.add_argument("--peer-timeout", type=float, default=60.0,
+    p.add_argument("--peer-timeout", type=_seconds, default=60.0,
                    help="wait this long for the other site at start-up [s] (default 60)")
-    p.add_argument("--loss-timeout", type=float, default=1.0,
+    p.add_argument("--loss-timeout", type=_seconds, default=1.0,
                    help="the other site is lost after this long without a heartbeat [s]")
     p.add_argument("--controller", choices=("arii", "rbfnn"))
     p.add_argument("--strategy", choices=("direct", "scaled", "htr"))
@@ -415,7 +465,8 @@ def _add_reproduce_parser(sub) -> None:
     p.add_argument("--graph", action="store_true", help="run each row as a node graph on its "
                    "own ROS_DOMAIN_ID (same numbers as in-process, ~10x slower)")
     p.add_argument("--out", default="reproduce", help="output folder (default reproduce/)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
+                   help="parallel runs (>= 1)")
     _add_pool_options(p)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_reproduce)
@@ -429,7 +480,7 @@ def _add_sweep_parser(sub) -> None:
                        "tracking and telepresence, and a stability map (--map)",
                        epilog="PARAM: " + "; ".join(f"{k}: {v}" for k, v in SWEEPS.items())
                        + "; or any NODE.PARAM")
-    p.add_argument("scenario", help="bilateral scenario (qube-tele, exo-tele) or a YAML path")
+    p.add_argument("scenario", help="scenario name (single system or bilateral) or a YAML path")
     p.add_argument("param", help=" | ".join(SWEEPS) + " | NODE.PARAM")
     p.add_argument("values", type=float, nargs="+", help="values to run")
     p.add_argument("--by", nargs="+", action=_AxisAction, metavar="PARAM VALUE",
@@ -438,11 +489,18 @@ def _add_sweep_parser(sub) -> None:
     p.add_argument("--map", metavar="FILE.png", help="with --by: draw the stability map")
     p.add_argument("--metric", choices=tuple(METRICS), default="xi_max",
                    help="with --by: what a stable cell shows (default xi_max)")
+    p.add_argument("--graph", action="store_true", help="run each point as a node graph on "
+                   "its own ROS_DOMAIN_ID (same rows as in-process, slower); with --out its "
+                   "runs are kept in DIR/runs")
+    p.add_argument("--out", metavar="DIR", help="write every run's metrics, grid values and "
+                   "verdict to DIR/sweep.jsonl, with DIR/sweep.csv and the table in "
+                   "DIR/sweep.txt ('telerehab map DIR/sweep.jsonl' redraws the map)")
     p.add_argument("--strategy", choices=("direct", "scaled", "htr"))
     p.add_argument("--controller", choices=("arii", "rbfnn"))
     p.add_argument("--duration", type=_seconds, help="simulated seconds per run")
     p.add_argument("--set", action="append", metavar="NODE.PARAM:=VALUE")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
+                   help="parallel runs (>= 1)")
     p.add_argument("--xi-bound", type=float, default=10.0,
                    help="unstable when xi~_max reaches this [deg] (default 10)")
     p.add_argument("--lockup", type=float, default=1.0,
@@ -452,6 +510,25 @@ def _add_sweep_parser(sub) -> None:
     p.set_defaults(func=_cmd_sweep)
 
 
+def _add_map_parser(sub) -> None:
+    """``telerehab map``: a stability map from a sweep's file."""
+    from .sweep import METRICS
+    p = sub.add_parser("map", help="draw the stability map of a two-parameter sweep from its "
+                       "sweep.jsonl (telerehab sweep --out DIR), without running anything")
+    p.add_argument("file", help="a sweep's sweep.jsonl, or the folder holding it")
+    p.add_argument("--out", metavar="FILE.png", help="the PNG (default: FILE with .png)")
+    p.add_argument("--metric", choices=tuple(METRICS), default="xi_max",
+                   help="what a stable cell shows (default xi_max)")
+    p.add_argument("--cmap", default="viridis",
+                   help="colour scale: a matplotlib colormap name (default viridis)")
+    p.add_argument("--vmin", type=float, help="bottom of the colour scale (default: the "
+                   "stable runs' smallest value)")
+    p.add_argument("--vmax", type=float, help="top of the colour scale (default: the "
+                   "stable runs' largest value)")
+    p.add_argument("--title", help="title (default: the parameters and the stable count)")
+    p.set_defaults(func=_cmd_map)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of the ``telerehab`` command: one subparser per subcommand."""
     parser = _Parser(prog="telerehab", description=(
@@ -459,7 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_scenarios_parser, _add_run_parser, _add_site_parser, _add_score_parser,
                 _add_repair_parser, _add_plot_parser, _add_replay_parser, _add_reproduce_parser,
-                _add_sweep_parser, _add_view_parser):
+                _add_sweep_parser, _add_map_parser, _add_view_parser):
         add(sub)
     return parser
 

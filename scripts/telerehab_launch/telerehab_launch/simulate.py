@@ -17,6 +17,7 @@ from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_
 from telerehab_control.reference_core import ReferenceCore
 from telerehab_eval.config import EVAL_PARAMS
 from telerehab_eval.evaluator_core import EvaluatorCore
+from telerehab_eval.metrics import longest_run_s
 from telerehab_plant.config import PLANT_NODE_PARAMS, build_master_plant
 from telerehab_plant.plant_core import PlantCore, PlantFault
 from telerehab_common.spec import resolve
@@ -81,6 +82,7 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
     plant_core.begin(0)
     fault_plant = ""
     trace = []
+    saturated = []                       # each sample's saturated flag (the sweep's lock-up)
     pending = deque(np.zeros(len(pv["joint_names"])) for _ in range(command_delay))
     for k in range(grid.steps(pv["duration"])):
         t = grid.time(k)
@@ -94,13 +96,15 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
         if record:
             trace.append(np.concatenate([[t], m.position, step.position_impedance, ref.position,
                                          m.human_torque, step.command]))
+        saturated.append(step.saturated)
         pending.append(step.command)
         try:
             plant_core.command(stamp, pending.popleft())
         except PlantFault as fault:          # a joint past its hard stops ends the run
             fault_plant = str(fault)
             break
-    out = {"joints": evaluator.joints(), "fault": law.fault, "fault_plant": fault_plant}
+    out = {"joints": evaluator.joints(), "fault": law.fault, "fault_plant": fault_plant,
+           "saturated_s": [longest_run_s(saturated, grid.period)]}
     if record:
         out["trace"] = np.array(trace)
     return out

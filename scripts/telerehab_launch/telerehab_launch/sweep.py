@@ -1,15 +1,16 @@
-"""Range exploration (section 7.3): run a bilateral scenario once per value of one
-parameter, or once per point of a grid of two (a stability map), and tabulate stability,
-tracking and telepresence.
+"""Range exploration (section 7.3): run a scenario (single system or bilateral) once per
+value of one parameter, or once per point of a grid of two (a stability map), and
+tabulate stability, tracking and telepresence.
 
-Each point is one in-process run (telerehab_launch.bilateral_sim: the laws of the graph
-and the channel node's own streams, identical metrics to a lockstep graph run, so any
-channel law parameter can be swept: delay, jitter, loss), the points in parallel on a
-pool (telerehab_launch.pools: local processes or Dask workers). A run is **stable** when
-all of these hold
+Each point is one in-process run by default (telerehab_launch.simulate or
+telerehab_launch.bilateral_sim: the laws of the graph and the channel node's own streams,
+identical metrics to a lockstep graph run, so any parameter can be swept: a gain, delay,
+jitter, loss), or a node graph (``engine="graph"``, telerehab_launch.sweep_runs), the
+points in parallel on a pool (telerehab_launch.pools: local processes or Dask workers).
+A run is **stable** when all of these hold
 (docs/design.md, "Stability in the sweep"):
 
-* no controller fault on either site (software joint range, velocity limit, non-finite
+* no controller fault on any site (software joint range, velocity limit, non-finite
   command) - the safety layer trips long before a state diverges - and no plant fault
   (a joint past its hard stops ends the run, as the plant node ends it);
 * every joint's impedance error xi~_max stays below ``xi_bound`` (default 10 deg, the
@@ -27,7 +28,7 @@ from .pools import open_pool
 from .scenario import load, parse_set
 
 __all__ = ["SWEEPS", "GE_P_BAD_TO_GOOD", "SweepRow", "Axis", "sweep_sets", "grid_points",
-           "point_sets", "run_sweep", "format_sweep", "format_grid", "ge_p_good_to_bad",
+           "point_sets", "row_of", "run_sweep", "format_sweep", "format_grid", "ge_p_good_to_bad",
            "METRICS"]
 
 # ge_loss: the pure Gilbert model (no loss in the good state, every sample lost in the bad
@@ -64,6 +65,7 @@ class SweepRow:
     tp_rmse_nm: list
     region_f_start_s: list
     by: Optional[float] = None
+    record: Optional[dict] = None     # the run's metrics, grid and verdict (sweep_runs)
 
 
 @dataclass(frozen=True)
@@ -94,8 +96,9 @@ def ge_p_good_to_bad(rate: float) -> float:
     return min(p, 1.0)
 
 
-def sweep_sets(param: str, value: float, n_joints: int) -> list[str]:
-    """--set lines that put ``value`` into the scenario for a sweep ``param``."""
+def sweep_sets(param: str, value: float, n_joints: int, width: int = 0) -> list[str]:
+    """--set lines that put ``value`` into the scenario for a sweep ``param``; a NODE.PARAM
+    that holds a list (a gain per joint) of ``width`` > 0 entries gets ``value`` in each."""
     if param == "delay":
         return [f"channel.m2s.mean:={value!r}", f"channel.s2m.mean:={value!r}"]
     if param == "psi":
@@ -117,7 +120,7 @@ def sweep_sets(param: str, value: float, n_joints: int) -> list[str]:
                              f"channel.{d}.p_good_to_bad:={p_gb!r}")]
     if "." not in param:
         raise ValueError(f"unknown sweep parameter '{param}' (use {', '.join(SWEEPS)} or NODE.PARAM)")
-    return [f"{param}:={value!r}"]
+    return [f"{param}:={([value] * width) if width else value!r}"]
 
 
 def grid_points(axes: list[Axis]) -> list[tuple]:
@@ -125,11 +128,13 @@ def grid_points(axes: list[Axis]) -> list[tuple]:
     return list(itertools.product(*(a.values for a in axes)))
 
 
-def point_sets(axes: list[Axis], point: tuple, n_joints: int) -> list[str]:
-    """--set lines of one grid point; axes that set the same parameter are an error."""
+def point_sets(axes: list[Axis], point: tuple, n_joints: int,
+               widths: Optional[dict] = None) -> list[str]:
+    """--set lines of one grid point (``widths``: the list length of each NODE.PARAM that
+    holds a list); axes that set the same parameter are an error."""
     lines, owner = [], {}
     for i, (axis, value) in enumerate(zip(axes, point)):
-        for line in sweep_sets(axis.param, value, n_joints):
+        for line in sweep_sets(axis.param, value, n_joints, (widths or {}).get(axis.param, 0)):
             key = line.split(":=", 1)[0]
             if owner.setdefault(key, i) != i:
                 raise ValueError(f"sweep parameters '{axes[owner[key]].param}' and "
@@ -145,7 +150,7 @@ def _classify(result: dict, xi_bound_deg: float, lockup_s: float) -> tuple[bool,
     if result.get("fault_plant"):
         return False, result["fault_plant"]
     for j in result["joints"]:
-        if not math.isfinite(j["xi_max_deg"]) or j["xi_max_deg"] >= xi_bound_deg:
+        if j["xi_max_deg"] is None or not math.isfinite(j["xi_max_deg"]) or j["xi_max_deg"] >= xi_bound_deg:
             return False, f"{j['name']} xi_max {j['xi_max_deg']:.1f} deg >= {xi_bound_deg:g}"
     for site, held in zip(("master", "slave"), result["saturated_s"]):
         if held >= lockup_s:
@@ -166,37 +171,71 @@ def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple)
     from telerehab_channel.config import build_streams
 
     from .bilateral_sim import resolve_bilateral
+    from .simulate import resolve_single
+    from .sweep_runs import is_bilateral
+    where = ", ".join(f"{a.param} {v:g}" for a, v in zip(axes, point))
     try:
-        build_streams(resolve_bilateral(_loaded(scenario, sets))["channel"])
+        sc = _loaded(scenario, sets)
+        if is_bilateral(sc):
+            build_streams(resolve_bilateral(sc)["channel"])
+        else:
+            resolve_single(sc)
     except ValueError as exc:
-        where = ", ".join(f"{a.param} {v:g}" for a, v in zip(axes, point))
         raise ValueError(f"{where}: {exc}") from None
 
 
+def row_of(record: dict, axes: list[str]) -> SweepRow:
+    """The SweepRow of a record (a run's metrics, ``grid`` values and verdict), the first
+    of ``axes`` as its value and the second, if any, as ``by``."""
+    j = record["joints"]
+    nan = math.nan
+    return SweepRow(record["grid"][axes[0]], record["stable"], record["reason"],
+                    [nan if x.get("xi_max_deg") is None else x["xi_max_deg"] for x in j],
+                    [x.get("tp_max_nm") for x in j], [x.get("tp_rmse_nm") for x in j],
+                    [x.get("region_f_start_s") for x in j],
+                    by=record["grid"][axes[1]] if len(axes) > 1 else None, record=record)
+
+
 def _one(job) -> SweepRow:
-    from .bilateral_sim import simulate_bilateral
-    scenario, sets, point, xi_bound, lockup = job
-    r = simulate_bilateral(_loaded(scenario, sets))
+    from .sweep_runs import point_result, record_fields
+    scenario, sets, point, xi_bound, lockup, *rest = job
+    names, engine, out, domain = rest if rest else ([f"p{i}" for i in range(len(point))],
+                                                    "inprocess", None, 1)
+    sc = _loaded(scenario, sets)
+    r = point_result(sc, scenario, sets, engine, out, domain)
     stable, reason = _classify(r, xi_bound, lockup)
-    j = r["joints"]
-    return SweepRow(point[0], stable, reason, [x["xi_max_deg"] for x in j],
-                    [x["tp_max_nm"] for x in j], [x["tp_rmse_nm"] for x in j],
-                    [x["region_f_start_s"] for x in j],
-                    by=point[1] if len(point) > 1 else None)
+    record = {"grid": dict(zip(names, point)), **record_fields(sc, r, engine),
+              "engine": engine, "stable": stable, "reason": reason}
+    return row_of(record, names)
 
 
 def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[str],
               jobs: int = 2, xi_bound_deg: float = 10.0, lockup_s: float = 1.0,
               progress: bool = True, by: Optional[tuple[str, list[float]]] = None,
-              pool: str = "local", scheduler: Optional[str] = None) -> list[SweepRow]:
+              pool: str = "local", scheduler: Optional[str] = None,
+              engine: str = "inprocess", runs_dir=None, base_domain: int = 1) -> list[SweepRow]:
     """One run per value of ``param``, or per point of ``param`` x ``by`` (``(PARAM,
     values)``, a map: rows in the order of grid_points), on the pool ``pool`` (``jobs``
-    local processes, or the Dask scheduler at ``scheduler``)."""
+    local processes, or the Dask scheduler at ``scheduler``). ``engine`` ``graph`` runs
+    each point as a node graph in ``runs_dir``/NNN on ROS_DOMAIN_ID ``base_domain`` + NNN
+    (wrapping after 232)."""
+    from pathlib import Path
+
+    from .sweep_runs import ENGINES
+    if engine not in ENGINES:
+        raise ValueError(f"unknown sweep engine '{engine}' (use {' or '.join(ENGINES)})")
+    if engine == "graph" and runs_dir is None:
+        raise ValueError("a graph sweep needs a folder for its runs")
     axes = [Axis(param, values)] + ([Axis(by[0], by[1])] if by else [])
     sc = _loaded(scenario, base_sets)
     n = len(sc.get("master_plant", "joint_names", []) or [None])
-    work = [(scenario, list(base_sets) + point_sets(axes, p, n), p, xi_bound_deg, lockup_s)
-            for p in grid_points(axes)]
+    names = [a.param for a in axes]
+    from .sweep_runs import list_widths
+    widths = list_widths(sc, [a.param for a in axes if a.param not in SWEEPS])
+    work = [(scenario, list(base_sets) + point_sets(axes, p, n, widths), p, xi_bound_deg, lockup_s,
+             names, engine, None if runs_dir is None else str(Path(runs_dir) / f"{i:03d}"),
+             1 + (base_domain - 1 + i) % 232 if engine == "graph" else 1)
+            for i, p in enumerate(grid_points(axes))]
     for sets, point in ((w[1], w[2]) for w in work):
         _check_point(scenario, sets, axes, point)
     rows: list[SweepRow] = []

@@ -54,8 +54,14 @@ def _colour_range(values: np.ndarray, spec: str) -> tuple[float, float]:
 
 
 def draw_map(param: str, by: str, rows: list[SweepRow], path, metric: str = "xi_max",
-             title: str = "") -> Path:
-    """Draw the map of ``rows`` (a sweep over ``param`` x ``by``) into the PNG ``path``."""
+             title: str = "", cmap: str = "viridis", vmin: float | None = None,
+             vmax: float | None = None) -> Path:
+    """Draw the map of ``rows`` (a sweep over ``param`` x ``by``) into the PNG ``path``:
+    the colour scale ``cmap`` (a matplotlib colormap name) from ``vmin`` to ``vmax``
+    (default: the stable runs' range)."""
+    if cmap not in colormaps:
+        raise ValueError(f"unknown colour scale '{cmap}' (a matplotlib colormap name, "
+                         "e.g. viridis, magma, cividis)")
     field, _label, spec = METRICS[metric]
     values = list(dict.fromkeys(r.value for r in rows))
     columns = list(dict.fromkeys(r.by for r in rows))
@@ -63,8 +69,13 @@ def draw_map(param: str, by: str, rows: list[SweepRow], path, metric: str = "xi_
     for r in rows:
         if r.stable:
             grid[values.index(r.value), columns.index(r.by)] = _worst(getattr(r, field))
-    norm = Normalize(*_colour_range(grid[np.isfinite(grid)], spec))
-    cmap = colormaps["viridis"]
+    low, high = _colour_range(grid[np.isfinite(grid)], spec)
+    low, high = (low if vmin is None else vmin), (high if vmax is None else vmax)
+    if not low < high:
+        raise ValueError(f"colour scale bounds {low:g} to {high:g}: the lower must be below "
+                         "the upper")
+    norm = Normalize(low, high)
+    cmap = colormaps[cmap]
 
     fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
