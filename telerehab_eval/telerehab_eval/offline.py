@@ -21,9 +21,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.param_file import ParamFileError, read_param_file
 from telerehab_common.spec import ParamError, flatten, joint_vector, resolve
 from telerehab_common.timing import SampleGrid
 
@@ -61,11 +60,13 @@ def load_params(path: str | Path) -> dict:
     is_file = path.suffix in (".yaml", ".yml") and not path.is_dir()
     file = path if is_file else path.parent / "params.yaml"
     try:
-        doc = yaml.safe_load(file.read_text())
+        doc = read_param_file(file)        # typed as rcl types it (1e-3 is a double)
+    except ParamFileError as exc:
+        raise BagError(str(exc)) from None
     except FileNotFoundError:
         raise BagError(f"{file}: no such parameter file (a bag holds no parameters: "
                        "give them, or keep the launcher's params.yaml next to the bag)") from None
-    except (OSError, yaml.YAMLError) as exc:
+    except OSError as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BagError(f"{file}: cannot read parameters: {first}") from None
     if not isinstance(doc, dict):

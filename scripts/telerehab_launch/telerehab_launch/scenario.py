@@ -8,12 +8,11 @@ are applied on top and the merged file is what the nodes load.
 from __future__ import annotations
 
 import copy
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 
+from telerehab_common.param_file import ParamFileError, dump_params, parse_params, read_param_file
 from telerehab_common.spec import flatten, resolve
 
 __all__ = ["Scenario", "ScenarioError", "scenario_dir", "available", "load", "parse_set"]
@@ -102,7 +101,7 @@ class Scenario:
                GLOBAL: {"ros__parameters": _unflatten(self.shared)}}
         for node in self.nodes:
             doc[node] = {"ros__parameters": _unflatten(self.params.get(node, {}))}
-        return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
+        return dump_params(doc, sort_keys=False, default_flow_style=None, width=100)
 
 
 def load(name_or_path: str) -> Scenario:
@@ -115,8 +114,10 @@ def load(name_or_path: str) -> Scenario:
                                 f"(available: {', '.join(table) or 'none'})")
         path = table[name_or_path]
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        doc = read_param_file(path)           # typed as rcl types it (1e-3 is a double)
+    except ParamFileError as exc:
+        raise ScenarioError(str(exc)) from None
+    except OSError as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ScenarioError(f"{path}: cannot read scenario: {first}") from exc
     if not isinstance(doc, dict):
@@ -138,27 +139,9 @@ def load(name_or_path: str) -> Scenario:
                     {n: flatten(sections.get(n, {})) for n in nodes})
 
 
-_DIGITS = r"[0-9](?:_?[0-9])*"
-# A float literal as Python's float() reads it, with a '.' or an exponent (08 stays a string).
-# YAML 1.1 (PyYAML) leaves 1e-3, 1.5e3 and -.5 as strings: its floats need a dot, and a sign
-# in the exponent.
-_FLOAT_LITERAL = re.compile(
-    rf"^(?=[^.eE]*[.eE])[-+]?(?:(?:{_DIGITS})?\.{_DIGITS}|{_DIGITS}\.?)(?:[eE][-+]?{_DIGITS})?$")
-
-
-class _SetLoader(yaml.SafeLoader):
-    """yaml.safe_load's loader that also reads a plain (unquoted) float literal such as
-    1e-3 as a float, as YAML 1.2 and float() do; a quoted '1e-3' stays a string."""
-
-
-# tried after YAML 1.1's own resolvers, so only what they leave as a string gets here
-_SetLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_LITERAL,
-                                 list("-+0123456789."))
-
-
 def parse_set(text: str) -> tuple[str, str, object]:
-    """'NODE.PARAM:=VALUE' -> (node, param, value); VALUE is read as YAML like ros2 param
-    (a float literal such as 1e-3 is a float, also inside a list)."""
+    """'NODE.PARAM:=VALUE' -> (node, param, value); VALUE is typed as rcl types a
+    ``-p NAME:=VALUE`` (telerehab_common.param_file: 1e-3 is a double, also in a list)."""
     if ":=" not in text:
         raise ScenarioError(f"--set '{text}': expected NODE.PARAM:=VALUE")
     lhs, rhs = text.split(":=", 1)
@@ -171,7 +154,7 @@ def parse_set(text: str) -> tuple[str, str, object]:
     if not node or not param:
         raise ScenarioError(f"--set '{text}': expected NODE.PARAM:=VALUE")
     try:
-        value = yaml.load(rhs, Loader=_SetLoader) if rhs.strip() else ""
-    except yaml.YAMLError:
-        raise ScenarioError(f"--set '{text}': value is not valid YAML") from None
+        value = parse_params(rhs, "--set") if rhs.strip() else ""
+    except ParamFileError as exc:
+        raise ScenarioError(f"--set '{text}': {str(exc).split(': ', 1)[-1]}") from None
     return node, param, value
