@@ -101,7 +101,30 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
+def _with_view(args, domain_id: int, command):
+    """``command()`` with the live view served for ``domain_id`` when ``--view`` is given
+    (telerehab_launch.live_view): its address printed once, ended with the command; a view
+    that cannot serve refuses the command with one line (exit 1) before it starts."""
+    if args.view is None:
+        return command()
+    from .live_view import LiveView, ViewStartError
+    try:
+        with LiveView(domain_id, args.view) as view:
+            print(f"view: {view.url} (ROS_DOMAIN_ID {domain_id}; Foxglove app: Open "
+                  "connection, Foxglove WebSocket)", flush=True)
+            return command()
+    except ViewStartError as exc:
+        return _error(exc, 1)
+
+
 def _cmd_run(args) -> int:
+    if args.view is not None and args.domain_id is None:
+        from .launcher import _free_domain_id
+        args.domain_id = _free_domain_id()       # the run's default, known to the view
+    return _with_view(args, args.domain_id, lambda: _run(args))
+
+
+def _run(args) -> int:
     opts = _run_options(args, compose=args.compose, plot=not args.no_plot)
     try:
         metrics = run_scenario(opts)
@@ -239,8 +262,14 @@ def _cmd_plot(args) -> int:
     return 0
 
 
-@_bag_errors
 def _cmd_replay(args) -> int:
+    domain = args.domain_id if args.domain_id is not None else int(
+        os.environ.get("ROS_DOMAIN_ID") or 0)
+    return _with_view(args, domain, lambda: _replay(args))
+
+
+@_bag_errors
+def _replay(args) -> int:
     from telerehab_eval.replay import replay_bag
     try:
         stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
@@ -309,6 +338,14 @@ def _cmd_site(args) -> int:
     return 0
 
 
+def _add_view_option(p, what: str) -> None:
+    """``--view [PORT]`` of ``run`` and ``replay`` (telerehab_launch.live_view)."""
+    p.add_argument("--view", nargs="?", const=8765, type=_int_in(0, 65535), metavar="PORT",
+                   help=f"serve the Foxglove live view of {what}'s ROS_DOMAIN_ID on "
+                        "ws://127.0.0.1:PORT (default 8765; 0: any free port) while it runs; "
+                        "a taken port refuses the command before it starts")
+
+
 def _add_scenarios_parser(sub) -> None:
     """``telerehab scenarios``: list the scenarios."""
     p = sub.add_parser("scenarios", help="list the scenarios, one line each")
@@ -347,6 +384,7 @@ def _add_run_parser(sub) -> None:
                    help="do not record the run (default: a rosbag2 MCAP bag in DIR/bag)")
     p.add_argument("--no-plot", action="store_true",
                    help="do not draw the run's figures (default: PNGs in DIR/plots)")
+    _add_view_option(p, "the run")
     p.set_defaults(func=_cmd_run)
 
 
@@ -427,6 +465,7 @@ def _add_replay_parser(sub) -> None:
     p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",
                    help="ROS_DOMAIN_ID to publish on (default: the environment's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_view_option(p, "the replay")
     p.set_defaults(func=_cmd_replay)
 
 
