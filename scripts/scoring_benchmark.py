@@ -5,8 +5,10 @@
 
 Without BAG it first records one (`telerehab run exo-tele --strategy htr --duration 20`).
 Each round times, on the same file and in turn, over the topics the score reads
-(/master/joint_states, controller_state, human_torque, tau_refl, /telerehab/start):
+(/master/joint_states, controller_state, human_torque, tau_refl, /telerehab/start,
+/eval/score, /slave/controller_state):
   * bare:    mcap's reader, each message's raw record (no decoding) — the file's ceiling;
+  * bare-all: the same over every topic of the file;
   * decode:  mcap's reader with mcap-ros2-support decoding each message;
   * rosbags: rosbags' AnyReader deserialising each message;
   * score:   `telerehab score` (telerehab_eval.offline.score_bag): read and decode those
@@ -34,15 +36,17 @@ def _mcap_file(bag: Path) -> Path:
 
 
 def _scored_topics() -> list[str]:
-    from telerehab_eval.offline import CONTROLLER_STATE, HUMAN_TORQUE, START, STATE, TAU_REFL
-    return [STATE, CONTROLLER_STATE, HUMAN_TORQUE, TAU_REFL, START]
+    from telerehab_eval.offline import (CONTROLLER_STATE, HUMAN_TORQUE, SCORE,
+                                        SLAVE_CONTROLLER_STATE, START, STATE, TAU_REFL)
+    return [STATE, CONTROLLER_STATE, HUMAN_TORQUE, TAU_REFL, START, SCORE,
+            SLAVE_CONTROLLER_STATE]
 
 
-def bare(path: Path) -> int:
+def bare(path: Path, topics: list[str] | None = None) -> int:
     from mcap.reader import make_reader
     n = 0
     with open(path, "rb") as fh:
-        for _schema, _channel, message in make_reader(fh).iter_messages(topics=_scored_topics()):
+        for _schema, _channel, message in make_reader(fh).iter_messages(topics=topics):
             n += len(message.data) > 0
     return n
 
@@ -91,24 +95,35 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(args.bag) if args.bag else _record(Path(tmp) / "run")
         path = _mcap_file(bag)
-        ways = {"bare": lambda: bare(path), "decode": lambda: decode(path),
+        ways = {"bare": lambda: bare(path, _scored_topics()), "bare-all": lambda: bare(path),
+                "decode": lambda: decode(path),
                 "rosbags": lambda: rosbags_read(bag), "score": lambda: score(bag)}
         rates: dict[str, list[float]] = {k: [] for k in ways}
+        seconds: dict[str, list[float]] = {k: [] for k in ways}
         counts: dict[str, int] = {}
         for _ in range(args.rounds):
             for name, fn in ways.items():
                 t0 = time.perf_counter()
                 counts[name] = fn()
-                rates[name].append(counts[name] / (time.perf_counter() - t0))
+                seconds[name].append(time.perf_counter() - t0)
+                rates[name].append(counts[name] / seconds[name][-1])
     med = {k: statistics.median(v) for k, v in rates.items()}
+    # the score's time over the bare read's, round by round (side by side, same load)
+    ratios = [s / b for s, b in zip(seconds["score"], seconds["bare"])]
     print(f"{path.name}: {path.stat().st_size / 1e6:.1f} MB, {counts['bare']} messages on the "
           f"scored topics, median of {args.rounds} rounds")
     print("| reader | messages/s | fraction of bare mcap |")
     print("|---|---|---|")
     for k, v in med.items():
         print(f"| {k} | {v:,.0f} | {v / med['bare']:.3f} |")
+    print(f"score / bare read of the same topics, time per round: "
+          f"{', '.join(f'{r:.2f}' for r in ratios)} (median {statistics.median(ratios):.2f}; "
+          f"score {statistics.median(seconds['score']):.1f} s, bare "
+          f"{statistics.median(seconds['bare']):.1f} s, bare-all "
+          f"{statistics.median(seconds['bare-all']):.1f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps({"messages": counts, "rates": rates,
+                                               "seconds": seconds, "ratios": ratios,
                                                "median": med}, indent=2) + "\n")
     return 0
 

@@ -209,13 +209,22 @@ class _Recorded:
         default_factory=lambda: {"master": {}, "slave": {}})   # controller_state.saturated
 
 
+# the fields the score reads of each topic (the rest of a message is stepped over, never
+# decoded: bag.fields); the start and score messages are decoded whole
+_FIELDS = {STATE: ("header", "position"),
+           CONTROLLER_STATE: ("header", "position_impedance", "saturated", "rejected"),
+           SLAVE_CONTROLLER_STATE: ("header", "saturated"),
+           HUMAN_TORQUE: ("header", "torque"), TAU_REFL: ("header", "torque")}
+
+
 def _read_samples(bag: Bag, topic_part: dict[str, str], n: int) -> _Recorded:
     """Join the recorded parts by stamp, as the evaluator does, and note the starts and
     scores."""
     parts = tuple(topic_part.values())
     join = SampleJoin(parts)
     rec = _Recorded()
-    for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE, SLAVE_CONTROLLER_STATE]):
+    for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE, SLAVE_CONTROLLER_STATE],
+                                      fields=_FIELDS):
         if topic in (CONTROLLER_STATE, SLAVE_CONTROLLER_STATE):
             site = "master" if topic == CONTROLLER_STATE else "slave"
             rec.saturated[site].setdefault(stamp_ns(msg.header.stamp), bool(msg.saturated))

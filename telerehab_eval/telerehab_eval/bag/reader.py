@@ -2,6 +2,7 @@
 messages (raw or decoded)."""
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -12,6 +13,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from .errors import BagError, first_line
+from .fields import FieldDecoder
 from .typestore import make_typestore
 
 __all__ = ["Bag", "TopicSummary"]
@@ -136,14 +138,30 @@ class Bag:
         except (AnyReaderError, ReaderError, OSError, ValueError, KeyError) as exc:
             raise BagError(f"{self.path}: cannot read messages: {first_line(exc)}") from None
 
-    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None
-                 ) -> Iterator[tuple[str, int, object]]:
+    def _decoder(self, topic: str, msgtype: str, fields: dict, cache: dict):
+        """The decoder of ``topic``: only its ``fields[topic]`` (bag.fields) when given,
+        else rosbags' whole message."""
+        key = (topic, msgtype)
+        if key not in cache:
+            cache[key] = lambda data, t=msgtype: self.reader.deserialize(data, t)
+            if fields.get(topic):
+                try:
+                    cache[key] = FieldDecoder(self.reader.typestore, msgtype, fields[topic])
+                except (ValueError, KeyError):
+                    pass                      # a layout it cannot step over: decode it whole
+        return cache[key]
+
+    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
+                 fields: dict[str, tuple] | None = None) -> Iterator[tuple[str, int, object]]:
         """(topic, receive time [ns], decoded message) in receive-time order (see
-        :meth:`raw_messages` for ``start_ns``)."""
+        :meth:`raw_messages` for ``start_ns``). ``fields`` (topic -> field names) decodes
+        only those top-level fields of a topic's messages (bag.fields.FieldDecoder)."""
+        cache: dict = {}
         for topic, msgtype, t_ns, data in self.raw_messages(topics, start_ns):
             try:
-                msg = self.reader.deserialize(data, msgtype)
-            except (AnyReaderError, SerdeError, KeyError, ValueError) as exc:
+                msg = self._decoder(topic, msgtype, fields or {}, cache)(data)
+            except (AnyReaderError, SerdeError, KeyError, ValueError, IndexError,
+                    struct.error) as exc:
                 raise BagError(f"{self.path}: cannot decode a {msgtype} message on {topic}: "
                                f"{first_line(exc)}") from None
             yield topic, t_ns, msg
