@@ -197,10 +197,10 @@ def row_of(record: dict, axes: list[str]) -> SweepRow:
 
 
 def _one(job) -> SweepRow:
+    """One grid point (a picklable pool task): ``(scenario, sets, point, xi_bound, lockup,
+    parameter names, engine, run folder, domain id)``."""
     from .sweep_runs import point_result, record_fields
-    scenario, sets, point, xi_bound, lockup, *rest = job
-    names, engine, out, domain = rest if rest else ([f"p{i}" for i in range(len(point))],
-                                                    "inprocess", None, 1)
+    scenario, sets, point, xi_bound, lockup, names, engine, out, domain = job
     sc = _loaded(scenario, sets)
     r = point_result(sc, scenario, sets, engine, out, domain)
     stable, reason = _classify(r, xi_bound, lockup)
