@@ -91,6 +91,8 @@ def main() -> int:
     ap.add_argument("bag", nargs="?", help="rosbag2 MCAP folder (default: record one)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--only", nargs="+", choices=("bare", "bare-all", "decode", "rosbags", "score"),
+                    help="time only these readers (bare and score are always timed)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(args.bag) if args.bag else _record(Path(tmp) / "run")
@@ -98,6 +100,8 @@ def main() -> int:
         ways = {"bare": lambda: bare(path, _scored_topics()), "bare-all": lambda: bare(path),
                 "decode": lambda: decode(path),
                 "rosbags": lambda: rosbags_read(bag), "score": lambda: score(bag)}
+        if args.only:
+            ways = {k: v for k, v in ways.items() if k in {"bare", "score", *args.only}}
         rates: dict[str, list[float]] = {k: [] for k in ways}
         seconds: dict[str, list[float]] = {k: [] for k in ways}
         counts: dict[str, int] = {}
@@ -119,8 +123,7 @@ def main() -> int:
     print(f"score / bare read of the same topics, time per round: "
           f"{', '.join(f'{r:.2f}' for r in ratios)} (median {statistics.median(ratios):.2f}; "
           f"score {statistics.median(seconds['score']):.1f} s, bare "
-          f"{statistics.median(seconds['bare']):.1f} s, bare-all "
-          f"{statistics.median(seconds['bare-all']):.1f} s)")
+          f"{statistics.median(seconds['bare']):.1f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps({"messages": counts, "rates": rates,
                                                "seconds": seconds, "ratios": ratios,

@@ -25,124 +25,120 @@ _SIZE = {"bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "ui
 _CODE = {"bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "h",
          "uint16": "H", "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q",
          "float32": "f", "float64": "d"}
-_U32 = struct.Struct("<I")
-
-
-def _read_string(data, pos: int) -> tuple[str, int]:
-    pos = (pos + 3) & -4
-    n = _U32.unpack_from(data, pos)[0]
-    return bytes(data[pos + 4:pos + 4 + n - 1]).decode(), pos + 4 + n
-
-
-def _skip_string(data, pos: int) -> tuple[None, int]:
-    pos = (pos + 3) & -4
-    return None, pos + 4 + _U32.unpack_from(data, pos)[0]
-
-
-_TIME = struct.Struct("<iI")
-
-
-def _read_time(data, pos: int):
-    """builtin_interfaces/Time in one read (every header has one)."""
-    pos = (pos + 3) & -4
-    sec, nanosec = _TIME.unpack_from(data, pos)
-    return SimpleNamespace(sec=sec, nanosec=nanosec), pos + 8
 
 
 class FieldDecoder:
-    """``decoder(cdr_bytes)`` -> an object holding ``fields`` of a ``msgtype`` message."""
+    """``decoder(cdr_bytes)`` -> an object holding ``fields`` of a ``msgtype`` message.
+
+    The walk is generated as one Python function per (type, fields), as rosbags generates
+    its deserializers: the alignment and skips are arithmetic in one frame, no call per
+    field."""
 
     def __init__(self, typestore, msgtype: str, fields=None):
         self.typestore = typestore
-        self.steps = self._compile(msgtype, None if fields is None else set(fields))
+        self._n = 0
+        self.lines: list[str] = []
+        self.env = {"NS": SimpleNamespace, "frombuffer": np.frombuffer}
+        out = self._message(msgtype, None if fields is None else set(fields), "  ",
+                            truncate=True)
+        src = "def decode(data):\n  pos = 0\n" + "\n".join(self.lines) + f"\n  return {out}\n"
+        exec(compile(src, f"<FieldDecoder {msgtype}>", "exec"), self.env)
+        self.source, self._decode = src, self.env["decode"]
 
-    def _compile(self, msgtype: str, wanted):
-        """One (name or None, reader) per field up to the last wanted one."""
+    def _var(self) -> str:
+        self._n += 1
+        return f"v{self._n}"
+
+    def _struct(self, code: str) -> str:
+        name = f"S_{code.replace('?', 'bool')}"
+        self.env.setdefault(name, struct.Struct("<" + code).unpack_from)
+        return name
+
+    def _message(self, msgtype: str, wanted, ind: str, truncate: bool = False) -> str:
+        """Lines that read a ``msgtype`` at ``pos`` keeping ``wanted`` (None: every field;
+        ``truncate``: stop after the last wanted one); returns the expression of its
+        value."""
+        if msgtype == "builtin_interfaces/msg/Time":            # every header has one
+            v = self._var()
+            self.lines += [f"{ind}pos = (pos + 3) & -4",
+                           f"{ind}{v} = NS(sec=0, nanosec=0)",
+                           f"{ind}{v}.sec, {v}.nanosec = {self._struct('iI')}(data, pos)",
+                           f"{ind}pos += 8"]
+            return v
         _consts, fields = self.typestore.fielddefs[msgtype]
         names = [name for name, _ in fields]
-        if wanted is not None:           # a field the type lacks (an older bag) stays unset
+        if truncate and wanted is not None:     # a field the type lacks (an older bag) stays unset
             present = [names.index(n) for n in wanted if n in names]
             fields = fields[:max(present) + 1] if present else []
-        return [(name if wanted is None or name in wanted else None,
-                 self._reader(desc, name if wanted is None or name in wanted else None))
-                for name, desc in fields]
+        kept = []
+        for name, desc in fields:
+            keep = wanted is None or name in wanted
+            value = self._field(desc, keep, ind)
+            if keep:
+                kept.append(f"{name}={value}")
+        return f"NS({', '.join(kept)})"
 
-    def _reader(self, desc, keep):
+    def _field(self, desc, keep: bool, ind: str) -> str | None:
         kind, spec = desc
+        v = self._var()
+        add = self.lines.append
         if kind == Nodetype.NAME:
-            if spec == "builtin_interfaces/msg/Time":
-                return _read_time
-            steps = self._compile(spec, None)
-            return lambda data, pos: self._walk(steps, data, pos)
+            return self._message(spec, None, ind) if keep else self._skip_message(spec, ind)
         if kind == Nodetype.BASE:
             typename = spec[0]
             if typename == "string":
-                return _read_string if keep else _skip_string
-            size, st = _SIZE[typename], struct.Struct("<" + _CODE[typename])
-
-            def base(data, pos):
-                pos = (pos + size - 1) & -size
-                return st.unpack_from(data, pos)[0], pos + size
-            return base
+                add(f"{ind}pos = (pos + 3) & -4")
+                add(f"{ind}n = {self._struct('I')}(data, pos)[0]")
+                if keep:
+                    add(f"{ind}{v} = bytes(data[pos + 4:pos + 3 + n]).decode()")
+                add(f"{ind}pos += 4 + n")
+                return v
+            size = _SIZE[typename]
+            add(f"{ind}pos = (pos + {size - 1}) & -{size}")
+            if keep:
+                add(f"{ind}{v} = {self._struct(_CODE[typename])}(data, pos)[0]")
+            add(f"{ind}pos += {size}")
+            return v
         sub = spec[0]
         if sub[0] != Nodetype.BASE:
             raise ValueError("a sequence or array of messages is not stepped over")
         typename = sub[1][0]
         if kind == Nodetype.ARRAY:
-            count = spec[1]
-            if typename == "string":
-                def strings(data, pos):
-                    out = []
-                    for _ in range(count):
-                        s, pos = _read_string(data, pos)
-                        out.append(s)
-                    return out, pos
-                return strings
-            size, dtype = _SIZE[typename], np.dtype("<" + _CODE[typename])
-
-            def array(data, pos):
-                pos = (pos + size - 1) & -size
-                value = np.frombuffer(data, dtype=dtype, count=count, offset=pos) if keep else None
-                return value, pos + size * count
-            return array
-        # a sequence: uint32 count, then the items (aligned only when there are some)
+            add(f"{ind}n = {spec[1]}")
+        else:                            # a sequence: uint32 count, then the items
+            add(f"{ind}pos = (pos + 3) & -4")
+            add(f"{ind}n = {self._struct('I')}(data, pos)[0]")
+            add(f"{ind}pos += 4")
         if typename == "string":
-            one = _read_string if keep else _skip_string
+            add(f"{ind}{v} = []")
+            add(f"{ind}for _ in range(n):")
+            add(f"{ind}  pos = (pos + 3) & -4")
+            add(f"{ind}  m = {self._struct('I')}(data, pos)[0]")
+            if keep:
+                add(f"{ind}  {v}.append(bytes(data[pos + 4:pos + 3 + m]).decode())")
+            add(f"{ind}  pos += 4 + m")
+            return v
+        size = _SIZE[typename]
+        if kind == Nodetype.ARRAY:
+            add(f"{ind}pos = (pos + {size - 1}) & -{size}")
+        else:                            # aligned only when there are items (as rosbags)
+            add(f"{ind}if n:")
+            add(f"{ind}  pos = (pos + {size - 1}) & -{size}")
+        if keep:
+            dtype = f"DT_{typename}"
+            self.env.setdefault(dtype, np.dtype("<" + _CODE[typename]))
+            add(f"{ind}{v} = frombuffer(data, dtype={dtype}, count=n, offset=pos)")
+        add(f"{ind}pos += {size} * n")
+        return v
 
-            def string_seq(data, pos):
-                pos = (pos + 3) & -4
-                n = _U32.unpack_from(data, pos)[0]
-                pos += 4
-                out = []
-                for _ in range(n):
-                    s, pos = one(data, pos)
-                    out.append(s)
-                return (out if keep else None), pos
-            return string_seq
-        size, dtype = _SIZE[typename], np.dtype("<" + _CODE[typename])
-
-        def seq(data, pos):
-            pos = (pos + 3) & -4
-            n = _U32.unpack_from(data, pos)[0]
-            pos += 4
-            if n:
-                pos = (pos + size - 1) & -size
-            value = np.frombuffer(data, dtype=dtype, count=n, offset=pos) if keep else None
-            return value, pos + size * n
-        return seq
-
-    @staticmethod
-    def _walk(steps, data, pos):
-        out = SimpleNamespace()
-        for name, read in steps:
-            value, pos = read(data, pos)
-            if name is not None:
-                setattr(out, name, value)
-        return out, pos
+    def _skip_message(self, msgtype: str, ind: str) -> None:
+        if msgtype == "builtin_interfaces/msg/Time":
+            self.lines.append(f"{ind}pos = ((pos + 3) & -4) + 8")
+        else:
+            self._message(msgtype, set(), ind)
 
     def __call__(self, raw: bytes):
         """The wanted fields of one serialized message (4-byte CDR header, little endian)."""
         if raw[1] != 1:
             raise ValueError("not a little-endian CDR message")
-        data = memoryview(raw)[4:]
-        return self._walk(self.steps, data, 0)[0]
+        return self._decode(memoryview(raw)[4:])
