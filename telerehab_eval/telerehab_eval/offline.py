@@ -21,9 +21,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from telerehab_common.checks import InputError, finite_vector, stamp_ns
+from telerehab_common.param_file import ParamFileError, read_param_file
 from telerehab_common.spec import ParamError, flatten, joint_vector, resolve
 from telerehab_common.timing import SampleGrid
 
@@ -61,11 +60,13 @@ def load_params(path: str | Path) -> dict:
     is_file = path.suffix in (".yaml", ".yml") and not path.is_dir()
     file = path if is_file else run_folder(path) / "params.yaml"
     try:
-        doc = yaml.safe_load(file.read_text())
+        doc = read_param_file(file)        # typed as rcl types it (1e-3 is a double)
+    except ParamFileError as exc:
+        raise BagError(str(exc)) from None
     except FileNotFoundError:
         raise BagError(f"{file}: no such parameter file (a bag holds no parameters: "
                        "give them, or keep the launcher's params.yaml next to the bag)") from None
-    except (OSError, yaml.YAMLError) as exc:
+    except OSError as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BagError(f"{file}: cannot read parameters: {first}") from None
     if not isinstance(doc, dict):
@@ -239,13 +240,22 @@ class _Recorded:
         default_factory=lambda: {"master": {}, "slave": {}})   # controller_state.saturated
 
 
+# the fields the score reads of each topic (the rest of a message is stepped over, never
+# decoded: bag.fields); the start and score messages are decoded whole
+_FIELDS = {STATE: ("header", "position"),
+           CONTROLLER_STATE: ("header", "position_impedance", "saturated", "rejected"),
+           SLAVE_CONTROLLER_STATE: ("header", "saturated"),
+           HUMAN_TORQUE: ("header", "torque"), TAU_REFL: ("header", "torque")}
+
+
 def _read_samples(bag: Bag, topic_part: dict[str, str], n: int) -> _Recorded:
     """Join the recorded parts by stamp, as the evaluator does, and note the starts and
     scores."""
     parts = tuple(topic_part.values())
     join = SampleJoin(parts)
     rec = _Recorded()
-    for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE, SLAVE_CONTROLLER_STATE]):
+    for topic, _, msg in bag.messages(list(topic_part) + [START, SCORE, SLAVE_CONTROLLER_STATE],
+                                      fields=_FIELDS):
         if topic in (CONTROLLER_STATE, SLAVE_CONTROLLER_STATE):
             site = "master" if topic == CONTROLLER_STATE else "slave"
             rec.saturated[site].setdefault(stamp_ns(msg.header.stamp), bool(msg.saturated))
