@@ -78,7 +78,11 @@ def test_a_bag_replayed_onto_a_live_run_is_kept_out_of_its_bag(tmp_path, domain_
                        "--domain-id", str(domain_id), "--no-progress")
     err = "".join(head) + live.communicate()[1]
     assert replay.returncode == 0, replay.stderr[-2000:]
-    assert live.returncode == 1 and "another" in err.splitlines()[-1], err[-3000:]
+    last = err.splitlines()[-1]
+    # the graph guard's first finding ends the run: the replay's start of another run id, or
+    # its publisher on a loop topic (whichever the guard sees first)
+    assert live.returncode == 1 and "graph fault" in last and (
+        "another" in last or "two runs" in last), err[-3000:]
     log = (tmp_path / "A" / "logs" / "graph.log").read_text()
     assert re.search(r"not recorded \d+ messages of another publisher of run 'run-", log), \
         log[-3000:]
@@ -186,6 +190,7 @@ def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_i
     err = second.communicate()[1]
     first.send_signal(signal.SIGINT)
     first.communicate()
-    assert second.returncode == 1 and "another" in err, err[-2000:]
+    assert second.returncode == 1 and "graph fault" in err and (
+        "another" in err or "two runs" in err), err[-2000:]
     assert all(r < 20.0 for r in _rtfs(err)), err[-2000:]
     assert "progress:" not in err, err[-2000:]
