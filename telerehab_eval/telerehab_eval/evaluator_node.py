@@ -87,6 +87,7 @@ class EvaluatorNode(Node):
                     final=final, rejected_samples=self.score.rejected,
                     unscored_samples=self.score.unscored)
         msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.p["run_id"]     # whose score (a recorder keeps its own)
         msg.duration_s = self.core.duration_s
         tp = (self.score.telepresence.result() if self.score.telepresence is not None
               else [{}] * self.n)

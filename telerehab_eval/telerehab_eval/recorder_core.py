@@ -132,6 +132,7 @@ class TopicPlan:
 
 
 START = "/telerehab/start"
+SCORE = "/eval/score"
 # the graph's per-sample streams: one publishing node each, one message per sample, their
 # header stamps (/clock: its time) strictly increasing within a run
 STAMPED_STREAMS = frozenset(
@@ -205,6 +206,12 @@ class RunFilter:
             self.others.setdefault(start[1], start[0])
             return self._drop(topic, f"a /telerehab/start of another run (run id "
                                      f"'{start[1] or '-'}')")
+        if topic == SCORE:
+            head = cdr_header(data)     # the evaluator's run id in frame_id (older: empty)
+            mine = self.own[1] if self.own is not None else self.run_id
+            if head is not None and head[1] and mine and head[1] != mine:
+                return self._drop(topic, f"a score of another run (run id '{head[1]}')")
+            return True
         if topic not in self.streams:
             return True
         ns = cdr_stamp(data)

@@ -133,6 +133,25 @@ def test_another_runs_start_and_samples_are_not_written_and_are_named():
                           "(2 on /master/joint_states, 1 on /telerehab/start)")
 
 
+def test_a_score_of_another_run_is_not_written():
+    """A bag replayed onto a live run carries that run's final score: the evaluator names
+    its run in the score's frame_id, and a score of another run id is left out (one
+    without a run id, from older bags, is kept)."""
+    from telerehab_msgs.msg import Score
+    from telerehab_eval.recorder_core import RunFilter
+
+    def score(run_id: str) -> bytes:
+        msg = Score(final=True, duration_s=1.0)
+        msg.header.frame_id = run_id
+        return _cdr(msg)
+    f = RunFilter("run-a")
+    assert f.keep("/telerehab/start", _start("run-a"))
+    assert f.keep("/eval/score", score("run-a")) and f.keep("/eval/score", score(""))
+    assert not f.keep("/eval/score", score("run-b"))
+    assert f.report() == ("not recorded 1 messages of another publisher "
+                          "(1 on /eval/score)")
+
+
 def test_samples_of_a_run_already_on_the_domain_are_not_taken_for_the_own():
     """A latched start of another run arrives first: its samples are not written until
     the own run starts; the own run's samples are."""
