@@ -120,8 +120,9 @@ def test_malformed_scenario_file(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("telerehab: [unclosed\n")
     res = telerehab("run", str(bad))
-    assert res.returncode != 0 and "cannot read scenario" in res.stderr
-    assert "Traceback" not in res.stderr
+    # one line naming the file and its line (telerehab_common.param_file), exit 2 (refused)
+    assert res.returncode == 2 and f"{bad}:2: not YAML" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
 
 
 # exo-single's nodes and the recorder that every run adds

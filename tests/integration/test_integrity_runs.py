@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from harness import telerehab
+from harness import read_in_other_process, telerehab
 
 QUIET = ("--quiet", "--no-progress", "--no-plot")
 
@@ -84,8 +84,14 @@ def test_a_bag_replayed_onto_a_live_run_is_kept_out_of_its_bag(tmp_path, domain_
     assert live.returncode == 1 and "graph fault" in last and (
         "another" in last or "two runs" in last), err[-3000:]
     log = (tmp_path / "A" / "logs" / "graph.log").read_text()
-    assert re.search(r"not recorded \d+ messages of another publisher of run 'run-", log), \
-        log[-3000:]
+    # whether the replay's messages reach the recorder before the guard ends the run is a
+    # race (the intra-process path made the live run faster): when they did, they were left
+    # out and named; either way the bag below holds one run
+    if "another publisher" in log:
+        assert re.search(r"not recorded \d+ messages of another publisher of run 'run-", log), \
+            log[-3000:]
+    seen = read_in_other_process(tmp_path / "A" / "bag")
+    assert seen["counts"]["/telerehab/start"] == 1, seen["counts"]
     score = telerehab("score", str(tmp_path / "A" / "bag"), "--json")
     assert score.returncode == 0, score.stderr
     result = json.loads(score.stdout)
