@@ -87,11 +87,7 @@ class FieldDecoder:
         if kind == Nodetype.BASE:
             typename = spec[0]
             if typename == "string":
-                add(f"{ind}pos = (pos + 3) & -4")
-                add(f"{ind}n = {self._struct('I')}(data, pos)[0]")
-                if keep:
-                    add(f"{ind}{v} = bytes(data[pos + 4:pos + 3 + n]).decode()")
-                add(f"{ind}pos += 4 + n")
+                self._string(ind, "n", f"{v} = " if keep else None)
                 return v
             size = _SIZE[typename]
             add(f"{ind}pos = (pos + {size - 1}) & -{size}")
@@ -112,11 +108,7 @@ class FieldDecoder:
         if typename == "string":
             add(f"{ind}{v} = []")
             add(f"{ind}for _ in range(n):")
-            add(f"{ind}  pos = (pos + 3) & -4")
-            add(f"{ind}  m = {self._struct('I')}(data, pos)[0]")
-            if keep:
-                add(f"{ind}  {v}.append(bytes(data[pos + 4:pos + 3 + m]).decode())")
-            add(f"{ind}  pos += 4 + m")
+            self._string(ind + "  ", "m", f"{v}.append(" if keep else None)
             return v
         size = _SIZE[typename]
         if kind == Nodetype.ARRAY:
@@ -130,6 +122,17 @@ class FieldDecoder:
             add(f"{ind}{v} = frombuffer(data, dtype={dtype}, count=n, offset=pos)")
         add(f"{ind}pos += {size} * n")
         return v
+
+    def _string(self, ind: str, n: str, into: str | None) -> None:
+        """Emit the read of one CDR string (uint32 length with its NUL, then the bytes):
+        ``into`` prefixes the decoded value (``"x = "``, ``"xs.append("``), None skips it."""
+        add = self.lines.append
+        add(f"{ind}pos = (pos + 3) & -4")
+        add(f"{ind}{n} = {self._struct('I')}(data, pos)[0]")
+        if into is not None:
+            close = ")" if into.endswith("(") else ""
+            add(f"{ind}{into}bytes(data[pos + 4:pos + 3 + {n}]).decode(){close}")
+        add(f"{ind}pos += 4 + {n}")
 
     def _skip_message(self, msgtype: str, ind: str) -> None:
         if msgtype == "builtin_interfaces/msg/Time":
