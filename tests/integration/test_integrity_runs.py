@@ -188,7 +188,8 @@ def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_i
     """The issue's 'RTF 453.39': a second run on the domain of one whose time is 6 s in
     took the first one's start and /clock for its own. It fails with its graph fault and
     shows no progress of the other run."""
-    first = _launch(tmp_path / "A", domain_id, "--duration", "60")
+    # long enough to be still running when the second has started (it is stopped below)
+    first = _launch(tmp_path / "A", domain_id, "--duration", "600")
     for line in first.stderr:             # its first progress line: 6 s simulated
         if line.startswith("progress:"):
             break
