@@ -16,12 +16,14 @@ from telerehab_common.ros.intra import setup_process
 TOPIC = "/master/joint_states"
 
 # A plain rclpy process (no telerehab code): takes topic argv[1] (type argv[3], module.Class)
-# raw with the graph's sample QoS and prints each message's bytes as hex, one line each,
-# until it has argv[2] of them.
+# raw with the graph's sample QoS until it has argv[2] messages, then prints each message's
+# bytes as hex, one line each. It keeps up with a lockstep graph, which no reader paces:
+# rclpy's events executor and nothing else per message (the writer keeps the last 1000
+# samples for a reader that lags, not more).
 PLAIN_READER = r"""
 import importlib, sys, rclpy
 from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 topic, want, kind = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 module, name = kind.rsplit(".", 1)
 msg_type = getattr(importlib.import_module(module), name)
@@ -30,12 +32,13 @@ node = rclpy.create_node("plain_reader")
 qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 got = []
-node.create_subscription(msg_type, topic, lambda data: (got.append(data), print(data.hex(), flush=True)), qos, raw=True)
+node.create_subscription(msg_type, topic, got.append, qos, raw=True)
 print("ready", flush=True)
-ex = SingleThreadedExecutor()
+ex = EventsExecutor()
 ex.add_node(node)
 while len(got) < want:
     ex.spin_once(timeout_sec=0.1)
+print("\n".join(data.hex() for data in got), flush=True)
 rclpy.shutdown()
 """
 
