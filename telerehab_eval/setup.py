@@ -36,6 +36,7 @@ setup(
         'console_scripts': [
             'evaluator = telerehab_eval.evaluator_node:main',
             'recorder = telerehab_eval.recorder_node:main',
+            'record_relay = telerehab_eval.record_relay_node:main',
             'view = telerehab_eval.view_node:main',
         ],
     },

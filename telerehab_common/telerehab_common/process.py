@@ -6,12 +6,13 @@ import gc
 import os
 import resource
 import signal
+import struct
 import sys
 import threading
 
 __all__ = ["freeze_garbage_collector", "FULL_COLLECTION_THRESHOLD", "die_with_parent",
            "fifo_allowed", "set_fifo_priority", "limit_rttime", "set_normal_scheduler",
-           "RTTIME_EXIT_CODE"]
+           "RTTIME_EXIT_CODE", "hold_cpu_latency", "CPU_LATENCY_DEVICE"]
 
 _PR_SET_PDEATHSIG = 1
 _REALTIME = {getattr(os, "SCHED_FIFO", 1), getattr(os, "SCHED_RR", 2)}
@@ -201,3 +202,29 @@ def set_normal_scheduler(pid: int = 0, skip: tuple[int, ...] | frozenset[int] = 
         if not changed:
             break
     return len(failed)
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+_held_latency: list[int] = []     # the open requests of this process (closed at its exit)
+
+
+def hold_cpu_latency(microseconds: int, device: str = CPU_LATENCY_DEVICE) -> str | None:
+    """Ask Linux's PM QoS for a CPU wake-up latency of at most ``microseconds`` while this
+    process lives, as cyclictest and realtime ROS 2 setups do: with 0 an idle CPU polls
+    instead of halting (here a VM's vCPU halts on idle, and a loop that sleeps between its
+    samples then needed 1.4-1.6x the CPU per sample: docs/results.md "Issue #20"). The
+    request holds while its file stays open, so it ends with the process however it
+    ends. Returns None on success, else a one-line reason (no such device, no permission);
+    nothing changes then."""
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return (f"cpu_latency_us: cannot open {device} ({exc.strerror}); CPUs keep their "
+                "idle states")
+    try:
+        os.write(fd, struct.pack("i", int(microseconds)))
+    except OSError as exc:
+        os.close(fd)
+        return f"cpu_latency_us: {device} refused {microseconds} ({exc.strerror})"
+    _held_latency.append(fd)
+    return None

@@ -40,6 +40,12 @@ COMMON_PARAMS = (
     ParamSpec("thread_priority", 50, "Realtime mode only: SCHED_FIFO priority of the node's "
               "threads, as ros2_control's controller_manager uses for its loop (0: the normal "
               "scheduler). If the OS refuses, one warning and the normal scheduler", 0, 99),
+    ParamSpec("cpu_latency_us", 0, "Realtime mode only: the CPU wake-up latency [us] the "
+              "node's process asks Linux for (PM QoS, /dev/cpu_dma_latency) while it runs; 0: "
+              "idle CPUs poll instead of entering a sleep state, as cyclictest does (a loop "
+              "that sleeps between samples then runs warm); -1: leave the system's setting. "
+              "Without permission, one warning and nothing changes; docs/design.md "
+              "\"Executors, layouts and the realtime loop\"", -1, 100000),
     ParamSpec("gc_freeze", True, "Before the loop starts, move everything the process built "
               "so far out of Python's cyclic garbage collector (gc.freeze) and leave it only "
               "the young generations: no full collection (20-65 ms measured) stalls a sample "

@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from telerehab_common.identity import LOOP_PUBLISHERS
 from telerehab_common.run_params import COMMON_PARAMS
 from telerehab_common.spec import ParamError, ParamSpec
 
@@ -39,6 +40,11 @@ RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("output", "", "Bag folder to create (must not exist yet)"),
     ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (a topic of "
               "the graph's table is subscribed at start-up, another once it appears in the graph)"),
+    ParamSpec("relay_topic", "", "Topic of telerehab_msgs/RecordBatch batches of a "
+              "record_relay node in another process (issue #20; empty: none): the messages "
+              "of relayed_topics come in them, at the time their batch arrives"),
+    ParamSpec("relayed_topics", [""], "Topics of ``topics`` that come through relay_topic "
+              "instead of a subscription of their own"),
     ParamSpec("discover_period", 0.1, "Period of the look for new topics in the graph [s]",
               0.01, 10.0),
     ParamSpec("queue_depth", 10000, "Reader cache of each subscription [messages]: bursts "
@@ -134,10 +140,14 @@ class TopicPlan:
 START = "/telerehab/start"
 SCORE = "/eval/score"
 # the graph's per-sample streams: one publishing node each, one message per sample, their
-# header stamps (/clock: its time) strictly increasing within a run
+# header stamps (/clock: its time) strictly increasing within a run. Not the channel's
+# outputs: in realtime the channel publishes per delivery, and two deliveries within one
+# receiver sample carry the same stamp (an overloaded loop released many such pairs,
+# which were then missing from the bag)
 STAMPED_STREAMS = frozenset(
     t for t in GRAPH_TYPES
-    if t.startswith(("/master/", "/slave/")) and t != "/master/reference") | {"/clock"}
+    if t.startswith(("/master/", "/slave/")) and t != "/master/reference"
+    and LOOP_PUBLISHERS.get(t) != "channel") | {"/clock"}
 
 
 def _endian(data: bytes) -> str | None:
@@ -280,9 +290,10 @@ def wait_quiet(step: Callable[[], None], count: Callable[[], int], quiet: float,
 
 
 def summary(count: int, n_topics: int, output: Path, max_lag_ns: int,
-            silent: Sequence[str], foreign: str = "") -> str:
-    """The recorder's last line (``foreign``: RunFilter.report())."""
+            silent: Sequence[str], foreign: str = "", refused: str = "") -> str:
+    """The recorder's last line (``foreign``: RunFilter.report(), ``refused``:
+    relay_core.BatchReader.report())."""
     lag = (f" (longest wait before writing {max_lag_ns * 1e-6:.0f} ms)" if max_lag_ns else "")
     return (f"recorded {count} messages on {n_topics} topics into {output}{lag}"
             + (f"; nothing received on {', '.join(silent)}" if silent else "")
-            + (f"; {foreign}" if foreign else ""))
+            + (f"; {foreign}" if foreign else "") + (f"; {refused}" if refused else ""))

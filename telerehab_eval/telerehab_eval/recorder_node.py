@@ -18,13 +18,16 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from telerehab_common.ros.node_main import NodeExit, run_nodes
+from telerehab_common.ros.qos import RELAY_QOS
 from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.spec import ParamError
+from telerehab_msgs.msg import RecordBatch
 
 from .bag import BagError, BagSink, make_typestore
 from .recorder_core import (RECORDER_PARAMS, RunFilter, TopicPlan, checked_params, receive_time,
                             summary, wait_quiet)
 from .recorder_topics import GRAPH_TYPES, found_qos, message_class, start_qos
+from .relay_core import BatchReader
 
 _DRAIN_LIMIT = 200       # messages taken per callback beyond the one it was called with
                          # (executors that run one message per callback)
@@ -49,8 +52,17 @@ class RecorderNode(Node):
         self.closed = False
         self.max_lag_ns = 0                   # longest receive-to-write delay seen
         self.runs = RunFilter(p["run_id"], self.get_logger().warning)   # only this run's
+        relay = p["relay_topic"]
+        self.relayed = ({t for t in p["relayed_topics"] if t} & set(self.plan.wanted)
+                        if relay else set())
+        self.batches = BatchReader(relay, self.get_logger().error)
         for topic, msgtype in self.plan.at_start():
-            self._create(topic, msgtype, *start_qos(topic, p["queue_depth"]))
+            self._create(topic, msgtype, *start_qos(topic, p["queue_depth"]),
+                         subscribe=topic not in self.relayed)
+        if self.relayed:
+            self.subs[relay] = self.create_subscription(
+                RecordBatch, relay, self._on_batch, RELAY_QOS, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         wall = Clock(clock_type=ClockType.STEADY_TIME)   # discovery runs on /clock-less time
         self.create_timer(p["discover_period"], self.discover, clock=wall)
         self.discover()
@@ -66,23 +78,41 @@ class RecorderNode(Node):
             offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
             self._create(topic, msgtype, *found_qos(topic, offered, self.p["queue_depth"]))
 
-    def _create(self, topic: str, msgtype: str, qos, offered: list) -> None:
-        """The bag connection of ``topic`` and its raw subscription."""
+    def _create(self, topic: str, msgtype: str, qos, offered: list,
+                subscribe: bool = True) -> None:
+        """The bag connection of ``topic`` and its raw subscription (a relayed topic: the
+        connection only)."""
         try:
             self.sink.add_topic(topic, msgtype, offered)
         except BagError as exc:
             raise NodeExit(1, f"recording stopped: {exc}") from None
+        if not subscribe:
+            return
         self.subs[topic] = self.create_subscription(
             message_class(msgtype), topic,
             lambda data, info: self._on_message(topic, msgtype, data, info), qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.get_logger().debug(f"recording {topic} ({msgtype})")
 
+    def _on_batch(self, data: bytes, info) -> None:
+        """A batch of the relay: each message of a relayed topic, written at the time the
+        batch arrived (so the bag's log times stay in the order written; a refused batch
+        or message is counted and named, never half-written: relay_core.BatchReader)."""
+        if self.closed:
+            return
+        t_ns, _lag = receive_time(info, time.time_ns())
+        for topic, _relay_ns, message in self.batches.messages(data, self.relayed):
+            self._write(topic, self.plan.types[topic], message, t_ns)
+
     def _write(self, topic: str, msgtype: str, data: bytes, info) -> None:
+        """Write one message; ``info``: its message info, or its log time [ns]."""
         if not self.runs.keep(topic, data):
             return
-        t_ns, lag_ns = receive_time(info, time.time_ns())
-        self.max_lag_ns = max(self.max_lag_ns, lag_ns)
+        if isinstance(info, int):
+            t_ns = info
+        else:
+            t_ns, lag_ns = receive_time(info, time.time_ns())
+            self.max_lag_ns = max(self.max_lag_ns, lag_ns)
         try:
             self.sink.write(topic, msgtype, data, t_ns)
         except BagError as exc:
@@ -116,7 +146,10 @@ class RecorderNode(Node):
                     break
                 if taken is None:
                     break
-                self._write(topic, self.plan.types[topic], *taken)
+                if topic == self.batches.topic:
+                    self._on_batch(*taken)
+                else:
+                    self._write(topic, self.plan.types[topic], *taken)
                 n += 1
         return n
 
@@ -143,9 +176,11 @@ class RecorderNode(Node):
             self.sink.close()
         except BagError as exc:
             return self.get_logger().error(f"recording stopped: {exc}")
-        self.get_logger().info(summary(self.sink.message_count, len(self.subs), self.output,
-                                       self.max_lag_ns, self.plan.silent(self.sink.counts),
-                                       self.runs.report()))
+        topics = len(self.subs) - (1 if self.relayed else 0) + len(self.relayed)
+        self.get_logger().info(summary(self.sink.message_count, topics,
+                                       self.output, self.max_lag_ns,
+                                       self.plan.silent(self.sink.counts),
+                                       self.runs.report(), self.batches.report()))
 
     def destroy_node(self):
         self.close()

@@ -108,6 +108,13 @@ def test_graph_same_digits_with_the_path_on_and_off_and_readers_elsewhere_see_ev
     assert len(states) == len(ctrl) == 3000
     seen = read_in_other_process(out_on / "bag")
     assert seen["counts"] == seen["meta"]
+    # the slave site's topics came through its record relay (layout site), every sample
+    slave = ("/slave/joint_states", "/slave/human_torque", "/slave/command",
+             "/slave/controller_state", "/slave/therapist_torque")
+    assert {t: seen["counts"][t] for t in slave} == dict.fromkeys(slave, 3000)
+    recorder_log = (out_on / "logs" / "master_site.log").read_text()
+    assert "recorded" in recorder_log and "refused" not in recorder_log
+    assert "relaying 5 topics" in (out_on / "logs" / "slave_site.log").read_text()
     res = telerehab("score", str(out_on / "bag"), "--json")
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["joints"] == on["joints"]

@@ -133,6 +133,28 @@ def test_another_runs_start_and_samples_are_not_written_and_are_named():
                           "(2 on /master/joint_states, 1 on /telerehab/start)")
 
 
+def test_channel_outputs_with_a_repeated_stamp_are_written():
+    """In realtime the channel publishes per delivery: two deliveries within one receiver
+    sample carry the same stamp, and both are the run's own (the plants' streams still
+    refuse a repeated stamp)."""
+    from telerehab_msgs.msg import JointTorque
+    from telerehab_eval.recorder_core import STAMPED_STREAMS, RunFilter
+
+    def refl(ns: int) -> bytes:
+        msg = JointTorque(role="reflected", name=["q"], torque=[0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        return _cdr(msg)
+    f = RunFilter("run-a")
+    assert f.keep("/telerehab/start", _start("run-a"))
+    assert all(f.keep("/master/tau_refl", refl(ns)) for ns in (1_000_000, 1_000_000, 2_000_000))
+    assert f.keep("/master/joint_states", _state(1_000_000))
+    assert not f.keep("/master/joint_states", _state(1_000_000))
+    assert {"/master/tau_refl", "/slave/reference", "/slave/feedback_torque"}.isdisjoint(
+        STAMPED_STREAMS) and "/slave/joint_states" in STAMPED_STREAMS
+    assert f.report() == ("not recorded 1 messages of another publisher "
+                          "(1 on /master/joint_states)")
+
+
 def test_a_score_of_another_run_is_not_written():
     """A bag replayed onto a live run carries that run's final score: the evaluator names
     its run in the score's frame_id, and a score of another run id is left out (one

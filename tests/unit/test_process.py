@@ -201,3 +201,21 @@ def test_frozen_collector_frees_young_cycles_without_a_full_collection():
     assert frozen == "True" and threshold == "True"
     assert freed == "True" and young == "True"        # cycles of the run are still collected
     assert full == "False"                             # ... by young collections only
+
+
+def test_cpu_latency_request_is_written_and_held_open(tmp_path):
+    """hold_cpu_latency writes the request as PM QoS reads it (a native int) and keeps the
+    file open (the request lasts while it is open); a device that cannot be opened is one
+    line naming it, and nothing is held."""
+    import struct
+    from telerehab_common import process
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    held = len(process._held_latency)
+    assert process.hold_cpu_latency(0, str(dev)) is None
+    assert struct.unpack("i", dev.read_bytes()) == (0,)
+    assert len(process._held_latency) == held + 1
+    os.fstat(process._held_latency[-1])          # still open
+    reason = process.hold_cpu_latency(0, str(tmp_path / "missing"))
+    assert reason.startswith("cpu_latency_us: cannot open") and "missing" in reason
+    assert len(process._held_latency) == held + 1

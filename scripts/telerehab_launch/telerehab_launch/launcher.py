@@ -29,6 +29,8 @@ from telerehab_common.identity import PUBLISHERS, topics_of
 from telerehab_common.process import die_with_parent, set_fifo_priority, set_normal_scheduler
 from telerehab_common.spec import ParamError
 
+from telerehab_eval.relay_core import relay_topic
+
 from .container import container_argv
 from .registry import NODES, node_class, ros_args, validate
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
@@ -37,6 +39,7 @@ __all__ = ["RunOptions", "RunError", "RunInputError", "claim_output", "prepare",
 
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
+RELAY = "record_relay"     # the slave site's relay of its recorded topics (issue #20)
 _PLANT_TOPICS = ("/master/joint_states", "/master/human_torque", "/slave/joint_states",
                  "/slave/human_torque")
 LAYOUTS = ("auto", "none", "site", "one", "all")
@@ -154,6 +157,14 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set(node, param, value)
     if RECORDER in sc.nodes and sc.get(RECORDER, "topics") is None:
         sc.set(RECORDER, "topics", _recorded_topics(sc))
+    relayed = _relayed_topics(sc, opts)
+    if relayed:
+        sc.nodes.append(RELAY)
+        sc.params.setdefault(RELAY, {})
+        sc.set(RELAY, "topics", list(relayed))     # (own lists: the YAML has no aliases)
+        sc.set(RELAY, "relay_topic", relay_topic("slave"))
+        sc.set(RECORDER, "relay_topic", relay_topic("slave"))
+        sc.set(RECORDER, "relayed_topics", list(relayed))
     # what the evaluator writes into the score
     if "evaluator" in sc.nodes:
         sc.set("evaluator", "scenario", sc.name + (f"-case{opts.case}" if opts.case else ""))
@@ -173,8 +184,13 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
             # starts on the master's epoch, which the master plant sends once the recorder
             # listens to every plant topic of the graph)
             mine = [t for t in recorded if plant == "master_plant" or t.startswith("/slave/")]
+            recorder = RECORDER
+            if relayed and plant == "master_plant":   # the relay's batches reach the recorder
+                mine = [t for t in mine if t not in relayed] + [relay_topic("slave")]
+            elif relayed:                              # the relay takes the slave's topics
+                recorder = RELAY
             if plant in sc.nodes and mine:
-                sc.set(plant, "recorder_node", RECORDER)
+                sc.set(plant, "recorder_node", recorder)
                 sc.set(plant, "recorded_topics", mine)
     return sc, validate(sc)
 
@@ -186,6 +202,25 @@ def _recorded_topics(sc: Scenario) -> list[str]:
     from telerehab_eval.recorder_topics import DEFAULT_TOPICS
     ours = set(topics_of(sc.nodes, PUBLISHERS, sc.get))
     return [t for t in DEFAULT_TOPICS if t not in PUBLISHERS or t in ours]
+
+
+def _relayed_topics(sc: Scenario, opts: RunOptions) -> list[str]:
+    """The recorded topics the slave site's record relay forwards to the recorder (issue
+    #20): those published by the slave site's nodes, when the slave site is a process of
+    its own on this host (layout ``site`` of ``telerehab run``). Else none: in one process
+    the local path hands the recorder every message anyway; with one process per node a
+    relay would add a hop; a site of ``telerehab site`` does not know whether the other
+    site records. ``--set recorder.relayed_topics:="['']"`` (any value given) records every
+    topic directly, for comparison."""
+    from .site import SITE_NODES
+    if RECORDER not in sc.nodes or "slave_plant" not in sc.nodes or opts.site is not None:
+        return []
+    if sc.get(RECORDER, "relayed_topics") is not None:
+        return []
+    if default_layout(opts.compose, sc.get(GLOBAL, "mode", "lockstep")) != "site":
+        return []
+    slave = set(SITE_NODES["slave"])
+    return [t for t in sc.get(RECORDER, "topics") if PUBLISHERS.get(t) in slave]
 
 
 def _run_id(opts: RunOptions) -> str:

@@ -34,12 +34,12 @@ ROLES = ("master", "slave")
 SITE_NODES = {
     "master": ("master_plant", "master_controller", "reference", "synthesis", "evaluator",
                "recorder"),
-    "slave": ("slave_plant", "slave_controller", "therapist"),
+    "slave": ("slave_plant", "slave_controller", "therapist", "record_relay"),
 }
 # parameters that may differ between the hosts (not part of the shared hash)
 # run_id: the slave takes the first run; the recorder (master site) is awaited by the
 # master plant, which sees the whole graph
-_LOCAL = {"thread_priority", "expected_nodes", "output", "run_id", "recorder_node",
+_LOCAL = {"thread_priority", "cpu_latency_us", "expected_nodes", "output", "run_id", "recorder_node",
           "recorded_topics"}
 
 

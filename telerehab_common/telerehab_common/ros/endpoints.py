@@ -25,7 +25,13 @@ def core_host(node) -> Host:
     """A core's clocks and log on ``node``: its clock (simulated in lockstep), the steady
     clock, its logger, refused inputs throttled per kind (KeyedThrottle)."""
     log = node.get_logger()
-    return Host(now_ns=lambda: node.get_clock().now().nanoseconds, wall=time.monotonic,
+    clock = node.get_clock().handle     # the node's clock (sim time in lockstep) itself:
+
+    def now_ns() -> int:                # Clock.now() builds a Time object, 2.5x the cost
+        with clock:
+            return clock.get_now().nanoseconds
+
+    return Host(now_ns=now_ns, wall=time.monotonic,
                 rejected=KeyedThrottle(log.error), info=log.info, warning=log.warning,
                 error=log.error)
 

@@ -10,10 +10,12 @@ from rclpy.executors import ExternalShutdownException
 
 from .executor import DEFAULT_EXECUTOR, make_executor
 
-from ..process import freeze_garbage_collector, set_fifo_priority, set_normal_scheduler
+from ..process import (CPU_LATENCY_DEVICE, freeze_garbage_collector, hold_cpu_latency,
+                       set_fifo_priority, set_normal_scheduler)
 from ..spec import ParamError
 
-__all__ = ["run_node", "run_nodes", "NodeExit", "apply_thread_priority", "apply_gc_freeze",
+__all__ = ["run_node", "run_nodes", "NodeExit", "apply_thread_priority", "apply_cpu_latency",
+           "apply_gc_freeze",
            "executor_of", "executor_for"]
 
 
@@ -55,6 +57,21 @@ def apply_thread_priority(node) -> None:
         node.get_logger().info(f"SCHED_FIFO priority {prio}")
 
 
+def apply_cpu_latency(node) -> None:
+    """The PM QoS CPU latency request of a realtime node's process (``cpu_latency_us``,
+    process.hold_cpu_latency), held until the process exits; -1 or lockstep: none."""
+    if not (node.has_parameter("mode") and node.has_parameter("cpu_latency_us")):
+        return
+    us = node.get_parameter("cpu_latency_us").value
+    if node.get_parameter("mode").value != "realtime" or us < 0:
+        return
+    reason = hold_cpu_latency(us)
+    if reason:
+        node.get_logger().warning(reason)
+    else:
+        node.get_logger().info(f"CPU wake-up latency held at {us} us ({CPU_LATENCY_DEVICE})")
+
+
 def apply_gc_freeze(node) -> None:
     """Freeze the collector (process.freeze_garbage_collector) unless the node's
     ``gc_freeze`` is off; called when every node of the process exists, before it spins."""
@@ -90,6 +107,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return 2
         apply_thread_priority(node)
+        apply_cpu_latency(node)
         from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         install_graph_guard(node)
         executor = executor_for(node)
@@ -151,6 +169,7 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
         first = next(iter(nodes.values()))
         log = first.get_logger() if len(nodes) == 1 else get_logger("container")
         apply_thread_priority(first)          # the process's one thread runs every node
+        apply_cpu_latency(first)
         from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         for node in nodes.values():
             install_graph_guard(node)

@@ -9,7 +9,7 @@ def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-__all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS",
+__all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS", "RELAY_QOS",
            "LOOP_QOS_REALTIME", "loop_qos"]
 
 # Per-sample loop data (states, torques, commands, controller states). Reliable with a
@@ -34,3 +34,7 @@ LOOP_QOS_REALTIME = _reliable(2, DurabilityPolicy.VOLATILE)
 def loop_qos(mode: str) -> QoSProfile:
     """QoS of a subscription inside the plant-controller loop for a time mode."""
     return SAMPLE_QOS if mode == "lockstep" else LOOP_QOS_REALTIME
+
+# the record relay's batches (telerehab_eval.record_relay_node): 200 batches of 50 ms kept
+# for a recorder that matches late or lags (10 s), as the loop topics keep 1000 samples
+RELAY_QOS = _reliable(200, DurabilityPolicy.TRANSIENT_LOCAL)
