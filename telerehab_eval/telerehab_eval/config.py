@@ -6,6 +6,8 @@ import math
 from telerehab_common.run_params import COMMON_PARAMS
 from telerehab_common.spec import ParamSpec
 
+from .regions import REGION_PARAMS
+
 __all__ = ["EVAL_PARAMS"]
 
 EVAL_PARAMS = COMMON_PARAMS + (
@@ -18,4 +20,4 @@ EVAL_PARAMS = COMMON_PARAMS + (
               "of tau_p + tau_refl from region F (needs /master/tau_refl)"),
     ParamSpec("region_f_threshold", math.radians(0.5), "Region F starts when q_d,imp has moved "
               "this far from its value at the start of E [rad]", 1e-6, 1.0),
-)
+) + REGION_PARAMS     # the reference's timing: regions A-D per joint (regions.py)

@@ -12,6 +12,7 @@ from telerehab_common.spec import joint_vector
 from telerehab_common.timing import SampleGrid
 
 from .metrics import BAD, RunScore, SampleJoin, TelepresenceScore
+from .regions import region_starts
 
 __all__ = ["EvaluatorCore"]
 
@@ -25,7 +26,8 @@ class EvaluatorCore:
         self.bilateral = values["telepresence"]
         self.score = RunScore(self.names, TelepresenceScore(
             self.names, joint_vector(values, "bilateral_start", self.n),
-            values["region_f_threshold"]) if self.bilateral else None)
+            values["region_f_threshold"]) if self.bilateral else None,
+            region_starts(values, self.n))
         self.join = SampleJoin(("q", "q_imp") + (("tau_p", "tau_refl") if self.bilateral else ()))
         self.complete: dict[int, dict] = {}      # joined, waiting for the epoch
         self.grid: SampleGrid | None = None
@@ -92,3 +94,7 @@ class EvaluatorCore:
               else [{}] * self.n)
         return [{**m.as_dict(), **{k: v for k, v in t.items() if k != "name"}}
                 for m, t in zip(self.score.tracking.result(), tp)]
+
+    def regions(self) -> dict[str, dict]:
+        """Per joint name, tracking (and in F telepresence) per region (RegionScore)."""
+        return dict(zip(self.names, self.score.regions.result()))

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["JointMetrics", "TrackingScore", "TelepresenceScore", "SampleJoin", "RunScore", "BAD",
-           "longest_run_s"]
+__all__ = ["JointMetrics", "TrackingScore", "TelepresenceScore", "RegionScore", "SampleJoin",
+           "RunScore", "BAD", "longest_run_s"]
 
 
 @dataclass
@@ -66,13 +66,15 @@ class TrackingScore:
         self.imp_max = np.full(n, -np.inf)
         self.imp_min = np.full(n, np.inf)
 
-    def update(self, q, q_imp) -> None:
+    def update(self, q, q_imp) -> np.ndarray:
+        """Add one sample; returns its xi~ (5.13)."""
         xi = impedance_error(q, q_imp)
         self.count += 1
         self.sum_sq += xi * xi
         self.abs_max = np.maximum(self.abs_max, np.abs(xi))
         self.imp_max = np.maximum(self.imp_max, q_imp)
         self.imp_min = np.minimum(self.imp_min, q_imp)
+        return xi
 
     def result(self) -> list[JointMetrics]:
         out = []
@@ -139,6 +141,78 @@ class TelepresenceScore:
         return out
 
 
+class RegionScore:
+    """xi~_max (4.24) and xi~_RMSE (4.23) per joint and region of Tables 5.1/5.6/5.11.
+
+    ``starts``: per joint the starts of B, C and D [s] (regions.region_starts); A-D split
+    the run by time. With a TelepresenceScore, E (from its region E start) and F (from
+    its detected start) are scored too, to the end of the run. O(1) per sample and joint,
+    plain floats (no allocation per sample).
+    """
+
+    def __init__(self, names: list[str], starts, telepresence: "TelepresenceScore | None" = None):
+        self.names = list(names)
+        n = len(self.names)
+        self.starts = [tuple(float(x) for x in s) for s in starts]
+        if len(self.starts) != n or any(len(s) != 3 for s in self.starts):
+            raise ValueError(f"region starts: expected {n} joints x (B, C, D)")
+        self.telepresence = telepresence
+        self.regions = TIMED_REGIONS + (("E", "F") if telepresence is not None else ())
+        k = len(self.regions)
+        self.count = [[0] * k for _ in range(n)]
+        self.sum_sq = [[0.0] * k for _ in range(n)]
+        self.abs_max = [[0.0] * k for _ in range(n)]
+
+    def _add(self, i: int, r: int, x: float) -> None:
+        self.count[i][r] += 1
+        self.sum_sq[i][r] += x * x
+        a = abs(x)
+        if a > self.abs_max[i][r]:
+            self.abs_max[i][r] = a
+
+    def update(self, t: float, xi) -> None:
+        """One sample's xi~ at time t (after the TelepresenceScore's update of t)."""
+        tp = self.telepresence
+        for i in range(len(self.names)):
+            x = float(xi[i])
+            b, c, d = self.starts[i]
+            self._add(i, (t >= b) + (t >= c) + (t >= d), x)
+            if tp is not None:
+                if t >= tp.e_start[i]:
+                    self._add(i, 4, x)
+                if not math.isnan(tp.f_start[i]):
+                    self._add(i, 5, x)
+
+    def result(self) -> list[dict]:
+        """Per joint {region: {start_s, end_s, xi_max_deg, xi_rmse_deg, samples}} (None
+        where a region has no samples; end_s None: the end of the run); F also carries
+        TP_max/TP_RMSE (4.25-4.26), which are scored from F."""
+        tp = self.telepresence.result() if self.telepresence is not None else None
+        out = []
+        for i in range(len(self.names)):
+            b, c, d = self.starts[i]
+            bounds = [(0.0, b), (b, c), (c, d), (d, None)]
+            if tp is not None:
+                bounds += [(float(self.telepresence.e_start[i]), None),
+                           (tp[i]["region_f_start_s"], None)]
+            joint = {}
+            for r, name in enumerate(self.regions):
+                cnt = self.count[i][r]
+                joint[name] = {"start_s": bounds[r][0], "end_s": bounds[r][1],
+                               "xi_max_deg": math.degrees(self.abs_max[i][r]) if cnt else None,
+                               "xi_rmse_deg": (math.degrees(math.sqrt(self.sum_sq[i][r] / cnt))
+                                               if cnt else None),
+                               "samples": cnt}
+            if tp is not None:
+                joint["F"]["tp_max_nm"] = tp[i]["tp_max_nm"]
+                joint["F"]["tp_rmse_nm"] = tp[i]["tp_rmse_nm"]
+            out.append(joint)
+        return out
+
+
+TIMED_REGIONS = ("A", "B", "C", "D")
+
+
 BAD = None
 """A part of a sample that arrived but was unusable (non-finite, wrong length)."""
 
@@ -182,9 +256,12 @@ class RunScore:
     Both count towards :attr:`count`, so a run with bad samples still ends.
     """
 
-    def __init__(self, names: list[str], telepresence: TelepresenceScore | None = None):
+    def __init__(self, names: list[str], telepresence: TelepresenceScore | None = None,
+                 region_starts=None):
         self.tracking = TrackingScore(names)
         self.telepresence = telepresence
+        self.regions = (RegionScore(names, region_starts, telepresence)
+                        if region_starts is not None else None)
         self.rejected = 0
         self.unscored = 0
 
@@ -198,6 +275,8 @@ class RunScore:
             return
         q_imp, rejected = got["q_imp"]
         self.rejected += int(bool(rejected))
-        self.tracking.update(got["q"], q_imp)
+        xi = self.tracking.update(got["q"], q_imp)
         if self.telepresence is not None:
             self.telepresence.update(t, q_imp, got["tau_p"], got["tau_refl"])
+        if self.regions is not None:
+            self.regions.update(t, xi)

@@ -28,6 +28,7 @@ from telerehab_common.timing import SampleGrid
 
 from .bag import Bag, BagError
 from .config import EVAL_PARAMS
+from .regions import region_starts
 from .metrics import BAD, RunScore, SampleJoin, TelepresenceScore, longest_run_s
 
 __all__ = ["score_bag", "load_params", "run_folder", "check_match", "OFFLINE_PARAMS", "STATE", "CONTROLLER_STATE",
@@ -170,13 +171,16 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
     grid = _sample_grid(path, p, rec.epoch_ns, stamps, bilateral)
     check_match(path, given, recorded, rec.final or rec.last_score, p["period"])
     expected = grid.steps(p["duration"])
-    score = RunScore(names, _telepresence_score(p, names) if bilateral else None)
+    score = RunScore(names, _telepresence_score(p, names) if bilateral else None,
+                     _region_starts(p, len(names)))
     last_ns = _feed(score, grid, stamps, rec.complete, expected)
     joints = _joint_results(score, len(names))
     return {
         **_run_info(rec.final if rec.final is not None else rec.last_score, p),
         "duration_s": grid.time(grid.tick(last_ns) + 1) if last_ns is not None else 0.0,
         "joints": joints,
+        # per joint name, the same scores per region of Tables 5.1/5.6/5.11 (RegionScore)
+        "regions": dict(zip(names, score.regions.result())),
         "rejected_samples": score.rejected,
         "unscored_samples": score.unscored,
         "saturated_s": _saturated_s(rec, grid, expected),
@@ -326,6 +330,14 @@ def _telepresence_score(p: dict, names: list[str]) -> TelepresenceScore:
     except ParamError as exc:
         raise ParamError(f"{_EVALUATOR}.{exc}") from None
     return TelepresenceScore(names, e_start, p["region_f_threshold"])
+
+
+def _region_starts(p: dict, n: int):
+    """The evaluator's region boundaries (regions.region_starts), named as its parameters."""
+    try:
+        return region_starts(p, n)
+    except ParamError as exc:
+        raise ParamError(f"{_EVALUATOR}.{exc}") from None
 
 
 def _feed(score: RunScore, grid: SampleGrid, stamps: list[int], complete: dict[int, dict],

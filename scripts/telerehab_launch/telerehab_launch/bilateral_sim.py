@@ -161,7 +161,7 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         except PlantFault as fault:          # a joint past its hard stops ends the run
             fault_plant = str(fault)
             break
-    out = {"joints": evaluator.joints(), "fault_master": law_m.fault, "fault_slave": law_s.fault,
+    out = {"joints": evaluator.joints(), "regions": evaluator.regions(), "fault_master": law_m.fault, "fault_slave": law_s.fault,
            "fault_plant": fault_plant,
            "saturated_s": [longest_run_s(flags, dt) for flags in saturated],
            "channel": {prefix: s.stats.as_dict() for prefix, s in channel.streams.items()}}

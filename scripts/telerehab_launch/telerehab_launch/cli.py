@@ -154,6 +154,7 @@ def _cmd_score(args) -> int:
     from telerehab_common.spec import ParamError
     from telerehab_eval.bag import BagError
     from telerehab_eval.offline import load_params, score_bag
+    from telerehab_eval.regions import format_regions
 
     from .launcher import format_table
     try:
@@ -172,6 +173,8 @@ def _cmd_score(args) -> int:
     shown["seed"] = shown.get("seed") if shown.get("seed") is not None else "?"
     shown["duration_s"] = shown.get("duration_s") or 0.0
     print(format_table(shown))
+    print("\nper region (Tables 5.1/5.6/5.11):")
+    print(format_regions(result["regions"]))
     for text in result.get("warnings", []):
         print(f"telerehab score: warning: {text}", file=sys.stderr)
     return 0

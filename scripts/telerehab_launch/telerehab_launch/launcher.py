@@ -28,6 +28,7 @@ from telerehab_common.host_guard import HostGuard, guard_priority, read_proc_sta
 from telerehab_common.identity import PUBLISHERS, topics_of
 from telerehab_common.process import die_with_parent, set_fifo_priority, set_normal_scheduler
 from telerehab_common.spec import ParamError
+from telerehab_eval.regions import reference_timing
 
 from .container import container_argv
 from .registry import NODES, node_class, ros_args, validate
@@ -161,6 +162,9 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set("evaluator", "strategy", sc.get("synthesis", "strategy", "none") if bilateral
                else "none")
         sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
+        # the regions A-D of the reference's motion (telerehab_eval.regions)
+        for name, value in reference_timing(sc.values_for("reference")).items():
+            sc.set("evaluator", name, value)
     if _run_id(opts):
         sc.set(GLOBAL, "run_id", _run_id(opts))
     others = [n for n in sc.nodes if n != "master_plant"] + [opts.launcher_node]

@@ -17,6 +17,7 @@ from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_
 from telerehab_control.reference_core import ReferenceCore
 from telerehab_eval.config import EVAL_PARAMS
 from telerehab_eval.evaluator_core import EvaluatorCore
+from telerehab_eval.regions import reference_timing
 from telerehab_eval.metrics import longest_run_s
 from telerehab_plant.config import PLANT_NODE_PARAMS, build_master_plant
 from telerehab_plant.plant_core import PlantCore, PlantFault
@@ -29,8 +30,10 @@ def section(scenario, node: str, table) -> dict:
     """Checked values of one node's section of a scenario (its own and the global ones);
     parameters outside ``table`` (another node kind's) are left out."""
     known = {s.name for s in table}
-    return resolve(table, {k: v for k, v in scenario.values_for(node).items() if k in known},
-                   node)
+    given = {k: v for k, v in scenario.values_for(node).items() if k in known}
+    if node == "evaluator":     # the regions of the reference's motion (as the launcher)
+        given.update(reference_timing(scenario.values_for("reference")))
+    return resolve(table, given, node)
 
 
 def resolve_single(scenario) -> tuple[dict, dict, dict]:
@@ -103,7 +106,7 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
         except PlantFault as fault:          # a joint past its hard stops ends the run
             fault_plant = str(fault)
             break
-    out = {"joints": evaluator.joints(), "fault": law.fault, "fault_plant": fault_plant,
+    out = {"joints": evaluator.joints(), "regions": evaluator.regions(), "fault": law.fault, "fault_plant": fault_plant,
            "saturated_s": [longest_run_s(saturated, grid.period)]}
     if record:
         out["trace"] = np.array(trace)
