@@ -150,3 +150,31 @@ def test_every_quick_check_holds_but_the_pinned_one(quick):
     elbow, wrist = rows[QUICK_EXCEPTION[0]]["joints"]
     assert 0.2 < elbow["tp_max_nm"] < 0.5 and elbow["tp_rmse_nm"] <= 0.05
     assert wrist["tp_max_nm"] <= 0.05 and wrist["tp_rmse_nm"] <= 0.05
+
+
+def test_case3_rise_is_two_sided():
+    """Case 3's ξ̃_max rise over its HTR baseline against the thesis' (exo ARII elbow
+    0.5 → 1.8°, wrist 0.1 → 0.3°): a flat row misses, a thesis-like one holds, and so
+    does neither a rise far above the thesis' nor a row without its baseline."""
+    from telerehab_launch.reproduce import case3_rise_ok
+    assert case3_rise_ok(1.8, 0.5, 1.8, 0.5) and case3_rise_ok(1.2, 0.5, 1.8, 0.5)
+    assert not case3_rise_ok(0.37, 0.35, 1.8, 0.5)          # today's exo ARII elbow
+    assert not case3_rise_ok(3.0, 0.5, 1.8, 0.5)            # too sensitive
+    assert not case3_rise_ok(None, 0.5, 1.8, 0.5)
+    assert case3_rise_ok(0.4, 0.3, 0.4, 0.3)                # RBFNN-I: the thesis barely moves
+
+    def joints(elbow, wrist):
+        return [{"name": "elbow", "xi_max_deg": elbow, "xi_rmse_deg": 0.1},
+                {"name": "wrist", "xi_max_deg": wrist, "xi_rmse_deg": 0.0}]
+    base = _row(Job("exo-tele", "arii", "htr"), joints(0.35, 0.09))
+    flat = _row(Job("exo-tele", "arii", "htr", 3), joints(0.37, 0.18))
+    like = _row(Job("exo-tele", "arii", "htr", 3), joints(1.6, 0.3))
+    other = _row(Job("exo-tele", "arii", "htr", 2), joints(0.37, 0.18))
+    assert not evaluate([base, flat])[1]["checks"]["case 3 rise"]
+    assert evaluate([base, like])[1]["checks"]["case 3 rise"]
+    assert not evaluate([like])[0]["checks"]["case 3 rise"]          # no baseline: a miss
+    assert "case 3 rise" not in evaluate([base, other])[1]["checks"]
+    md = format_md(evaluate([base, flat]), {"quick": False, "engine": "inprocess", "jobs": 1,
+                                            "runs": 2, "wall_s": 1.0, "cpus": 2,
+                                            "rows_passed": 1})
+    assert "case 3 rise ✗" in md and "**case 3 rise**" in md

@@ -74,7 +74,13 @@ CHECKS = {
     "HTR TP ≤ 0.05": "HTR and the case studies: TP_max and TP_RMSE ≤ 0.05 N m",
     "F after E": "HTR: region F starts after region E",
     "RMSE order": "per joint: TP_RMSE(α = 3) > TP_RMSE(α = 1) > TP_RMSE(HTR)",
+    "case 3 rise": "case 3 (ω doubled): per joint, the rise of ξ̃_max over the HTR baseline "
+                   "row of the same testbed and controller within 50 % of the thesis' rise "
+                   "+ 0.1° (two-sided: a row insensitive to ω misses)",
 }
+CASE3_REL, CASE3_ABS = 0.5, 0.1
+"""Tolerance of the case-3 rise check (:func:`case3_rise_ok`): 50 % of the thesis' rise
+plus 0.1° (the printed resolution), as the single-system tracking check."""
 
 
 @dataclass(frozen=True)
@@ -172,10 +178,11 @@ def _inprocess(job: Job, quick: bool, extra=()) -> dict:
         sc.set(node, param, value)
     if job.bilateral:
         r = simulate_bilateral(sc)
-        return {"joints": r["joints"],
+        return {"joints": r["joints"], "regions": r["regions"],
                 "fault": r["fault_master"] or r["fault_slave"] or r["fault_plant"] or ""}
     r = simulate_single(sc)
-    return {"joints": r["joints"], "fault": r["fault"] or r["fault_plant"] or ""}
+    return {"joints": r["joints"], "regions": r["regions"],
+            "fault": r["fault"] or r["fault_plant"] or ""}
 
 
 def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
@@ -201,7 +208,7 @@ def _graph(job: Job, quick: bool, out: Path, domain_id: int, extra=()) -> dict:
             if msg.fault:
                 fault = msg.fault_reason or "fault"
                 break
-    return {"joints": metrics["joints"], "fault": fault}
+    return {"joints": metrics["joints"], "regions": metrics.get("regions", {}), "fault": fault}
 
 
 _FINAL_WINDOW_NS = 2_000_000_000
@@ -268,12 +275,37 @@ def _row_checks(job: Job, run: dict) -> dict[str, bool]:
     return checks
 
 
+def case3_rise_ok(ours_case: float | None, ours_base: float | None, thesis_case: float,
+                  thesis_base: float) -> bool:
+    """Case study 3 (Tables 7.1-7.5, ω = π/2 rad/s): the rise of ξ̃_max over the baseline,
+    ours vs the thesis', two-sided: |Δ_ours − Δ_thesis| ≤ 50 % |Δ_thesis| + 0.1°, with
+    Δ = ξ̃_max(case 3) − ξ̃_max(HTR baseline). Exo ARII elbow: the thesis rises by 1.3°
+    (0.5 → 1.8), so a rise below 0.55° or above 2.05° misses; a missing number misses."""
+    if ours_case is None or ours_base is None:
+        return False
+    rise, want = ours_case - ours_base, thesis_case - thesis_base
+    return abs(rise - want) <= CASE3_REL * abs(want) + CASE3_ABS
+
+
+def _case3_check(job: Job, run: dict, baseline: dict | None) -> bool:
+    """:func:`case3_rise_ok` on every joint of a case-3 row (False without its baseline)."""
+    if baseline is None or not baseline["joints"] or not run["joints"]:
+        return False
+    base_ref = Job(job.scenario, job.controller, "htr").thesis()
+    return all(case3_rise_ok(o.get("xi_max_deg"), b.get("xi_max_deg"), r["xi_max_deg"],
+                             rb["xi_max_deg"])
+               for o, b, r, rb in zip(run["joints"], baseline["joints"], job.thesis(), base_ref))
+
+
 def evaluate(results: list[dict]) -> list[dict]:
     """Add each row's checks, and the RMSE ordering of each strategy triple."""
     by_name = {r["name"]: r for r in results}
     for r in results:
         job = Job(**r["job"])
         r["checks"] = _row_checks(job, r)
+        if job.case == 3:
+            r["checks"]["case 3 rise"] = _case3_check(
+                job, r, by_name.get(f"{job.scenario}-{job.controller}-htr"))
         if job.strategy == "htr" and not job.case:
             trio = [by_name.get(f"{job.scenario}-{job.controller}-{s}")
                     for s in ("scaled", "direct", "htr")]
@@ -291,6 +323,12 @@ def _n(x, digits=2) -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
+def _a_vs_c(run: dict, joint: str) -> str:
+    """ξ̃_max of region A (oscillation) and C (increments) of one joint (regions.py)."""
+    per = (run.get("regions") or {}).get(joint) or {}
+    return " / ".join(_n((per.get(x) or {}).get("xi_max_deg")) for x in ("A", "C"))
+
+
 def format_md(results: list[dict], meta: dict) -> str:
     """reproduce.md: the rows, thesis → ours, and the checks."""
     lines = [f"# telerehab reproduce{' --quick' if meta['quick'] else ''}", "",
@@ -300,13 +338,13 @@ def format_md(results: list[dict], meta: dict) -> str:
              f"{'; compressed timelines (45 s / 60 s), so the thesis columns are context' if meta['quick'] else ''}.",
              f"Checks hold in {meta['rows_passed']} of {meta['runs']} rows.", "",
              "| table | run | joint | ξ̃_max [°] | ξ̃_RMSE [°] | q_d,imp peak [°] | TP_max [N m] "
-             "| TP_RMSE [N m] | F − E [s] | checks |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| TP_RMSE [N m] | F − E [s] | ξ̃_max A / C [°] | checks |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         job = Job(**r["job"])
         marks = ", ".join(f"{k} {'✓' if v else '✗'}" for k, v in r["checks"].items())
         if not r["joints"]:
-            lines.append(f"| {r['table']} | {r['name']} | – | | | | | | | {marks}: {r['fault']} |")
+            lines.append(f"| {r['table']} | {r['name']} | – | | | | | | | | {marks}: {r['fault']} |")
             continue
         for i, (ours, ref) in enumerate(zip(r["joints"], job.thesis())):
             f, e = ours.get("region_f_start_s"), ours.get("region_e_start_s")
@@ -320,7 +358,7 @@ def format_md(results: list[dict], meta: dict) -> str:
                 f"| {r['table'] if i == 0 else ''} | {r['name'] if i == 0 else ''} | "
                 f"{ours['name']} | {ref['xi_max_deg']} → {_n(ours['xi_max_deg'])} | "
                 f"{ref['xi_rmse_deg']} → {_n(ours['xi_rmse_deg'])} | {peak} | {tp[0]} | {tp[1]} | "
-                f"{lag if job.bilateral else ''} | "
+                f"{lag if job.bilateral else ''} | {_a_vs_c(r, ours['name'])} | "
                 f"{(marks + (': ' + r['fault'] if r['fault'] else '')) if i == 0 else ''} |")
     lines += ["", "Checks:", ""] + [f"- **{k}**: {v}" for k, v in CHECKS.items()]
     lines += ["", "Thesis values are as printed (Tables 5.3-7.5); the QUBE bilateral rows of "
