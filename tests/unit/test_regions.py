@@ -51,7 +51,8 @@ def test_known_errors_per_region():
     assert list(got[0]) == ["A", "B", "C", "D"]       # no E/F without telepresence
     for j, (b, c, d) in enumerate(starts):
         r = got[j]
-        assert r["A"]["xi_max_deg"] == pytest.approx(1.0) and r["A"]["xi_rmse_deg"] == pytest.approx(1.0)
+        assert r["A"]["xi_max_deg"] == pytest.approx(1.0)
+        assert r["A"]["xi_rmse_deg"] == pytest.approx(1.0)
         assert r["B"]["xi_max_deg"] == 0.0 and r["D"]["xi_rmse_deg"] == 0.0
         n_c = round((d - c) / period)
         assert r["C"]["samples"] == n_c
@@ -73,7 +74,8 @@ def test_regions_e_and_f_follow_the_telepresence_score():
         score.update(t, [math.radians(2.0) if t >= 2.0 else math.radians(0.5)])
     r = score.result()[0]
     assert r["E"]["samples"] == 200 and r["F"]["samples"] == 100
-    assert r["E"]["xi_max_deg"] == pytest.approx(2.0) and r["F"]["xi_rmse_deg"] == pytest.approx(2.0)
+    assert r["E"]["xi_max_deg"] == pytest.approx(2.0)
+    assert r["F"]["xi_rmse_deg"] == pytest.approx(2.0)
     assert r["F"]["start_s"] == pytest.approx(2.0)
     assert r["F"]["tp_max_nm"] == pytest.approx(0.1)
     assert "xi_max" in format_regions({"j": r}) and "\nj " in format_regions({"j": r})
