@@ -117,3 +117,14 @@ def test_live_regions_equal_the_offline_score_of_the_bag(tmp_path):
     assert r["C"]["start_s"] == 0.5 and r["C"]["end_s"] == pytest.approx(0.65)
     # the regions are not all alike: the test could tell them apart
     assert len({r[x]["xi_max_deg"] for x in "ABCD"}) == 4
+
+
+def test_the_launcher_gives_the_evaluator_the_references_timing():
+    """`telerehab run`: the evaluator's region parameters are the reference's (a --set on
+    the reference included), written without YAML aliases (rcl refuses them)."""
+    from telerehab_launch.launcher import RunOptions, prepare
+    sc, values = prepare(RunOptions(scenario="exo-tele", sets=[
+        "reference.step_start:=[10.0, 30.0]"]))
+    assert values["evaluator"]["step_start"] == [10.0, 30.0]
+    assert values["evaluator"]["step_count"] == values["reference"]["step_count"]
+    assert "*id" not in sc.to_yaml() and "&id" not in sc.to_yaml()

@@ -164,7 +164,8 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
         # the regions A-D of the reference's motion (telerehab_eval.regions)
         for name, value in reference_timing(sc.values_for("reference")).items():
-            sc.set("evaluator", name, value)
+            # (a copy: a list shared by two sections would be a YAML alias, which rcl refuses)
+            sc.set("evaluator", name, list(value) if isinstance(value, list) else value)
     if _run_id(opts):
         sc.set(GLOBAL, "run_id", _run_id(opts))
     others = [n for n in sc.nodes if n != "master_plant"] + [opts.launcher_node]
