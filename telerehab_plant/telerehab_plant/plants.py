@@ -7,6 +7,7 @@ angles/rates and the noisy, quantized patient torque of section 4.4.1.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -35,8 +36,9 @@ class JointLimits:
     human_torque_max: np.ndarray | None = None   # limit of an external (therapist) torque
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
-        """Clip the motor command to +-torque_max."""
-        return np.clip(u, -self.torque_max, self.torque_max)
+        """Clip the motor command to +-torque_max (np.clip's result, without its wrapper:
+        this runs every sample)."""
+        return np.minimum(np.maximum(u, -self.torque_max), self.torque_max)
 
     def range_fault(self, q: np.ndarray) -> str:
         """One line when a joint is past a hard stop by more than position_tolerance (the
@@ -51,8 +53,17 @@ class JointLimits:
                         f"{np.degrees(self.position_tolerance):.1f} deg")
         return ""
 
+    @cached_property
+    def _range(self) -> tuple[tuple[float, float], ...]:
+        return tuple(zip(np.asarray(self.position_min, dtype=float).tolist(),
+                         np.asarray(self.position_max, dtype=float).tolist()))
+
     def stop_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Reaction torque of the end stops (zero inside the range)."""
+        """Reaction torque of the end stops (zero inside the range). Inside the range (every
+        step of a run but a stop) the zeros come without numpy's element-wise work (the
+        arithmetic below would give zeros too, up to the sign of a zero)."""
+        if all(low <= x <= high for x, (low, high) in zip(q.tolist(), self._range)):
+            return np.zeros(len(self._range))
         over = np.maximum(q - self.position_max, 0.0)
         under = np.minimum(q - self.position_min, 0.0)
         engaged = (over > 0.0) | (under < 0.0)
