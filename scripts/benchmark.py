@@ -3,7 +3,8 @@
 
     scripts/benchmark.py [--duration 10] [--round-trips 5000] [--rt-duration 10] [--json FILE]
                          [--pingpong-only] [--scenarios A,B] [--layouts none,site,all]
-                         [--intra both|on|off] [--no-lockstep] [--rt-periods 0.001,0.005]
+                         [--intra both|on|off] [--relay both|on|off] [--no-lockstep]
+                         [--rt-periods 0.001,0.005]
                          [--no-wake-costs] [--no-codec]
 
 Reports, in one run on this machine:
@@ -526,6 +527,10 @@ def main() -> int:
     ap.add_argument("--intra", choices=("both", "on", "off"), default="both",
                     help="lockstep runs of the layouts site/one/all with the intra-process "
                          "path on, off or both (none: one process per node, no local path)")
+    ap.add_argument("--relay", choices=("both", "on", "off"), default="both",
+                    help="lockstep runs of the bilateral scenarios in layout site with the "
+                         "slave site's record relay on, off or both (docs/design.md \"The "
+                         "record relay\")")
     ap.add_argument("--no-codec", action="store_true", help="skip the per-message costs")
     ap.add_argument("--rt-periods", default="0.001",
                     help="comma-separated sample periods [s] of the realtime runs (CPU per sample "
@@ -552,12 +557,17 @@ def main() -> int:
         for scenario in ([] if args.no_lockstep else scenarios):
             before = in_process(scenario, args.duration)
             graphs = []
+            relays = ({"both": (True, False), "on": (True,), "off": (False,)}[args.relay]
+                      if scenario.endswith("-tele") else (True,))
             for layout in layouts:
                 for intra in ((True,) if layout == "none" else intras):
-                    label = f"--compose {layout}" + ("" if intra or layout == "none" else
-                                                     ", intra_process off")
-                    graphs.append((label, graph(scenario, args.duration, base, layout,
-                                                intra=intra)))
+                    for relay in (relays if layout == "site" else (True,)):
+                        label = (f"--compose {layout}"
+                                 + ("" if intra or layout == "none" else ", intra_process off")
+                                 + ("" if relay else ", record relay off"))
+                        sets = () if relay else ("recorder.relayed_topics:=['']",)
+                        graphs.append((label, graph(scenario, args.duration, base, layout,
+                                                    sets=sets, intra=intra)))
             after = in_process(scenario, args.duration)
             # the in-process time per sample, measured before and after the graphs
             us = 0.5e6 * (1 / before["steps_per_s"] + 1 / after["steps_per_s"])
