@@ -19,7 +19,7 @@ from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.ros.ros_params import declare_params
-from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, Score
+from telerehab_msgs.msg import ControllerState, JointScore, JointTorque, RegionScore, Score
 
 from .config import EVAL_PARAMS
 from .evaluator_core import EvaluatorCore
@@ -98,6 +98,14 @@ class EvaluatorNode(Node):
                 tp_max_nm=_num(t.get("tp_max_nm")), tp_rmse_nm=_num(t.get("tp_rmse_nm")),
                 region_e_start_s=_num(t.get("region_e_start_s")),
                 region_f_start_s=_num(t.get("region_f_start_s")), samples=m.samples))
+        if self.score.regions is not None:
+            for joint, regions in self.core.regions().items():
+                for region, r in regions.items():
+                    msg.regions.append(RegionScore(
+                        joint=joint, region=region, start_s=_num(r["start_s"]),
+                        end_s=_num(r["end_s"]), xi_max_deg=_num(r["xi_max_deg"]),
+                        xi_rmse_deg=_num(r["xi_rmse_deg"]), tp_max_nm=_num(r.get("tp_max_nm")),
+                        tp_rmse_nm=_num(r.get("tp_rmse_nm")), samples=r["samples"]))
         return msg
 
     def publish_live(self) -> None:

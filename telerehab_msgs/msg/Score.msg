@@ -11,3 +11,4 @@ uint64 rejected_samples     # samples the controller answered with zero torque (
                             # rejected); scored with q_d,imp held, counted here
 uint64 unscored_samples     # samples whose recorded signals were unusable (non-finite): not scored
 JointScore[] joints
+RegionScore[] regions      # per joint and region (empty: the evaluator scores no regions)

@@ -1,7 +1,7 @@
 """One case of tests/integration/test_intra_process.py in a process of its own (the local
 path needs the DDS participant set up before rclpy.init): prints one JSON line.
 
-    python intra_child.py order|depth|off      (ROS_DOMAIN_ID from the environment)
+    python intra_child.py order|depth|off|latched      (ROS_DOMAIN_ID from the environment)
 """
 from __future__ import annotations
 
@@ -137,8 +137,40 @@ def off() -> dict:
             "local_deliveries": g.ex.local_deliveries}
 
 
+def latched() -> dict:
+    """A transient-local publisher that publishes once (/telerehab/start): a reader in
+    another process that comes afterwards still gets it, with nothing published since."""
+    import rclpy
+    from std_msgs.msg import Header
+
+    from telerehab_common.ros.endpoints import publisher
+    from telerehab_common.ros.executor import WaitSetExecutor
+    from rclpy.serialization import deserialize_message
+
+    from telerehab_common.ros.qos import LATCHED_QOS
+    rclpy.init()
+    node = rclpy.create_node("master_plant")
+    pub = publisher(node, Header, "/telerehab/start", LATCHED_QOS)
+    ex = WaitSetExecutor(intra_process=True)
+    ex.add_node(node)
+    start = Header(frame_id="run-1")
+    start.stamp.sec = 7
+    pub.publish(start)                       # nobody elsewhere yet: kept, not written
+    written_before = pub.outbox.dds_writes
+    reader = subprocess.Popen(
+        [sys.executable, "-c", PLAIN_READER, "/telerehab/start", "1", "std_msgs.msg.Header"],
+        stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    deadline = time.monotonic() + 60
+    while reader.poll() is None and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)       # the executor, not a publish, notices the reader
+    out, _ = reader.communicate(timeout=10)
+    got = [deserialize_message(bytes.fromhex(x), Header) for x in out.split() if x != "ready"]
+    return {"written_before": written_before, "got": got == [start], "rc": reader.returncode}
+
+
 if __name__ == "__main__":
     case = sys.argv[1]
     ok, why_not = setup_process(case != "off")
     assert ok == (case != "off"), why_not
-    print(json.dumps({"order": order, "depth": depth, "off": off}[case]()), flush=True)
+    print(json.dumps({"order": order, "depth": depth, "off": off, "latched": latched}[case]()),
+          flush=True)

@@ -37,6 +37,13 @@ def test_local_path_in_order_once_and_a_reader_elsewhere_gets_every_sample(domai
     assert r["dds_writes"] == r["n"]
 
 
+def test_a_latched_sample_published_once_reaches_a_reader_that_comes_later(domain_id):
+    """/telerehab/start is published once: a reader in another process that matches
+    afterwards still gets it (the executor asks for readers elsewhere; no publish does)."""
+    r = _child("latched", domain_id)
+    assert r["written_before"] == 0 and r["got"] and r["rc"] == 0
+
+
 def test_local_queue_keeps_the_subscriptions_depth(domain_id):
     """A keep-last 2 subscription (the realtime loop's) gets the newest two of a burst."""
     r = _child("depth", domain_id)
@@ -117,4 +124,7 @@ def test_graph_same_digits_with_the_path_on_and_off_and_readers_elsewhere_see_ev
     assert "relaying 5 topics" in (out_on / "logs" / "slave_site.log").read_text()
     res = telerehab("score", str(out_on / "bag"), "--json")
     assert res.returncode == 0, res.stderr
-    assert json.loads(res.stdout)["joints"] == on["joints"]
+    offline = json.loads(res.stdout)
+    assert offline["joints"] == on["joints"]
+    # the live per-region scores (the final Score's regions) are the bag's, region by region
+    assert offline["regions"] == on["regions"] and set(on["regions"]["joint1"]) == set("ABCDEF")

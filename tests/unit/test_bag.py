@@ -56,7 +56,7 @@ def joint_torque(ns, role, tau):
 
 def final_score(ns):
     return T[SCORE](header=_header(ns), scenario="exo-tele", controller="arii", strategy="htr",
-                    mode="lockstep", seed=7, duration_s=1.0, final=True, rejected_samples=0, unscored_samples=0, joints=[])
+                    mode="lockstep", seed=7, duration_s=1.0, final=True, rejected_samples=0, unscored_samples=0, joints=[], regions=[])
 
 
 def cdr(msg):

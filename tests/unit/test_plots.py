@@ -103,7 +103,7 @@ class Run:
             sink.write("/eval/score", SCORE, _cdr(T[SCORE](
                 header=_header(self.stamps[-1]), scenario="exo-tele", controller="arii",
                 strategy="htr" if bilateral else "none", mode="lockstep", seed=1,
-                duration_s=self.n * 1e-3, final=True, rejected_samples=0, unscored_samples=0, joints=[])), self.stamps[-1] + 10**6)
+                duration_s=self.n * 1e-3, final=True, rejected_samples=0, unscored_samples=0, joints=[], regions=[])), self.stamps[-1] + 10**6)
         if params is None:
             params = {"/**": {"joint_names": NAMES, "period": 0.001, "duration": self.n * 1e-3}}
             if bilateral:

@@ -209,6 +209,20 @@ def _recorded_topics(sc: Scenario) -> list[str]:
     return [t for t in DEFAULT_TOPICS if t not in PUBLISHERS or t in ours]
 
 
+def _regions(score) -> dict:
+    """The per-region scores of a Score message, as `telerehab score` gives them (per joint
+    name, per region; None for NaN; TP only in region F)."""
+    out: dict = {}
+    for r in score.regions:
+        entry = {k: _jsonable(getattr(r, k)) for k in (
+            "start_s", "end_s", "xi_max_deg", "xi_rmse_deg")}
+        entry["samples"] = int(r.samples)
+        if r.region == "F":
+            entry.update(tp_max_nm=_jsonable(r.tp_max_nm), tp_rmse_nm=_jsonable(r.tp_rmse_nm))
+        out.setdefault(r.joint, {})[r.region] = entry
+    return out
+
+
 def _relayed_topics(sc: Scenario, opts: RunOptions) -> list[str]:
     """The recorded topics the slave site's record relay forwards to the recorder (issue
     #20): those published by the slave site's nodes, when the slave site is a process of
@@ -911,6 +925,7 @@ class _Run:
                    "strategy": score.strategy,
                    "mode": score.mode, "seed": int(score.seed), "duration_s": score.duration_s,
                    "joints": joints,
+                   "regions": _regions(score),
                    "rejected_samples": int(score.rejected_samples),
                    "unscored_samples": int(score.unscored_samples),
                    "run": {"compose": self.layout, "domain_id": self.domain,

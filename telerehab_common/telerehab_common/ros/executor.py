@@ -104,6 +104,12 @@ class _Entities:
                     (self.wait_set.add_guard_condition, [g.handle for g in self.guards]),
                     (self.wait_set.add_client, [c.handle for c in self.clients])]
         self.cold = [s.handle for s in self.services]
+        # the local path's transient-local publishers (a latched /telerehab/start is
+        # published once): asked every cold wait whether a reader elsewhere has come, so
+        # a late one still gets what they delivered locally (intra.Outbox.check_remote)
+        self.outboxes = [p.outbox for node in executor.get_nodes() for p in node.publishers
+                         if getattr(p, "outbox", None) is not None
+                         and p.outbox.history is not None]
         self.subs_by_topic: dict[str, list] = {}
         for sub in self.subs:
             self.subs_by_topic.setdefault(sub.topic_name, []).append(sub)
@@ -250,6 +256,10 @@ class WaitSetExecutor(Executor):
         cold = now >= self._next_cold
         if cold:
             self._next_cold = now + COLD_PERIOD
+            if self.intra_process:
+                for box in ents.outboxes:
+                    if box.history and not box.remote:
+                        box.check_remote(now)
         try:
             ents.fill(cold)
         except InvalidHandle:            # destroyed between the wake and this wait
