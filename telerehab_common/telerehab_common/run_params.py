@@ -53,6 +53,20 @@ COMMON_PARAMS = (
 )
 
 
+# The reference motion's timing (5.49)-(5.51): parameters of the ``reference`` node, and of
+# the evaluator, which splits the run into the regions of Tables 5.1/5.6 with them
+# (telerehab_eval/regions.py); one table for both.
+REFERENCE_TIMING_PARAMS = (
+    ParamSpec("oscillation_end", 48.0, "The oscillation stops at the last trough before this "
+              "time (region A) [s]", 0.0, 1e9),
+    ParamSpec("step_start", [60.0, 120.0], "Start of the first increment (region C) [s]",
+              0.0, 1e9),
+    ParamSpec("step_count", [4.0, 1.0], "Number of increments (whole number)", 0.0, 1000.0),
+    ParamSpec("step_interval", [8.5, 8.5], "Time between increment starts [s]", 0.0, 1e9),
+    ParamSpec("step_ramp", [4.0, 4.0], "Duration of each minimum-jerk increment (region C "
+              "ends with the last) [s]", 1e-3, 1e9),
+)
+
 
 def n_joints_of(testbed: str) -> int:
     """Joint count of a testbed."""

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
+from telerehab_common.run_params import COMMON_PARAMS, REFERENCE_TIMING_PARAMS, n_joints_of
 from telerehab_common.spec import ParamError, ParamSpec, joint_vector as _vec
 
 from .controller import (CONTROLLERS, TAU_NET_SOURCES, AdaptiveImpedanceController, Gains,
@@ -80,18 +80,15 @@ CONTROLLER_PARAMS = COMMON_PARAMS + (
               "[rad/s]", 1e-3, 1e4),
 )
 
+_TIMING = {spec.name: spec for spec in REFERENCE_TIMING_PARAMS}   # shared with the evaluator
 REFERENCE_PARAMS = COMMON_PARAMS + (
     ParamSpec("amplitude", [math.pi / 4] * 2, "Oscillation amplitude A of (5.49) [rad]", 0.0, 6.3),
     ParamSpec("frequency", [math.pi / 4] * 2, "Oscillation frequency omega [rad/s]", 1e-3, 100.0),
     ParamSpec("offset", [math.pi / 4, 0.0], "Oscillation centre [rad]", -6.3, 6.3),
-    ParamSpec("oscillation_end", 48.0, "The oscillation stops at the last trough before this "
-              "time (region A) [s]", 0.0, 1e9),
-    ParamSpec("step_start", [60.0, 120.0], "Start of the first increment [s]", 0.0, 1e9),
-    ParamSpec("step_count", [4.0, 1.0], "Number of increments (whole number)", 0.0, 1000.0),
+    _TIMING["oscillation_end"], _TIMING["step_start"], _TIMING["step_count"],
     ParamSpec("step_size", [math.radians(22.5), math.pi / 2], "Size of each increment [rad]",
               -6.3, 6.3),
-    ParamSpec("step_interval", [8.5, 8.5], "Time between increment starts [s]", 0.0, 1e9),
-    ParamSpec("step_ramp", [4.0, 4.0], "Duration of each minimum-jerk increment [s]", 1e-3, 1e9),
+    _TIMING["step_interval"], _TIMING["step_ramp"],
     ParamSpec("chunk_length", 0.1, "Reference samples are sent in chunks of this length [s]",
               1e-3, 10.0),
     ParamSpec("horizon", 1.0, "How far ahead of the clock the reference is published [s]",

@@ -102,17 +102,18 @@ class RecorderNode(Node):
             return
         t_ns, _lag = receive_time(info, time.time_ns())
         for topic, _relay_ns, message in self.batches.messages(data, self.relayed):
-            self._write(topic, self.plan.types[topic], message, t_ns)
+            self._write_at(topic, self.plan.types[topic], message, t_ns)
 
     def _write(self, topic: str, msgtype: str, data: bytes, info) -> None:
-        """Write one message; ``info``: its message info, or its log time [ns]."""
+        """Write one message at its receive time (``info``: its message info)."""
+        t_ns, lag_ns = receive_time(info, time.time_ns())
+        self.max_lag_ns = max(self.max_lag_ns, lag_ns)
+        self._write_at(topic, msgtype, data, t_ns)
+
+    def _write_at(self, topic: str, msgtype: str, data: bytes, t_ns: int) -> None:
+        """Write one message of this run (recorder_core.RunFilter) at log time ``t_ns``."""
         if not self.runs.keep(topic, data):
             return
-        if isinstance(info, int):
-            t_ns = info
-        else:
-            t_ns, lag_ns = receive_time(info, time.time_ns())
-            self.max_lag_ns = max(self.max_lag_ns, lag_ns)
         try:
             self.sink.write(topic, msgtype, data, t_ns)
         except BagError as exc:

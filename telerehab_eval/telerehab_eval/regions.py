@@ -17,28 +17,18 @@ both to the end of the run and inside D (Table 5.11).
 """
 from __future__ import annotations
 
-from telerehab_common.spec import ParamError, ParamSpec
+from telerehab_common.run_params import REFERENCE_TIMING_PARAMS
+from telerehab_common.spec import ParamError
 
 __all__ = ["REGION_PARAMS", "REGION_KEYS", "TIMED", "reference_timing", "region_starts",
            "format_regions"]
 
 TIMED = ("A", "B", "C", "D")
 
-# The reference's timing parameters (telerehab_control.config, node ``reference``), same
-# names and defaults; the launcher and the in-process engines copy the reference's values
-# into the evaluator (``reference_timing``).
-REGION_PARAMS = (
-    ParamSpec("oscillation_end", 48.0, "The reference's oscillation_end: end of region A "
-              "(Tables 5.1/5.6) [s]", 0.0, 1e9),
-    ParamSpec("step_start", [60.0, 120.0], "The reference's step_start: start of region C "
-              "per joint [s]", 0.0, 1e9),
-    ParamSpec("step_count", [4.0, 1.0], "The reference's step_count per joint (region C)",
-              0.0, 1000.0),
-    ParamSpec("step_interval", [8.5, 8.5], "The reference's step_interval per joint "
-              "(region C) [s]", 0.0, 1e9),
-    ParamSpec("step_ramp", [4.0, 4.0], "The reference's step_ramp per joint: region C ends "
-              "with the last increment [s]", 1e-3, 1e9),
-)
+# The reference's timing parameters (telerehab_common.run_params, the reference node's own
+# table); the launcher and the in-process engines copy the reference's values into the
+# evaluator (``reference_timing``).
+REGION_PARAMS = REFERENCE_TIMING_PARAMS
 REGION_KEYS = tuple(s.name for s in REGION_PARAMS)
 _DEFAULTS = {s.name: s.default for s in REGION_PARAMS}
 

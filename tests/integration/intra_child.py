@@ -17,7 +17,7 @@ TOPIC = "/master/joint_states"
 
 # A plain rclpy process (no telerehab code): takes topic argv[1] (type argv[3], module.Class)
 # raw with the graph's sample QoS until it has argv[2] messages, then prints each message's
-# bytes as hex, one line each. It keeps up with a lockstep graph, which no reader paces:
+# bytes as hex, one line each (argv[2] 0: each as it comes, until stopped). It keeps up with a lockstep graph, which no reader paces:
 # rclpy's events executor and nothing else per message (the writer keeps the last 1000
 # samples for a reader that lags, not more).
 PLAIN_READER = r"""
@@ -32,11 +32,15 @@ node = rclpy.create_node("plain_reader")
 qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 got = []
-node.create_subscription(msg_type, topic, got.append, qos, raw=True)
+def take(data):
+    got.append(data)
+    if not want:
+        print(data.hex(), flush=True)
+node.create_subscription(msg_type, topic, take, qos, raw=True)
 print("ready", flush=True)
 ex = EventsExecutor()
 ex.add_node(node)
-while len(got) < want:
+while not want or len(got) < want:
     ex.spin_once(timeout_sec=0.1)
 print("\n".join(data.hex() for data in got), flush=True)
 rclpy.shutdown()

@@ -3,6 +3,7 @@ leaves the process, and a graph with the path on and off."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -56,33 +57,44 @@ def test_path_off_every_hop_goes_through_dds(domain_id):
     assert r["equal"] and not r["any_same_object"] and r["local_deliveries"] == 0
 
 
+_HEX = re.compile(r"(?:[0-9a-f]{2})+")
 SHORT = ["/**.duration:=3.0", "/**.bilateral_start:=[2.0]", "reference.oscillation_end:=1.0",
          "reference.step_start:=[1.5]", "reference.step_count:=[1.0]",
          "reference.step_interval:=[1.0]", "reference.step_ramp:=[0.3]",
          "master_controller.adaptation_end:=1.0", "slave_controller.adaptation_end:=1.0"]
 
 
-def _site_run(tmp_path, domain_id, name: str, intra: bool, reader_topics=()):
+def _site_run(tmp_path, domain_id, name: str, intra: bool, reader_topics=(), extra=(),
+              samples: int = 3000):
     out = tmp_path / name
     cmd = ["run", "qube-tele", "--compose", "site", "--out", str(out), "--domain-id",
            str(domain_id), "--quiet", "--no-progress", "--no-plot",
-           "--set", f"/**.intra_process:={'true' if intra else 'false'}"]
+           "--set", f"/**.intra_process:={'true' if intra else 'false'}", *extra]
     for s in SHORT:
         cmd += ["--set", s]
-    readers = [ChildProcess([sys.executable, "-c", PLAIN_READER, t, "3000", kind],
+    readers = [ChildProcess([sys.executable, "-c", PLAIN_READER, t, str(samples), kind],
                             node_env(domain_id)) for t, kind in reader_topics]
     try:
         for r in readers:       # subscribed before the graph starts
             _wait_for_line(r, "ready")
         res = telerehab(*cmd, timeout=600)
         assert res.returncode == 0, res.stderr[-3000:]
-        for r in readers:
-            assert r.proc.wait(timeout=60) == 0, r.output[-2000:]
+        for r, (topic, _kind) in zip(readers, reader_topics):
+            if samples:
+                assert r.proc.wait(timeout=60) == 0, r.output[-2000:]
+            else:     # each as it comes: until it has what the bag has
+                n = len(_bag_bytes(out / "bag", topic))
+                deadline = time.monotonic() + 60
+                while (got := sum(1 for x in r.lines if _HEX.fullmatch(x))) < n:
+                    assert time.monotonic() < deadline, f"{got} of {n}: {r.output[-500:]}"
+                    time.sleep(0.01)
     finally:
         for r in readers:
             r.stop()
     metrics = json.loads((out / "metrics.json").read_text())
-    return metrics, out, [[bytes.fromhex(x) for x in r.lines if x != "ready"] for r in readers]
+    # the hex lines (a reader stopped with SIGINT ends with KeyboardInterrupt's lines)
+    return metrics, out, [[bytes.fromhex(x) for x in r.lines if _HEX.fullmatch(x)]
+                          for r in readers]
 
 
 def _wait_for_line(child: ChildProcess, line: str, timeout: float = 60.0) -> None:
@@ -98,27 +110,21 @@ def _bag_bytes(bag, topic: str) -> list[bytes]:
         return [bytes(data) for _t, _type, _ns, data in b.raw_messages([topic])]
 
 
-def test_graph_same_digits_with_the_path_on_and_off_and_readers_elsewhere_see_every_sample(
-        tmp_path, domain_id):
+def test_graph_same_digits_with_the_path_on_and_off(tmp_path, domain_id):
     """qube-tele, one process per site, lockstep: the metrics are the same to the last digit
-    with the local path on and off; with it on, a plain rclpy reader in another process gets
-    every sample of the master's loop topics, byte for byte what the recorder wrote."""
-    on, out_on, (states, ctrl) = _site_run(
-        tmp_path, domain_id, "on", True,
-        [("/master/joint_states", "sensor_msgs.msg.JointState"),
-         ("/master/controller_state", "telerehab_msgs.msg.ControllerState")])
+    with the local path on and off; the bag holds every sample of every loop topic (the
+    slave's through its record relay) and scores as the run did, region by region."""
+    on, out_on, _ = _site_run(tmp_path, domain_id, "on", True)
     off, _out_off, _ = _site_run(tmp_path, domain_id, "off", False)
     assert on["joints"] == off["joints"]
     assert on["joints"][0]["samples"] == 3000
-    assert states == _bag_bytes(out_on / "bag", "/master/joint_states")
-    assert ctrl == _bag_bytes(out_on / "bag", "/master/controller_state")
-    assert len(states) == len(ctrl) == 3000
     seen = read_in_other_process(out_on / "bag")
     assert seen["counts"] == seen["meta"]
     # the slave site's topics came through its record relay (layout site), every sample
     slave = ("/slave/joint_states", "/slave/human_torque", "/slave/command",
              "/slave/controller_state", "/slave/therapist_torque")
     assert {t: seen["counts"][t] for t in slave} == dict.fromkeys(slave, 3000)
+    assert seen["counts"]["/master/joint_states"] == seen["counts"]["/master/controller_state"] == 3000
     recorder_log = (out_on / "logs" / "master_site.log").read_text()
     assert "recorded" in recorder_log and "refused" not in recorder_log
     assert "relaying 5 topics" in (out_on / "logs" / "slave_site.log").read_text()
@@ -128,3 +134,18 @@ def test_graph_same_digits_with_the_path_on_and_off_and_readers_elsewhere_see_ev
     assert offline["joints"] == on["joints"]
     # the live per-region scores (the final Score's regions) are the bag's, region by region
     assert offline["regions"] == on["regions"] and set(on["regions"]["joint1"]) == set("ABCDEF")
+
+
+def test_plain_readers_elsewhere_see_every_sample_byte_for_byte(tmp_path, domain_id):
+    """With the path on, a plain rclpy reader in another process gets every sample of the
+    master's loop topics, byte for byte what the recorder wrote. A reader that lags loses
+    what its writer's keep-last 1000 no longer holds, as with DDS alone; lockstep paces by
+    no reader, so this runs in realtime at 10 ms (300 samples), which leaves the readers
+    the CPU to keep up."""
+    metrics, out, (states,) = _site_run(
+        tmp_path, domain_id, "rt", True, [("/master/joint_states", "sensor_msgs.msg.JointState")],
+        extra=("--mode", "realtime", "--rt-priority", "0", "--set", "/**.period:=0.01"),
+        samples=0)
+    recorded = _bag_bytes(out / "bag", "/master/joint_states")
+    assert len(recorded) == metrics["run"]["plant"]["samples"] > 0
+    assert states == recorded

@@ -43,12 +43,20 @@ def spin_until_exit(executor, logger) -> int:
     return 0
 
 
+def _realtime_setting(node, name: str):
+    """The value of ``node``'s parameter ``name`` when the node runs in realtime, else None
+    (lockstep, or a node without it)."""
+    if not (node.has_parameter("mode") and node.has_parameter(name)):
+        return None
+    if node.get_parameter("mode").value != "realtime":
+        return None
+    return node.get_parameter(name).value
+
+
 def apply_thread_priority(node) -> None:
     """SCHED_FIFO for a realtime node whose ``thread_priority`` asks for it."""
-    if not (node.has_parameter("mode") and node.has_parameter("thread_priority")):
-        return
-    prio = node.get_parameter("thread_priority").value
-    if node.get_parameter("mode").value != "realtime" or not prio:
+    prio = _realtime_setting(node, "thread_priority")
+    if not prio:
         return
     reason = set_fifo_priority(prio)
     if reason:
@@ -60,10 +68,8 @@ def apply_thread_priority(node) -> None:
 def apply_cpu_latency(node) -> None:
     """The PM QoS CPU latency request of a realtime node's process (``cpu_latency_us``,
     process.hold_cpu_latency), held until the process exits; -1 or lockstep: none."""
-    if not (node.has_parameter("mode") and node.has_parameter("cpu_latency_us")):
-        return
-    us = node.get_parameter("cpu_latency_us").value
-    if node.get_parameter("mode").value != "realtime" or us < 0:
+    us = _realtime_setting(node, "cpu_latency_us")
+    if us is None or us < 0:
         return
     reason = hold_cpu_latency(us)
     if reason:
