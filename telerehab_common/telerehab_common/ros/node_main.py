@@ -40,6 +40,13 @@ def spin_until_exit(executor, logger) -> int:
         return done.code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
+    except Exception as exc:
+        # SIGINT/SIGTERM shut the context down while a callback ran: what it did next (a
+        # publish: "publisher's context is invalid") fails; that is the end of the run
+        # (rcl can refuse the publish before rclpy.ok() turns false)
+        if not rclpy.ok(context=executor.context) or "context is invalid" in str(exc):
+            return 0
+        raise
     return 0
 
 
