@@ -142,8 +142,11 @@ def off() -> dict:
 
 
 def latched() -> dict:
-    """A transient-local publisher that publishes once (/telerehab/start): a reader in
-    another process that comes afterwards still gets it, with nothing published since."""
+    """A transient-local publisher that publishes once: a reader in another process that
+    comes afterwards still gets it, with nothing published since. A latched topic of the
+    loop is kept and written when the executor notices the reader; the run's start (an
+    announcement) is written at once, so DDS hands it to the late reader also when the
+    process runs no callbacks any more."""
     import rclpy
     from std_msgs.msg import Header
 
@@ -154,22 +157,34 @@ def latched() -> dict:
     from telerehab_common.ros.qos import LATCHED_QOS
     rclpy.init()
     node = rclpy.create_node("master_plant")
-    pub = publisher(node, Header, "/telerehab/start", LATCHED_QOS)
+    kept = publisher(node, Header, "/test/latched", LATCHED_QOS)
+    start = publisher(node, Header, "/telerehab/start", LATCHED_QOS)
     ex = WaitSetExecutor(intra_process=True)
     ex.add_node(node)
-    start = Header(frame_id="run-1")
-    start.stamp.sec = 7
-    pub.publish(start)                       # nobody elsewhere yet: kept, not written
-    written_before = pub.outbox.dds_writes
-    reader = subprocess.Popen(
-        [sys.executable, "-c", PLAIN_READER, "/telerehab/start", "1", "std_msgs.msg.Header"],
-        stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    msg = Header(frame_id="run-1")
+    msg.stamp.sec = 7
+
+    def reader(topic):
+        return subprocess.Popen(
+            [sys.executable, "-c", PLAIN_READER, topic, "1", "std_msgs.msg.Header"],
+            stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+
+    def got(proc):
+        out, _ = proc.communicate(timeout=60)
+        return ([deserialize_message(bytes.fromhex(x), Header) for x in out.split()
+                 if x != "ready"] == [msg]) and proc.returncode == 0
+
+    kept.publish(msg)                        # nobody elsewhere yet: kept, not written
+    start.publish(msg)                       # written at once
+    res = {"kept_written_before": kept.outbox.dds_writes,
+           "start_written_before": start.outbox.dds_writes}
+    late = reader("/test/latched")
     deadline = time.monotonic() + 60
-    while reader.poll() is None and time.monotonic() < deadline:
+    while late.poll() is None and time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)       # the executor, not a publish, notices the reader
-    out, _ = reader.communicate(timeout=10)
-    got = [deserialize_message(bytes.fromhex(x), Header) for x in out.split() if x != "ready"]
-    return {"written_before": written_before, "got": got == [start], "rc": reader.returncode}
+    res["kept_got"] = got(late)
+    res["start_got"] = got(reader("/telerehab/start"))   # no spin: DDS alone delivers it
+    return res
 
 
 if __name__ == "__main__":

@@ -187,7 +187,8 @@ def test_view_errors_have_the_commands_prefix(domain_id):
 def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_id):
     """The issue's 'RTF 453.39': a second run on the domain of one whose time is 6 s in
     took the first one's start and /clock for its own. It fails with its graph fault and
-    shows no progress of the other run."""
+    shows no progress of the other run, also when the first one found it first and left the
+    domain at once (it hands its start over before it leaves)."""
     # long enough to be still running when the second has started (it is stopped below)
     first = _launch(tmp_path / "A", domain_id, "--duration", "600")
     for line in first.stderr:             # its first progress line: 6 s simulated

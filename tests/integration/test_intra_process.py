@@ -39,10 +39,13 @@ def test_local_path_in_order_once_and_a_reader_elsewhere_gets_every_sample(domai
 
 
 def test_a_latched_sample_published_once_reaches_a_reader_that_comes_later(domain_id):
-    """/telerehab/start is published once: a reader in another process that matches
-    afterwards still gets it (the executor asks for readers elsewhere; no publish does)."""
+    """A latched loop topic published once: a reader in another process that matches
+    afterwards still gets it (the executor asks for readers elsewhere; no publish does).
+    The run's start is written to DDS at once, and reaches a late reader with no callback
+    run since (a second graph on the domain gets it while this one stops)."""
     r = _child("latched", domain_id)
-    assert r["written_before"] == 0 and r["got"] and r["rc"] == 0
+    assert r == {"kept_written_before": 0, "start_written_before": 1, "kept_got": True,
+                 "start_got": True}
 
 
 def test_local_queue_keeps_the_subscriptions_depth(domain_id):

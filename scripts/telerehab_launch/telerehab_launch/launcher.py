@@ -820,6 +820,7 @@ class _Run:
     def supervise(self) -> None:
         """Spin until the run is over; a dead process, a node's fault, a tripped host
         guard or a stall ends it with one line."""
+        from telerehab_common.ros.graph_guard import GRAPH_FAULT
         from telerehab_common.ros.node_main import NodeExit
         monitor, opts, guard = self.monitor, self.opts, self.guard
         while True:
@@ -834,6 +835,8 @@ class _Run:
                 self.executor.spin_once(timeout_sec=0.1)
             except NodeExit as done:
                 if done.code:
+                    if done.reason.startswith(GRAPH_FAULT):
+                        self._hand_over()
                     raise RunError(f"node failed: {done.reason}") from None
             for c in self.children:
                 rc = c.proc.poll()
@@ -853,6 +856,19 @@ class _Run:
             elif time.monotonic() - monitor.last_progress > opts.stall_timeout:
                 raise RunError(f"no progress for {opts.stall_timeout:g} s at t = "
                                f"{monitor.sim_time:.2f} s simulated")
+
+    def _hand_over(self) -> None:
+        """This supervisor found a graph fault: the nodes hand the run's start to the other
+        graph before they stop (graph_guard.hand_over_start), so that it stops too. Once
+        time runs only: a node still starting has published no start (and would not take
+        the signal yet)."""
+        from telerehab_common.ros.graph_guard import HAND_OVER_SIGNAL, hand_over_start
+        if self.monitor.started_wall is None:
+            return
+        for c in self.children:
+            c.signal(HAND_OVER_SIGNAL)
+        if self.composed:
+            hand_over_start(self.composed)
 
     def _over(self) -> bool:
         """The slave site: its plant finished; otherwise the final score is in (and the

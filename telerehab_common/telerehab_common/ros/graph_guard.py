@@ -7,9 +7,16 @@ launcher's composed process alike) a subscription to ``/telerehab/start`` checke
 node subscribes with :data:`~telerehab_common.identity.LOOP_PUBLISHERS`. A violation is
 logged with the offending node's name and ends the node (NodeExit 1, one line): the plant
 stops (no torque), the launcher names the node and the cause.
+
+Both graphs must stop, whichever finds the other first: the one that found it leaves the
+domain at once, and the other's periodic publisher check may never see it. So before a
+process leaves on a graph fault (its own, or the launcher's: :data:`HAND_OVER_SIGNAL`),
+:func:`hand_over_start` makes sure its run's latched ``/telerehab/start`` has reached the
+readers elsewhere (acknowledged), and the other graph's StartCheck names the second run.
 """
 from __future__ import annotations
 
+import signal
 import time
 
 from rclpy.clock import Clock, ClockType
@@ -21,8 +28,14 @@ from ..identity import LOOP_PUBLISHERS, StartCheck, publisher_fault
 from .node_main import NodeExit
 from .qos import LATCHED_QOS
 
-__all__ = ["install_graph_guard", "GraphGuard"]
+__all__ = ["install_graph_guard", "GraphGuard", "GRAPH_FAULT", "HAND_OVER_SIGNAL",
+           "hand_over_start"]
 
+GRAPH_FAULT = "graph fault: "     # how every reason of a GraphGuard begins
+# the launcher's "stop: a graph fault" to its node processes (they hand over the start first)
+HAND_OVER_SIGNAL = signal.SIGUSR1
+
+HAND_OVER = 2.0    # s: a process leaving on a graph fault stays this long for the other graph
 NAME_GRACE = 2.0   # s: how long an extra publisher may stay unnamed before the fault
 SHARED_FOR = 0.25  # s: nodes of one process (a site container) share a topic's answer this long
 
@@ -54,7 +67,7 @@ class GraphGuard:
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _fail(self, reason: str) -> None:
-        raise NodeExit(1, f"graph fault: {reason}")
+        raise NodeExit(1, GRAPH_FAULT + reason)
 
     def on_start(self, msg: Header) -> None:
         reason = self.start.check(stamp_ns(msg.stamp), msg.frame_id)
@@ -93,3 +106,21 @@ def install_graph_guard(node) -> GraphGuard | None:
     if not node.get_parameter("graph_check").value:
         return None
     return GraphGuard(node, node.get_parameter("run_id").value)
+
+
+def hand_over_start(nodes, linger: float = HAND_OVER) -> None:
+    """Before the process of ``nodes`` leaves on a graph fault: it stays on the domain for
+    ``linger`` seconds with its run's ``/telerehab/start`` published (written to DDS at
+    publish, intra.ANNOUNCEMENTS; DDS hands it to every reader matched meanwhile), then
+    waits for the readers' acknowledgements. The fault is found while the other graph's
+    discovery of this one may still be under way (its readers not matched yet, and the
+    matched count cannot tell them from this run's own readers in other processes), so a
+    bounded stay, not a matched count, is what lets the other graph stop too instead of
+    running on after a moment of mixed messages. The plants take no step meanwhile."""
+    from rclpy.duration import Duration
+    pubs = [p for node in nodes for p in node.publishers if p.topic_name == "/telerehab/start"]
+    if not pubs:
+        return
+    time.sleep(linger)
+    for pub in pubs:
+        pub.wait_for_all_acked(Duration(seconds=1.0))

@@ -25,7 +25,8 @@ How (docs/design.md "Intra-process delivery"):
   shared: a published message is not changed afterwards, and a callback does not change what
   it got.
 - DDS is written when the publisher has a matched reader (one elsewhere; checked every
-  REMOTE_CHECK_PERIOD). A transient-local publisher keeps what it delivered only locally (its
+  REMOTE_CHECK_PERIOD), and always for the run's announcements (ANNOUNCEMENTS: the start,
+  the final score). A transient-local publisher keeps what it delivered only locally (its
   QoS depth) and writes that first when a reader elsewhere appears, so a late reader still
   gets the history, as DDS would have given it.
 """
@@ -41,7 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy
 from ..identity import LOOP_PUBLISHERS
 from ..wire import codec_for
 
-__all__ = ["PROFILE", "PROFILE_PROPERTY", "REMOTE_CHECK_PERIOD", "WIRE_TOPICS", "Outbox",
+__all__ = ["ANNOUNCEMENTS", "PROFILE", "PROFILE_PROPERTY", "REMOTE_CHECK_PERIOD", "WIRE_TOPICS", "Outbox",
            "local_info", "queue_for", "setup_process"]
 
 PROFILE = Path(__file__).with_name("fastdds_intra_process.xml")
@@ -52,6 +53,10 @@ REMOTE_CHECK_PERIOD = 0.01    # [s] how often a publisher asks DDS for its match
 # codec, with the topic's layout fixed (wire.TopicLayout); others are taken by rclpy
 WIRE_TOPICS = frozenset(t for t in LOOP_PUBLISHERS if t not in ("/telerehab/start",
                                                                    "/eval/score", "/clock"))
+# a run's announcements, published once: written to DDS at once whoever is there, so that DDS
+# itself keeps them for a reader elsewhere matched later, also once this process has stopped
+# running callbacks (a second graph on the domain must get the start to name the fault)
+ANNOUNCEMENTS = frozenset(("/telerehab/start", "/eval/score"))
 
 
 def setup_process(enabled: bool, environ=os.environ) -> tuple[bool, Optional[str]]:
@@ -103,8 +108,9 @@ class Outbox:
         transient = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.history: Optional[deque] = (
             deque(maxlen=max(1, qos.depth)) if transient else None)
-        self.remote = False
-        self.next_check = 0.0
+        self.always = pub.topic_name in ANNOUNCEMENTS    # DDS is written whoever is there
+        self.remote = self.always
+        self.next_check = float("inf") if self.always else 0.0
         self.dds_writes = 0
 
     def encode(self, msg) -> bytes:

@@ -28,15 +28,33 @@ class NodeExit(Exception):
         self.reason = reason
 
 
-def spin_until_exit(executor, logger) -> int:
+def _leaving(nodes, done: NodeExit | None = None) -> None:
+    """Before a process leaves on a graph fault (``done``, or the launcher's
+    HAND_OVER_SIGNAL when ``done`` is None): the run's start goes to the other graph first
+    (graph_guard.hand_over_start), so that it stops too."""
+    from .graph_guard import GRAPH_FAULT, hand_over_start
+    if done is None or (done.code and done.reason.startswith(GRAPH_FAULT)):
+        set_normal_scheduler()      # a wait, never under RLIMIT_RTTIME
+        hand_over_start(nodes)
+
+
+def spin_until_exit(executor, logger, nodes=()) -> int:
     """Spin until a callback raises NodeExit (its reason goes to ``logger``); returns its
-    code (0 on Ctrl-C)."""
+    code (0 on Ctrl-C). ``nodes``: the process's nodes, for what it does before it leaves;
+    the launcher's HAND_OVER_SIGNAL (a graph fault it found) ends the spin with code 1."""
+    from .graph_guard import HAND_OVER_SIGNAL
+    told: list[int] = []
+    previous = signal.signal(HAND_OVER_SIGNAL, lambda signum, _frame: told.append(signum))
     try:
-        while rclpy.ok(context=executor.context):
+        while rclpy.ok(context=executor.context) and not told:
             executor.spin_once(timeout_sec=0.2)
+        if told:
+            _leaving(nodes)
+            return 1
     except NodeExit as done:
         if done.reason:
             (logger.error if done.code else logger.info)(done.reason)
+        _leaving(nodes, done)
         return done.code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
@@ -47,6 +65,8 @@ def spin_until_exit(executor, logger) -> int:
         if not rclpy.ok(context=executor.context) or "context is invalid" in str(exc):
             return 0
         raise
+    finally:
+        signal.signal(HAND_OVER_SIGNAL, previous)
     return 0
 
 
@@ -126,7 +146,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
         executor = executor_for(node)
         executor.add_node(node)
         apply_gc_freeze(node)
-        code = spin_until_exit(executor, node.get_logger())
+        code = spin_until_exit(executor, node.get_logger(), [node])
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
@@ -163,8 +183,9 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
     stop: list[int] = []
     intra, why_not = setup_process(intra_process)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    from .graph_guard import HAND_OVER_SIGNAL
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
+                for s in (signal.SIGINT, signal.SIGTERM, HAND_OVER_SIGNAL)}
     nodes: dict = {}
     code = 0
     executor = None
@@ -199,6 +220,10 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
             if done.reason:
                 (log.error if done.code else log.info)(done.reason)
             code = done.code
+            _leaving(nodes.values(), done)
+        if HAND_OVER_SIGNAL in stop:       # the launcher found a graph fault
+            code = code or 1
+            _leaving(nodes.values())
         set_normal_scheduler()     # shutting down is no loop: never under RLIMIT_RTTIME
         for name in [n for n in nodes if n.endswith("_plant")]:
             executor.remove_node(nodes[name])
