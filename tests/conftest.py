@@ -3,10 +3,18 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 
 import pytest
 
 _ids = itertools.count()
+
+# The tests stop the processes they start with SIGINT (Ctrl-C). A suite started in the
+# background of a non-interactive shell (`.ci/run &` in a script) inherits SIGINT ignored,
+# and so would every child: Python then installs no KeyboardInterrupt and the child never
+# stops. A handled signal is reset to its default in an exec'd child, an ignored one is not.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
