@@ -820,7 +820,7 @@ class _Run:
     def supervise(self) -> None:
         """Spin until the run is over; a dead process, a node's fault, a tripped host
         guard or a stall ends it with one line."""
-        from telerehab_common.ros.graph_guard import GRAPH_FAULT
+        from telerehab_common.ros.graph_guard import is_graph_fault
         from telerehab_common.ros.node_main import NodeExit
         monitor, opts, guard = self.monitor, self.opts, self.guard
         while True:
@@ -835,7 +835,7 @@ class _Run:
                 self.executor.spin_once(timeout_sec=0.1)
             except NodeExit as done:
                 if done.code:
-                    if done.reason.startswith(GRAPH_FAULT):
+                    if is_graph_fault(done):
                         self._hand_over()
                     raise RunError(f"node failed: {done.reason}") from None
             for c in self.children:

@@ -29,7 +29,7 @@ from .node_main import NodeExit
 from .qos import LATCHED_QOS
 
 __all__ = ["install_graph_guard", "GraphGuard", "GRAPH_FAULT", "HAND_OVER_SIGNAL",
-           "hand_over_start"]
+           "hand_over_start", "is_graph_fault"]
 
 GRAPH_FAULT = "graph fault: "     # how every reason of a GraphGuard begins
 # the launcher's "stop: a graph fault" to its node processes (they hand over the start first)
@@ -106,6 +106,11 @@ def install_graph_guard(node) -> GraphGuard | None:
     if not node.get_parameter("graph_check").value:
         return None
     return GraphGuard(node, node.get_parameter("run_id").value)
+
+
+def is_graph_fault(done: NodeExit) -> bool:
+    """Whether a node ended on a GraphGuard's fault."""
+    return bool(done.code) and done.reason.startswith(GRAPH_FAULT)
 
 
 def hand_over_start(nodes, linger: float = HAND_OVER) -> None:

@@ -42,8 +42,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy
 from ..identity import LOOP_PUBLISHERS
 from ..wire import codec_for
 
-__all__ = ["ANNOUNCEMENTS", "PROFILE", "PROFILE_PROPERTY", "REMOTE_CHECK_PERIOD", "WIRE_TOPICS", "Outbox",
-           "local_info", "queue_for", "setup_process"]
+__all__ = ["ANNOUNCEMENTS", "PROFILE", "PROFILE_PROPERTY", "REMOTE_CHECK_PERIOD", "WIRE_TOPICS",
+           "Outbox", "local_info", "queue_for", "setup_process"]
 
 PROFILE = Path(__file__).with_name("fastdds_intra_process.xml")
 PROFILE_PROPERTY = "fastdds.ignore_local_endpoints"
@@ -108,9 +108,9 @@ class Outbox:
         transient = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.history: Optional[deque] = (
             deque(maxlen=max(1, qos.depth)) if transient else None)
-        self.always = pub.topic_name in ANNOUNCEMENTS    # DDS is written whoever is there
-        self.remote = self.always
-        self.next_check = float("inf") if self.always else 0.0
+        # an announcement: DDS is written whoever is there, never asked again
+        self.remote = pub.topic_name in ANNOUNCEMENTS
+        self.next_check = float("inf") if self.remote else 0.0
         self.dds_writes = 0
 
     def encode(self, msg) -> bytes:

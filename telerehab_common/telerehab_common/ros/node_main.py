@@ -28,12 +28,12 @@ class NodeExit(Exception):
         self.reason = reason
 
 
-def _leaving(nodes, done: NodeExit | None = None) -> None:
-    """Before a process leaves on a graph fault (``done``, or the launcher's
-    HAND_OVER_SIGNAL when ``done`` is None): the run's start goes to the other graph first
+def _leaving(nodes, graph_fault: bool) -> None:
+    """Before a process leaves on a graph fault (a node's, or the launcher's
+    HAND_OVER_SIGNAL): the run's start goes to the other graph first
     (graph_guard.hand_over_start), so that it stops too."""
-    from .graph_guard import GRAPH_FAULT, hand_over_start
-    if done is None or (done.code and done.reason.startswith(GRAPH_FAULT)):
+    from .graph_guard import hand_over_start
+    if graph_fault:
         set_normal_scheduler()      # a wait, never under RLIMIT_RTTIME
         hand_over_start(nodes)
 
@@ -42,19 +42,19 @@ def spin_until_exit(executor, logger, nodes=()) -> int:
     """Spin until a callback raises NodeExit (its reason goes to ``logger``); returns its
     code (0 on Ctrl-C). ``nodes``: the process's nodes, for what it does before it leaves;
     the launcher's HAND_OVER_SIGNAL (a graph fault it found) ends the spin with code 1."""
-    from .graph_guard import HAND_OVER_SIGNAL
+    from .graph_guard import HAND_OVER_SIGNAL, is_graph_fault
     told: list[int] = []
     previous = signal.signal(HAND_OVER_SIGNAL, lambda signum, _frame: told.append(signum))
     try:
         while rclpy.ok(context=executor.context) and not told:
             executor.spin_once(timeout_sec=0.2)
         if told:
-            _leaving(nodes)
+            _leaving(nodes, True)
             return 1
     except NodeExit as done:
         if done.reason:
             (logger.error if done.code else logger.info)(done.reason)
-        _leaving(nodes, done)
+        _leaving(nodes, is_graph_fault(done))
         return done.code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
@@ -183,7 +183,7 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
     stop: list[int] = []
     intra, why_not = setup_process(intra_process)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    from .graph_guard import HAND_OVER_SIGNAL
+    from .graph_guard import HAND_OVER_SIGNAL, is_graph_fault
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM, HAND_OVER_SIGNAL)}
     nodes: dict = {}
@@ -213,6 +213,7 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
         for node in nodes.values():
             executor.add_node(node)
         apply_gc_freeze(first)
+        graph_fault = False
         try:
             while not stop and rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
@@ -220,10 +221,10 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
             if done.reason:
                 (log.error if done.code else log.info)(done.reason)
             code = done.code
-            _leaving(nodes.values(), done)
+            graph_fault = is_graph_fault(done)
         if HAND_OVER_SIGNAL in stop:       # the launcher found a graph fault
-            code = code or 1
-            _leaving(nodes.values())
+            code, graph_fault = code or 1, True
+        _leaving(nodes.values(), graph_fault)
         set_normal_scheduler()     # shutting down is no loop: never under RLIMIT_RTTIME
         for name in [n for n in nodes if n.endswith("_plant")]:
             executor.remove_node(nodes[name])
