@@ -11,6 +11,7 @@ safety limits of section 4.4.2 are part of the law.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,22 +97,32 @@ class AdaptiveImpedanceController:
         self.gains = gains
         self.limits = limits
         self.n = impedance.j.shape[0]
-        self.integral = np.zeros(self.n)          # int r dt
+        self._integral = [0.0] * self.n          # int r dt
         self.fault = ""
+        # per-joint floats of the gains and limits, for the per-sample arithmetic
+        self._gains = tuple(np.broadcast_to(np.asarray(x, dtype=float), (self.n,)).tolist()
+                            for x in (gains.lam, gains.kp, gains.ki, gains.kr, gains.eps,
+                                      limits.torque_max))
+        tol = limits.position_tolerance
+        self._range = (np.broadcast_to(np.asarray(limits.position_min, dtype=float) - tol,
+                                       (self.n,)).tolist(),
+                       np.broadcast_to(np.asarray(limits.position_max, dtype=float) + tol,
+                                       (self.n,)).tolist())
+        self._windup = np.broadcast_to(np.asarray(limits.torque_max, dtype=float)
+                                       / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12),
+                                       (self.n,)).tolist()
 
     def reset(self) -> None:
-        self.integral = np.zeros(self.n)
+        self._integral = [0.0] * self.n
         self.impedance.reset()
         self.fault = ""
 
-    def _outside_range(self, x: np.ndarray, what: str = "") -> str:
+    def _outside_range(self, x, what: str = "") -> str:
         """One line when x leaves [position_min - tolerance, position_max + tolerance]."""
-        lim = self.limits
-        low, high = lim.position_min - lim.position_tolerance, lim.position_max + lim.position_tolerance
-        for i in range(self.n):
-            if not (low[i] <= x[i] <= high[i]):
-                return (f"{what}joint {i + 1} at {np.degrees(x[i]):.1f} deg left the software "
-                        f"range [{np.degrees(low[i]):.1f}, {np.degrees(high[i]):.1f}] deg")
+        for i, (value, low, high) in enumerate(zip(x, *self._range)):
+            if not (low <= value <= high):
+                return (f"{what}joint {i + 1} at {np.degrees(value):.1f} deg left the software "
+                        f"range [{np.degrees(low):.1f}, {np.degrees(high):.1f}] deg")
         return ""
 
     def _check_limits(self, q: np.ndarray, qd: np.ndarray, q_imp: np.ndarray) -> str:
@@ -127,46 +138,58 @@ class AdaptiveImpedanceController:
 
     def update(self, q, qd, ref: Sample, tau_p_meas, tau_net, dt: float,
                adapt: bool = True) -> ControlStep:
-        """Compute u for the measured (q, q'), reference and human torques; advance by dt."""
-        q = np.asarray(q, dtype=float)
-        qd = np.asarray(qd, dtype=float)
-        g = self.gains
+        """Compute u for the measured (q, q'), reference and human torques; advance by dt.
+
+        The arithmetic is per joint on plain floats: on 1-2 joints numpy's call overhead
+        was most of the law's cost (issue #20)."""
+        q, qd, tau_p, tau = (np.asarray(x, dtype=float).tolist()
+                             for x in (q, qd, tau_p_meas, tau_net))
+        rp, rv, ra = (np.asarray(x, dtype=float).tolist()
+                      for x in (ref.position, ref.velocity, ref.acceleration))
+        lam, kp, ki, kr, eps, tmax = self._gains
         imp = self.impedance
-        q_tilde_dd = imp.acceleration(imp.position, imp.velocity, tau_net)       # (5.5)
-        xi = q - ref.position - imp.position                                     # (5.13)
-        xi_dot = qd - ref.velocity - imp.velocity                                # (5.14)
-        v = ref.velocity - g.lam * xi                                            # (5.17)
-        v_dot = ref.acceleration - g.lam * xi_dot                                # (5.18)
-        r = xi_dot + g.lam * xi                                                  # (5.19)
-        a = v_dot + q_tilde_dd
-        b = v + imp.velocity
-        tau_r = g.kr * r / (np.abs(r) + g.eps)                                   # (5.34), smoothed
-        u_raw = (self.estimator.feedforward(q, qd, a, b)                         # (5.16)/(6.7)
-                 - g.kp * r - g.ki * self.integral - tau_r + np.asarray(tau_p_meas, dtype=float))
-        q_imp = ref.position + imp.position                                     # (5.10)
-        qd_imp = ref.velocity + imp.velocity                                    # (5.11)
+        ip, iv = imp.position.tolist(), imp.velocity.tolist()
+        qt_dd = imp.accelerations(ip, iv, tau)                                   # (5.5)
+        xi = [x - y - z for x, y, z in zip(q, rp, ip)]                            # (5.13)
+        xi_dot = [x - y - z for x, y, z in zip(qd, rv, iv)]                       # (5.14)
+        v = [y - g * e for y, g, e in zip(rv, lam, xi)]                           # (5.17)
+        v_dot = [y - g * e for y, g, e in zip(ra, lam, xi_dot)]                   # (5.18)
+        r = [ed + g * e for ed, g, e in zip(xi_dot, lam, xi)]                     # (5.19)
+        a = [x + y for x, y in zip(v_dot, qt_dd)]
+        b = [x + y for x, y in zip(v, iv)]
+        tau_r = [k * x / (abs(x) + e) for k, x, e in zip(kr, r, eps)]            # (5.34), smoothed
+        ff = self.estimator.feedforward(q, qd, a, b)                             # (5.16)/(6.7)
+        u_raw = [f - p * x - i * s - t + h
+                 for f, p, x, i, s, t, h in zip(ff, kp, r, ki, self._integral, tau_r, tau_p)]
+        q_imp = [x + y for x, y in zip(rp, ip)]                                   # (5.10)
+        qd_imp = [x + y for x, y in zip(rv, iv)]                                  # (5.11)
         if not self.fault:
             self.fault = self._check_limits(q, qd, q_imp)
-        if not np.isfinite(u_raw).all() and not self.fault:
+        if not self.fault and not all(map(math.isfinite, u_raw)):
             self.fault = "control law produced a non-finite command"
         if self.fault:
-            u = np.zeros(self.n)
+            u = [0.0] * self.n
             adapt = False
         else:
-            u = np.clip(u_raw, -self.limits.torque_max, self.limits.torque_max)
-        saturated = bool((np.abs(u_raw) > self.limits.torque_max).any())
+            u = [min(max(x, -m), m) for x, m in zip(u_raw, tmax)]
+        saturated = any(abs(x) > m for x, m in zip(u_raw, tmax))
         estimates = self.estimator.values()
         h = min(dt, self.max_step)
         if adapt:
             self.estimator.adapt(q, qd, a, b, r, h)                             # (5.44)/(6.35-6.36)
         if not self.fault:
-            self.integral = self.integral + r * h
             # Anti-windup: the integral term alone never asks for more than the motor limit.
-            bound = self.limits.torque_max / np.maximum(g.ki, 1e-12)
-            self.integral = np.clip(self.integral, -bound, bound)
-        imp.step(tau_net, dt)
-        return ControlStep(u, u_raw, q_imp, qd_imp, xi, xi_dot, r, saturated, adapt,
+            self._integral = [min(max(s + x * h, -w), w)
+                              for s, x, w in zip(self._integral, r, self._windup)]
+        imp.step(tau, dt)
+        return ControlStep(np.array(u), np.array(u_raw), np.array(q_imp), np.array(qd_imp),
+                           np.array(xi), np.array(xi_dot), np.array(r), saturated, adapt,
                            estimates, self.fault)
+
+    @property
+    def integral(self) -> np.ndarray:
+        """int r dt (clipped for anti-windup)."""
+        return np.array(self._integral)
 
 
 def make_estimator(kind: str, n_joints: int, *, gamma=None, initial=None, m_centers=None,

@@ -9,6 +9,8 @@ a = v' + q~''_tau_net and b = v + q~'_tau_net, and adapts itself from the slidin
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["QubeRegressor", "TwoLinkRegressor", "SlotineLiEstimator", "RbfEstimator",
@@ -21,7 +23,11 @@ class QubeRegressor:
     names = ("m", "c")
 
     def __call__(self, q, qd, a, b) -> np.ndarray:
-        return np.array([[a[0], b[0]]])
+        return np.array(self.rows(q, qd, a, b))
+
+    def rows(self, q, qd, a, b) -> list[list[float]]:
+        """Y as rows of plain floats."""
+        return [[a[0], b[0]]]
 
 
 class TwoLinkRegressor:
@@ -34,11 +40,15 @@ class TwoLinkRegressor:
     names = ("a1", "a2", "a3")
 
     def __call__(self, q, qd, a, b) -> np.ndarray:
-        c2, s2 = np.cos(q[1]), np.sin(q[1])
+        return np.array(self.rows(q, qd, a, b))
+
+    def rows(self, q, qd, a, b) -> list[list[float]]:
+        """Y of (5.32) as rows of plain floats."""
+        c2, s2 = math.cos(q[1]), math.sin(q[1])
         y12 = (2 * a[0] + a[1]) * c2 - (qd[1] * b[0] + (qd[0] + qd[1]) * b[1]) * s2
         y22 = a[0] * c2 + qd[0] * b[0] * s2
-        return np.array([[a[0], y12, a[1]],
-                         [0.0, y22, a[0] + a[1]]])                   # (5.32)
+        return [[a[0], y12, a[1]],
+                [0.0, y22, a[0] + a[1]]]                             # (5.32)
 
 
 class SlotineLiEstimator:
@@ -51,14 +61,18 @@ class SlotineLiEstimator:
         if self.p.shape != self.gamma_inv.shape:
             raise ValueError("gamma and initial estimates must have one entry per parameter")
         self.names = tuple(regressor.names)
+        self._gamma_inv = self.gamma_inv.tolist()
 
-    def feedforward(self, q, qd, a, b) -> np.ndarray:
-        """Y p^ = M^ a + C^ b, eq. (5.28)."""
-        return self.regressor(q, qd, a, b) @ self.p
+    def feedforward(self, q, qd, a, b) -> list[float]:
+        """Y p^ = M^ a + C^ b, eq. (5.28), per joint (plain floats)."""
+        p = self.p.tolist()
+        return [sum(y * x for y, x in zip(row, p)) for row in self.regressor.rows(q, qd, a, b)]
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
         """p^ += -Gamma^-1 Y^T r dt, eq. (5.44)."""
-        self.p = self.p - dt * self.gamma_inv * (self.regressor(q, qd, a, b).T @ r)
+        y = self.regressor.rows(q, qd, a, b)
+        y_t_r = [sum(row[j] * x for row, x in zip(y, r)) for j in range(len(self._gamma_inv))]
+        self.p = np.array([p - dt * g * e for p, g, e in zip(self.p.tolist(), self._gamma_inv, y_t_r)])
 
     def values(self) -> np.ndarray:
         return self.p.copy()
@@ -103,10 +117,10 @@ class RbfEstimator:
         phi_c = gaussian_layer(np.concatenate([q, qd]), self.c_centers, self.width)
         return self.w_m @ phi_m, self.w_c @ phi_c, phi_m, phi_c
 
-    def feedforward(self, q, qd, a, b) -> np.ndarray:
+    def feedforward(self, q, qd, a, b) -> list[float]:
         m_hat, c_hat, phi_m, phi_c = self.matrices(q, qd)
         self._last = (m_hat, c_hat, phi_m, phi_c, np.array(q), np.array(qd))
-        return m_hat @ a + c_hat @ b
+        return (m_hat @ a + c_hat @ b).tolist()
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
         """Weight laws (6.35)-(6.36) with the signs of the Lyapunov proof."""

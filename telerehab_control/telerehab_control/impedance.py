@@ -31,6 +31,7 @@ class ImpedanceModel:
         self.k = np.asarray(stiffness, dtype=float)
         if np.any(self.j <= 0) or np.any(self.b < 0) or np.any(self.k < 0):
             raise ValueError("impedance J must be > 0 and B, K >= 0")
+        self._jbk = (self.j.tolist(), self.b.tolist(), self.k.tolist())
         self.position = np.zeros_like(self.j)   # q~_tau_net
         self.velocity = np.zeros_like(self.j)   # q~_tau_net'
         self.max_step = 0.5 / float(np.max(self.fastest_pole()))
@@ -47,30 +48,45 @@ class ImpedanceModel:
         return np.maximum(np.where(disc >= 0.0, real, np.sqrt(self.k / self.j)), 1e-9)
 
     def acceleration(self, position, velocity, tau_net) -> np.ndarray:
-        """q~'' = (-tau_net - B q~' - K q~) / J, eq. (5.5)."""
-        return (-np.asarray(tau_net) - self.b * velocity - self.k * position) / self.j
+        """q~'' of (5.5), arrays in and out."""
+        return np.array(self.accelerations(*(np.asarray(x, dtype=float).tolist()
+                                             for x in (position, velocity, tau_net))))
+
+    def accelerations(self, position: list[float], velocity: list[float],
+                      tau_net: list[float]) -> list[float]:
+        """q~'' = (-tau_net - B q~' - K q~) / J, eq. (5.5), per joint on plain floats (the
+        controller calls it five times a sample: numpy's call overhead on 1-2 element
+        arrays was most of its cost)."""
+        return [(-t - b * v - k * p) / j
+                for j, b, k, p, v, t in zip(self._jbk[0], self._jbk[1], self._jbk[2],
+                                            position, velocity, tau_net)]
 
     def step(self, tau_net, dt: float) -> np.ndarray:
         """Advance by dt with tau_net held; returns q~'' at the start of the step."""
-        tau = np.asarray(tau_net, dtype=float)
+        tau = np.asarray(tau_net, dtype=float).tolist()
         n = max(1, int(np.ceil(dt / self.max_step - 1e-9)))
         first = self._rk4(tau, dt / n)
         for _ in range(n - 1):
             self._rk4(tau, dt / n)
-        return first
+        return np.array(first)
 
-    def _rk4(self, tau: np.ndarray, dt: float) -> np.ndarray:
-
-        def f(p, v):
-            return v, self.acceleration(p, v, tau)
-
-        p0, v0 = self.position, self.velocity
-        k1p, k1v = f(p0, v0)
-        k2p, k2v = f(p0 + 0.5 * dt * k1p, v0 + 0.5 * dt * k1v)
-        k3p, k3v = f(p0 + 0.5 * dt * k2p, v0 + 0.5 * dt * k2v)
-        k4p, k4v = f(p0 + dt * k3p, v0 + dt * k3v)
-        self.position = p0 + dt / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
-        self.velocity = v0 + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    def _rk4(self, tau: list[float], dt: float) -> list[float]:
+        """One classical RK4 step of (5.5) for every joint (the joints are independent)."""
+        f = self.accelerations
+        p0, v0 = self.position.tolist(), self.velocity.tolist()
+        half = 0.5 * dt
+        k1p, k1v = v0, f(p0, v0, tau)
+        p, v = [x + half * k for x, k in zip(p0, k1p)], [x + half * k for x, k in zip(v0, k1v)]
+        k2p, k2v = v, f(p, v, tau)
+        p, v = [x + half * k for x, k in zip(p0, k2p)], [x + half * k for x, k in zip(v0, k2v)]
+        k3p, k3v = v, f(p, v, tau)
+        p, v = [x + dt * k for x, k in zip(p0, k3p)], [x + dt * k for x, k in zip(v0, k3v)]
+        k4p, k4v = v, f(p, v, tau)
+        w = dt / 6.0
+        self.position = np.array([x + w * (a + 2 * b + 2 * c + d)
+                                  for x, a, b, c, d in zip(p0, k1p, k2p, k3p, k4p)])
+        self.velocity = np.array([x + w * (a + 2 * b + 2 * c + d)
+                                  for x, a, b, c, d in zip(v0, k1v, k2v, k3v, k4v)])
         return k1v
 
     def reset(self) -> None:

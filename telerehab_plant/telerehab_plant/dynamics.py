@@ -7,6 +7,7 @@
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,11 +57,14 @@ class PlanarTwoLink:
         self._m22 = p.m2 * p.lc2**2 + p.i2
         self._coupling = p.m2 * p.l1 * p.lc2
 
+    def _inertia(self, c2: float) -> tuple[float, float]:
+        """m11 and m12 of M(q) for cos(q2) = c2, eq. (3.7) and (3.9); m22 (3.8) is constant."""
+        return (self._m11_const + 2.0 * self._coupling * c2,                # (3.7)
+                self._coupling * c2 + self._m22)                            # (3.9)
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Inertia matrix M(q), eq. (3.7)-(3.9)."""
-        c2 = np.cos(q[1])
-        m11 = self._m11_const + 2.0 * self._coupling * c2          # (3.7)
-        m12 = self._coupling * c2 + self._m22                      # (3.9)
+        m11, m12 = self._inertia(math.cos(q[1]))
         return np.array([[m11, m12], [m12, self._m22]])            # (3.8) on the diagonal
 
     def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -75,8 +79,33 @@ class PlanarTwoLink:
         return np.array([[2.0 * s, s], [s, 0.0]])
 
     def acceleration(self, q: np.ndarray, qd: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        """Forward dynamics q'' = M^-1 (torque - C q')."""
-        return np.linalg.solve(self.mass_matrix(q), torque - self.coriolis_matrix(q, qd) @ qd)
+        """Forward dynamics q'' = M^-1 (torque - C q'), arrays in and out."""
+        qd1, qd2 = qd.tolist()
+        t1, t2 = np.asarray(torque, dtype=float).tolist()
+        return np.array(self.acceleration_of(float(q[1]), qd1, qd2, t1, t2))
+
+    def acceleration_of(self, q2: float, qd1: float, qd2: float, t1: float, t2: float
+                        ) -> tuple[float, float]:
+        """Forward dynamics of (3.6), q'' = M^-1 (torque - C q'), on plain floats (the
+        plant's RK4 calls it four times a sample: numpy's call overhead on 2-element arrays
+        was most of its cost). M is symmetric positive definite; the 2 x 2 system is solved
+        by elimination with partial pivoting, as LAPACK's LU does."""
+        c2, s2 = math.cos(q2), math.sin(q2)
+        m11, m12 = self._inertia(c2)
+        m22 = self._m22
+        h = self._coupling * s2                                          # (3.10)
+        r1 = t1 - ((-h * qd2) * qd1 + (-h * (qd1 + qd2)) * qd2)          # torque - C q'
+        r2 = t2 - (h * qd1) * qd1
+        return _solve2(m11, m12, m12, m22, r1, r2)
+
+
+def _solve2(a: float, b: float, c: float, d: float, r1: float, r2: float) -> tuple[float, float]:
+    """x of [[a, b], [c, d]] x = [r1, r2] by Gaussian elimination with partial pivoting."""
+    if abs(c) > abs(a):
+        a, b, c, d, r1, r2 = c, d, a, b, r2, r1
+    m = c / a
+    x2 = (r2 - m * r1) / (d - m * b)
+    return (r1 - b * x2) / a, x2
 
 
 @dataclass(frozen=True)

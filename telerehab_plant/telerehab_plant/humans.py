@@ -1,7 +1,9 @@
 """Human models (thesis sections 4.3.2-4.3.4). No ROS imports."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -17,8 +19,20 @@ class KelvinVoigtPatient:
     rest: np.ndarray
 
     def torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Visco-elastic torque K_p (q - q_o) + D_p q' of (4.3)."""
-        return self.stiffness * (q - self.rest) + self.damping * qd
+        """Visco-elastic torque of (4.3), arrays in and out."""
+        return np.array(self.torques(np.asarray(q, dtype=float).tolist(),
+                                     np.asarray(qd, dtype=float).tolist()))
+
+    def torques(self, q: list[float], qd: list[float]) -> list[float]:
+        """Visco-elastic torque K_p (q - q_o) + D_p q' of (4.3), per joint on plain floats
+        (the plant's RK4 calls it four times a sample)."""
+        return [k * (x - x0) + d * v for k, d, x0, x, v in zip(*self._per_joint, q, qd)]
+
+    @cached_property
+    def _per_joint(self) -> tuple[list[float], list[float], list[float]]:
+        return (np.asarray(self.stiffness, dtype=float).tolist(),
+                np.asarray(self.damping, dtype=float).tolist(),
+                np.asarray(self.rest, dtype=float).tolist())
 
 
 @dataclass(frozen=True)
@@ -35,23 +49,47 @@ class PhmiCoupling:
     sensor_position: np.ndarray
 
     def sensor_forces(self, qe, qde, qp, qdp) -> np.ndarray:
-        """Cuff forces F_i = k_i ds_i + d_i ds_i', ds_i = l_si (q_ei - q_pi); (4.4)-(4.7)."""
+        """Cuff forces of (4.4)-(4.7), arrays in and out."""
+        return np.array(self.forces(*(np.asarray(x, dtype=float).tolist()
+                                      for x in (qe, qde, qp, qdp))))
+
+    def forces(self, qe: list[float], qde: list[float], qp: list[float], qdp: list[float]
+               ) -> list[float]:
+        """Cuff forces F_i = k_i ds_i + d_i ds_i', ds_i = l_si (q_ei - q_pi); (4.4)-(4.7),
+        per cuff on plain floats (the plant's RK4 calls it four times a sample)."""
+        return [kl * (a - b) + dl * (va - vb)
+                for kl, dl, a, b, va, vb in zip(*self._gains, qe, qp, qde, qdp)]
+
+    @cached_property
+    def _gains(self) -> tuple[list[float], list[float]]:
+        """k_i l_si and d_i l_si."""
         ls = self.sensor_position
-        return self.stiffness * ls * (qe - qp) + self.damping * ls * (qde - qdp)
+        return (np.asarray(self.stiffness * ls, dtype=float).tolist(),
+                np.asarray(self.damping * ls, dtype=float).tolist())
+
+    @cached_property
+    def _lever(self) -> list[float]:
+        return np.asarray(self.sensor_position, dtype=float).tolist()
 
     def joint_torque(self, forces: np.ndarray, q: np.ndarray, l1: float) -> np.ndarray:
-        """Joint torques J1^T F1 + J2^T F2 of (4.16)-(4.18) for a body with angles q.
+        """Joint torques of (4.16)-(4.18), arrays in and out."""
+        f = np.asarray(forces, dtype=float).tolist()
+        return np.array(self.joint_torques(f, float(q[1]) if len(f) == 2 else 0.0, l1))
+
+    def joint_torques(self, forces: list[float], q2: float, l1: float) -> list[float]:
+        """Joint torques J1^T F1 + J2^T F2 of (4.16)-(4.18) for a body whose second joint
+        is at q2 (plain floats).
 
         The cuff forces act perpendicular to their links (4.10)-(4.11); projecting the
         Jacobians (4.16)-(4.17) on those directions leaves the lever arms below. The sign
         follows tau_p of (4.1): positive when the exoskeleton is ahead of the arm, i.e. a
         torque that resists the exoskeleton's positive motion.
         """
-        ls = self.sensor_position
-        if forces.shape[0] == 1:
-            return ls * forces
+        ls = self._lever
+        if len(forces) == 1:
+            return [ls[0] * forces[0]]
         f1, f2 = forces
-        return np.array([ls[0] * f1 + (l1 * np.cos(q[1]) + ls[1]) * f2, ls[1] * f2])
+        return [ls[0] * f1 + (l1 * math.cos(q2) + ls[1]) * f2, ls[1] * f2]
 
 
 @dataclass

@@ -43,14 +43,12 @@ class JointLimits:
     def range_fault(self, q: np.ndarray) -> str:
         """One line when a joint is past a hard stop by more than position_tolerance (the
         stops can no longer hold it: something drives it harder than any limit allows)."""
-        low = self.position_min - self.position_tolerance
-        high = self.position_max + self.position_tolerance
-        for i, x in enumerate(np.asarray(q, dtype=float)):
-            if not (low[i] <= x <= high[i]):
+        tol = self.position_tolerance
+        for i, (x, (low, high)) in enumerate(zip(np.asarray(q, dtype=float).tolist(), self._range)):
+            if not (low - tol <= x <= high + tol):
                 return (f"joint {i + 1} at {np.degrees(x):.1f} deg is beyond its hard stops "
-                        f"[{np.degrees(self.position_min[i]):.1f}, "
-                        f"{np.degrees(self.position_max[i]):.1f}] deg by more than "
-                        f"{np.degrees(self.position_tolerance):.1f} deg")
+                        f"[{np.degrees(low):.1f}, {np.degrees(high):.1f}] deg by more than "
+                        f"{np.degrees(tol):.1f} deg")
         return ""
 
     @cached_property
@@ -59,15 +57,21 @@ class JointLimits:
                          np.asarray(self.position_max, dtype=float).tolist()))
 
     def stop_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Reaction torque of the end stops (zero inside the range). Inside the range (every
-        step of a run but a stop) the zeros come without numpy's element-wise work (the
-        arithmetic below would give zeros too, up to the sign of a zero)."""
-        if all(low <= x <= high for x, (low, high) in zip(q.tolist(), self._range)):
-            return np.zeros(len(self._range))
-        over = np.maximum(q - self.position_max, 0.0)
-        under = np.minimum(q - self.position_min, 0.0)
-        engaged = (over > 0.0) | (under < 0.0)
-        return -self.stop_stiffness * (over + under) - self.stop_damping * qd * engaged
+        """Reaction torque of the end stops (zero inside the range), arrays in and out."""
+        return np.array(self.stop_torques(np.asarray(q, dtype=float).tolist(),
+                                          np.asarray(qd, dtype=float).tolist()))
+
+    def stop_torques(self, q: list[float], qd: list[float]) -> list[float]:
+        """Reaction torque of the end stops per joint, on plain floats: a spring-damper
+        -k (q - limit) - d q' while a joint is past a limit, zero inside the range."""
+        out = []
+        for x, v, (low, high) in zip(q, qd, self._range):
+            if low <= x <= high:
+                out.append(0.0)
+            else:
+                past = x - high if x > high else x - low
+                out.append(-self.stop_stiffness * past - self.stop_damping * v)
+        return out
 
 
 @dataclass
@@ -142,10 +146,11 @@ class QubeMasterPlant(_Plant):
         return np.array([self.patient.rest[0], 0.0])
 
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        q, qd = x[0:1], x[1:2]
-        tau_p = self.patient.torque(q, qd)
-        torque = u - tau_p + self.limits.stop_torque(q, qd)          # (4.1)
-        return np.array([qd[0], self.model.acceleration(qd[0], torque[0])])
+        q, qd = x.tolist()
+        (tau_p,) = self.patient.torques([q], [qd])
+        (stop,) = self.limits.stop_torques([q], [qd])
+        torque = float(u[0]) - tau_p + stop                          # (4.1)
+        return np.array([qd, self.model.acceleration(qd, torque)])
 
     def measure(self) -> Measurement:
         q, qd = self.x[0:1].copy(), self.x[1:2].copy()
@@ -173,6 +178,8 @@ class ExoMasterPlant(_Plant):
         self.patient = patient
         self.phmi = phmi
         self.viscous_friction = np.zeros(2) if viscous_friction is None else viscous_friction
+        self._friction = np.asarray(self.viscous_friction, dtype=float).tolist()
+        self._l1_exo, self._l1_arm = float(exo.l1), float(arm.l1)
         super().__init__(limits, noise, seed, substeps)
 
     def initial_state(self) -> np.ndarray:
@@ -183,15 +190,19 @@ class ExoMasterPlant(_Plant):
         return self.phmi.sensor_forces(x[0:2], x[2:4], x[4:6], x[6:8])
 
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        qe, qde, qp, qdp = x[0:2], x[2:4], x[4:6], x[6:8]
-        forces = self._cuff_forces(x)
-        tau_on_exo = self.phmi.joint_torque(forces, qe, self.exo.params.l1)        # (4.18)
-        tau_on_arm = self.phmi.joint_torque(forces, qp, self.arm.params.l1)
-        exo_torque = (u - tau_on_exo - self.viscous_friction * qde                 # (4.1)
-                      + self.limits.stop_torque(qe, qde))
-        arm_torque = tau_on_arm - self.patient.torque(qp, qdp)                     # (4.3)
-        return np.concatenate([qde, self.exo.acceleration(qe, qde, exo_torque),
-                               qdp, self.arm.acceleration(qp, qdp, arm_torque)])
+        """The state derivative, on plain floats (RK4 calls it four times a sample)."""
+        s = x.tolist()
+        qe, qde, qp, qdp = s[0:2], s[2:4], s[4:6], s[6:8]
+        forces = self.phmi.forces(qe, qde, qp, qdp)
+        on_exo = self.phmi.joint_torques(forces, qe[1], self._l1_exo)             # (4.18)
+        on_arm = self.phmi.joint_torques(forces, qp[1], self._l1_arm)
+        stops = self.limits.stop_torques(qe, qde)
+        exo_torque = [ui - te - b * v + st                                           # (4.1)
+                      for ui, te, b, v, st in zip(u.tolist(), on_exo, self._friction, qde, stops)]
+        patient = self.patient.torques(qp, qdp)
+        arm_torque = [ta - tp for ta, tp in zip(on_arm, patient)]                    # (4.3)
+        return np.array([qde[0], qde[1], *self.exo.acceleration_of(qe[1], *qde, *exo_torque),
+                         qdp[0], qdp[1], *self.arm.acceleration_of(qp[1], *qdp, *arm_torque)])
 
     def measure(self) -> Measurement:
         x = self.x
@@ -223,7 +234,8 @@ class SlavePlant(_Plant):
         self.viscous_friction = (np.zeros(self.n_joints) if viscous_friction is None
                                  else np.asarray(viscous_friction, dtype=float))
         self.rest = np.zeros(self.n_joints) if rest is None else np.asarray(rest, dtype=float)
-        self.tau_t = np.zeros(self.n_joints)
+        self._friction = self.viscous_friction.tolist()
+        self._hold(np.zeros(self.n_joints))
         super().__init__(limits, noise, seed, substeps)
 
     def initial_state(self) -> np.ndarray:
@@ -234,19 +246,27 @@ class SlavePlant(_Plant):
         non-finite). Returns True when it had to be clipped."""
         t = np.asarray(tau_t, dtype=float)
         if not np.isfinite(t).all():
-            self.tau_t = np.zeros(self.n_joints)
+            self._hold(np.zeros(self.n_joints))
             return True
         limit = self.limits.human_torque_max
         clipped = t if limit is None else np.clip(t, -limit, limit)
-        self.tau_t = clipped
+        self._hold(clipped)
         return bool((clipped != t).any())
 
+    def _hold(self, tau_t: np.ndarray) -> None:
+        self.tau_t = tau_t
+        self._tau_t = tau_t.tolist()
+
     def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The state derivative, on plain floats (RK4 calls it four times a sample)."""
         n = self.n_joints
-        q, qd = x[:n], x[n:]
-        torque = u - self.tau_t - self.viscous_friction * qd + self.limits.stop_torque(q, qd)  # (4.2)
+        s = x.tolist()
+        q, qd = s[:n], s[n:]
+        stops = self.limits.stop_torques(q, qd)
+        torque = [ui - tt - b * v + st                                               # (4.2)
+                  for ui, tt, b, v, st in zip(u.tolist(), self._tau_t, self._friction, qd, stops)]
         if self.exo is not None:
-            return np.concatenate([qd, self.exo.acceleration(q, qd, torque)])
+            return np.array([*qd, *self.exo.acceleration_of(q[1], *qd, *torque)])
         return np.array([qd[0], self.qube.acceleration(qd[0], torque[0])])
 
     def measure(self) -> Measurement:
