@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -61,8 +62,12 @@ def test_future_stamped_command_is_never_held(domain_id):
         for _ in range(20):
             pub.publish(_cmd(future, [5.0]))
             t.executor.spin_once(timeout_sec=0.01)
-        t.spin_until(lambda: len(states) > n + 200, 10, "the plant to go on")
-        assert all(s.effort[0] == 0.5 for s in states[n + 5:])
+        t.spin_until(lambda: len(states) > n + 200 and states[-1].effort[0] == 0.5, 10,
+                     "the plant to go on with the controller's commands")
+        # the future command is never applied; a zero is the watchdog's, when this process
+        # stalled longer than command_timeout (seen once in CI on a loaded machine)
+        after = Counter(s.effort[0] for s in states[n + 5:])
+        assert set(after) <= {0.5, 0.0}, after
         answering["on"] = False
         n = len(states)
         t.spin_until(lambda: len(states) > n and states[-1].effort[0] == 0.0, 10,
