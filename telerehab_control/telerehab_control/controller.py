@@ -82,6 +82,11 @@ class ControlStep:
     extra: dict = field(default_factory=dict)
 
 
+def _per_joint(values, n: int) -> list[float]:
+    """A scalar or per-joint parameter as n plain floats."""
+    return np.broadcast_to(np.asarray(values, dtype=float), (n,)).tolist()
+
+
 class AdaptiveImpedanceController:
     """One controller instance; call :meth:`update` once per control period."""
 
@@ -100,17 +105,13 @@ class AdaptiveImpedanceController:
         self._integral = [0.0] * self.n          # int r dt
         self.fault = ""
         # per-joint floats of the gains and limits, for the per-sample arithmetic
-        self._gains = tuple(np.broadcast_to(np.asarray(x, dtype=float), (self.n,)).tolist()
-                            for x in (gains.lam, gains.kp, gains.ki, gains.kr, gains.eps,
-                                      limits.torque_max))
+        self._gains = tuple(_per_joint(x, self.n) for x in (
+            gains.lam, gains.kp, gains.ki, gains.kr, gains.eps, limits.torque_max))
         tol = limits.position_tolerance
-        self._range = (np.broadcast_to(np.asarray(limits.position_min, dtype=float) - tol,
-                                       (self.n,)).tolist(),
-                       np.broadcast_to(np.asarray(limits.position_max, dtype=float) + tol,
-                                       (self.n,)).tolist())
-        self._windup = np.broadcast_to(np.asarray(limits.torque_max, dtype=float)
-                                       / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12),
-                                       (self.n,)).tolist()
+        self._range = (_per_joint(np.asarray(limits.position_min, dtype=float) - tol, self.n),
+                       _per_joint(np.asarray(limits.position_max, dtype=float) + tol, self.n))
+        self._windup = _per_joint(np.asarray(limits.torque_max, dtype=float)
+                                  / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12), self.n)
 
     def reset(self) -> None:
         self._integral = [0.0] * self.n

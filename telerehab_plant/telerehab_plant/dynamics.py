@@ -69,9 +69,13 @@ class PlanarTwoLink:
 
     def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Coriolis/centrifugal matrix C(q, q'), eq. (3.6) with h of (3.10)."""
-        h = self._coupling * np.sin(q[1])                          # (3.10)
-        return np.array([[-h * qd[1], -h * (qd[0] + qd[1])],
-                         [h * qd[0], 0.0]])
+        c11, c12, c21 = self._coriolis(math.sin(q[1]), float(qd[0]), float(qd[1]))
+        return np.array([[c11, c12], [c21, 0.0]])
+
+    def _coriolis(self, s2: float, qd1: float, qd2: float) -> tuple[float, float, float]:
+        """C11, C12, C21 of C(q, q') for sin(q2) = s2, eq. (3.6) with h of (3.10); C22 = 0."""
+        h = self._coupling * s2                                     # (3.10)
+        return -h * qd2, -h * (qd1 + qd2), h * qd1
 
     def mass_matrix_rate(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """dM/dt along a motion; used to check skew-symmetry of M' - 2C (Property 2)."""
@@ -93,9 +97,9 @@ class PlanarTwoLink:
         c2, s2 = math.cos(q2), math.sin(q2)
         m11, m12 = self._inertia(c2)
         m22 = self._m22
-        h = self._coupling * s2                                          # (3.10)
-        r1 = t1 - ((-h * qd2) * qd1 + (-h * (qd1 + qd2)) * qd2)          # torque - C q'
-        r2 = t2 - (h * qd1) * qd1
+        c11, c12, c21 = self._coriolis(s2, qd1, qd2)
+        r1 = t1 - (c11 * qd1 + c12 * qd2)                                # torque - C q'
+        r2 = t2 - c21 * qd1
         return _solve2(m11, m12, m12, m22, r1, r2)
 
 
