@@ -529,7 +529,8 @@ def main() -> int:
                          "path on, off or both (none: one process per node, no local path)")
     ap.add_argument("--relay", choices=("both", "on", "off"), default="both",
                     help="lockstep runs of the bilateral scenarios in layout site with the "
-                         "slave site's record relay on, off or both (docs/design.md \"The "
+                         "sites' record relays on, off or both (off: the recorder in the master "
+                         "site's process; docs/design.md \"The "
                          "record relay\")")
     ap.add_argument("--no-codec", action="store_true", help="skip the per-message costs")
     ap.add_argument("--rt-periods", default="0.001",

@@ -40,10 +40,10 @@ RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("output", "", "Bag folder to create (must not exist yet)"),
     ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (a topic of "
               "the graph's table is subscribed at start-up, another once it appears in the graph)"),
-    ParamSpec("relay_topic", "", "Topic of telerehab_msgs/RecordBatch batches of a "
-              "record_relay node in another process (issue #20; empty: none): the messages "
+    ParamSpec("relay_topics", [""], "Topics of telerehab_msgs/RecordBatch batches of "
+              "record_relay nodes in other processes (issue #20; empty: none): the messages "
               "of relayed_topics come in them, at the time their batch arrives"),
-    ParamSpec("relayed_topics", [""], "Topics of ``topics`` that come through relay_topic "
+    ParamSpec("relayed_topics", [""], "Topics of ``topics`` that come through relay_topics "
               "instead of a subscription of their own"),
     ParamSpec("discover_period", 0.1, "Period of the look for new topics in the graph [s]",
               0.01, 10.0),

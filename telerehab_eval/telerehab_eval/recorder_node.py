@@ -52,16 +52,19 @@ class RecorderNode(Node):
         self.closed = False
         self.max_lag_ns = 0                   # longest receive-to-write delay seen
         self.runs = RunFilter(p["run_id"], self.get_logger().warning)   # only this run's
-        relay = p["relay_topic"]
+        relays = [t for t in p["relay_topics"] if t]
         self.relayed = ({t for t in p["relayed_topics"] if t} & set(self.plan.wanted)
-                        if relay else set())
-        self.batches = BatchReader(relay, self.get_logger().error)
+                        if relays else set())
+        # relay topic -> its batches' reader (relay_core.BatchReader)
+        self.batches = {relay: BatchReader(relay, self.get_logger().error)
+                        for relay in (relays if self.relayed else ())}
         for topic, msgtype in self.plan.at_start():
             self._create(topic, msgtype, *start_qos(topic, p["queue_depth"]),
                          subscribe=topic not in self.relayed)
-        if self.relayed:
+        for relay, reader in self.batches.items():
             self.subs[relay] = self.create_subscription(
-                RecordBatch, relay, self._on_batch, RELAY_QOS, raw=True,
+                RecordBatch, relay, lambda data, info, r=reader: self._on_batch(r, data, info),
+                RELAY_QOS, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         wall = Clock(clock_type=ClockType.STEADY_TIME)   # discovery runs on /clock-less time
         self.create_timer(p["discover_period"], self.discover, clock=wall)
@@ -94,14 +97,14 @@ class RecorderNode(Node):
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.get_logger().debug(f"recording {topic} ({msgtype})")
 
-    def _on_batch(self, data: bytes, info) -> None:
-        """A batch of the relay: each message of a relayed topic, written at the time the
+    def _on_batch(self, reader: BatchReader, data: bytes, info) -> None:
+        """A batch of a relay: each message of a relayed topic, written at the time the
         batch arrived (so the bag's log times stay in the order written; a refused batch
         or message is counted and named, never half-written: relay_core.BatchReader)."""
         if self.closed:
             return
         t_ns, _lag = receive_time(info, time.time_ns())
-        for topic, _relay_ns, message in self.batches.messages(data, self.relayed):
+        for topic, _relay_ns, message in reader.messages(data, self.relayed):
             self._write_at(topic, self.plan.types[topic], message, t_ns)
 
     def _write(self, topic: str, msgtype: str, data: bytes, info) -> None:
@@ -147,8 +150,8 @@ class RecorderNode(Node):
                     break
                 if taken is None:
                     break
-                if topic == self.batches.topic:
-                    self._on_batch(*taken)
+                if topic in self.batches:
+                    self._on_batch(self.batches[topic], *taken)
                 else:
                     self._write(topic, self.plan.types[topic], *taken)
                 n += 1
@@ -177,11 +180,12 @@ class RecorderNode(Node):
             self.sink.close()
         except BagError as exc:
             return self.get_logger().error(f"recording stopped: {exc}")
-        topics = len(self.subs) - (1 if self.relayed else 0) + len(self.relayed)
+        topics = len(self.subs) - len(self.batches) + len(self.relayed)
+        refused = "; ".join(r for r in (b.report() for b in self.batches.values()) if r)
         self.get_logger().info(summary(self.sink.message_count, topics,
                                        self.output, self.max_lag_ns,
                                        self.plan.silent(self.sink.counts),
-                                       self.runs.report(), self.batches.report()))
+                                       self.runs.report(), refused))
 
     def destroy_node(self):
         self.close()

@@ -147,11 +147,13 @@ def test_site_layout_equals_in_process(tmp_path, domain_id):
         {k: j[k] for k in KEYS} for j in ref]
     assert metrics["joints"][0]["tp_max_nm"] > 0.1          # alpha = 1: the therapist is felt
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
-    assert set(logs) == {"master_site", "slave_site"}
+    assert set(logs) == {"master_site", "slave_site", "recorder"}   # (the recorder alone:
+    # the sites' record relays feed it, docs/design.md "The record relay")
     # each node logs under its own name in the shared process
     assert "[therapist]" in logs["slave_site"] and "[master_plant]" in logs["master_site"]
     assert not any("Traceback" in text for text in logs.values())
-    assert set(metrics["run"]["cpu_us_per_sample"]) == {"launcher", "master_site", "slave_site"}
+    assert set(metrics["run"]["cpu_us_per_sample"]) == {"launcher", "master_site", "slave_site",
+                                                         "recorder"}
     seen = read_in_other_process(out / "bag")
     assert seen["counts"] == seen["meta"]
     assert seen["counts"]["/master/joint_states"] == seen["counts"]["/slave/joint_states"] == 8000

@@ -181,7 +181,8 @@ def test_dead_node_fails_fast_and_nothing_is_left(tmp_path, domain_id):
     assert _children_of(out) == []
 
 
-@pytest.mark.parametrize("layout, processes", [("none", NODES_OF_RUN), ("site", 1)])
+# layout site: the master site, and the recorder that its record relay feeds
+@pytest.mark.parametrize("layout, processes", [("none", NODES_OF_RUN), ("site", 2)])
 def test_ctrl_c_stops_everything(tmp_path, domain_id, layout, processes):
     out = tmp_path / "int"
     proc, _ = _start_launcher(out, domain_id, layout)
@@ -201,8 +202,11 @@ def test_dead_site_process_fails_fast_and_nothing_is_left(tmp_path, domain_id):
     out = tmp_path / "killsite"
     proc, _ = _start_launcher(out, domain_id, "site")
     pids = _children_of(out)
-    assert len(pids) == 1
-    os.kill(pids[0], signal.SIGKILL)
+    assert len(pids) == 2            # the master site, the recorder
+    site = [p for p in pids if "--node master_plant" in
+            Path(f"/proc/{p}/cmdline").read_text().replace("\0", " ")]
+    assert len(site) == 1
+    os.kill(site[0], signal.SIGKILL)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0
     assert "node master_site was killed by SIGKILL" in err

@@ -123,14 +123,18 @@ def test_graph_same_digits_with_the_path_on_and_off(tmp_path, domain_id):
     assert on["joints"][0]["samples"] == 3000
     seen = read_in_other_process(out_on / "bag")
     assert seen["counts"] == seen["meta"]
-    # the slave site's topics came through its record relay (layout site), every sample
+    # each site's topics came through its record relay (layout site) to the recorder's own
+    # process, every sample
     slave = ("/slave/joint_states", "/slave/human_torque", "/slave/command",
              "/slave/controller_state", "/slave/therapist_torque")
-    assert {t: seen["counts"][t] for t in slave} == dict.fromkeys(slave, 3000)
-    assert seen["counts"]["/master/joint_states"] == seen["counts"]["/master/controller_state"] == 3000
-    recorder_log = (out_on / "logs" / "master_site.log").read_text()
+    master = ("/master/joint_states", "/master/human_torque", "/master/command",
+              "/master/controller_state", "/master/tau_net", "/master/tau_refl",
+              "/slave/reference")
+    assert {t: seen["counts"][t] for t in slave + master} == dict.fromkeys(slave + master, 3000)
+    recorder_log = (out_on / "logs" / "recorder.log").read_text()
     assert "recorded" in recorder_log and "refused" not in recorder_log
     assert "relaying 5 topics" in (out_on / "logs" / "slave_site.log").read_text()
+    assert "master_record_relay] relaying" in (out_on / "logs" / "master_site.log").read_text()
     res = telerehab("score", str(out_on / "bag"), "--json")
     assert res.returncode == 0, res.stderr
     offline = json.loads(res.stdout)

@@ -23,6 +23,16 @@ def test_site_layout_puts_each_node_in_its_site_process_once():
     assert "channel" in moved["slave_site"] and "channel" not in moved["master_site"]
 
 
+def test_with_the_master_sites_relay_the_recorder_is_a_process_of_its_own():
+    nodes = list(load("qube-tele").nodes) + ["recorder", "master_record_relay", "record_relay"]
+    groups = dict(process_groups(nodes, "site"))
+    assert set(groups) == {"master_site", "slave_site", "recorder"}
+    assert groups["recorder"] == ["recorder"]
+    assert "master_record_relay" in groups["master_site"]
+    assert "record_relay" in groups["slave_site"]
+    assert sorted(n for g in groups.values() for n in g) == sorted(nodes)
+
+
 def test_other_layouts():
     nodes = list(load("qube-single").nodes) + ["recorder"]
     assert process_groups(nodes, "none") == [(n, [n]) for n in nodes]

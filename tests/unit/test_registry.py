@@ -42,8 +42,10 @@ def test_the_table_of_kinds():
     assert NODES["slave_plant"].cls == "SlavePlantNode"
     assert NODES["slave_plant"].builder == "telerehab_plant.config:build_master_plant"
     assert {n for n, k in NODES.items() if not k.sim_time} == {"master_plant", "slave_plant",
-                                                               "recorder", "record_relay"}
-    assert {n for n, k in NODES.items() if not k.builder} == {"evaluator", "recorder",
-                                                              "therapist", "record_relay"}
+                                                               "recorder", "record_relay",
+                                                               "master_record_relay"}
+    assert {n for n, k in NODES.items() if not k.builder} == {
+        "evaluator", "recorder", "therapist", "record_relay", "master_record_relay"}
+    assert NODES["master_record_relay"] == NODES["record_relay"]
     assert ros_args("channel", "p.yaml", "lockstep")[-2:] == ["-p", "use_sim_time:=true"]
     assert "use_sim_time:=true" not in ros_args("master_plant", "p.yaml", "lockstep")

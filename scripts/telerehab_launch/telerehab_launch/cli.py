@@ -399,7 +399,8 @@ def _add_run_parser(sub) -> None:
                    help="override a parameter (YAML value); NODE may be /** for all nodes")
     p.add_argument("--compose", nargs="?", const="all", default="auto", choices=LAYOUTS,
                    help="process layout: none (one process per node), site (one process "
-                        "per site, its nodes on one executor), one (every node in one such "
+                        "per site, its nodes on one executor, and the recorder alone), one "
+                        "(every node in one such "
                         "process), all (every node in this process; the bare flag); auto "
                         "(default): one in lockstep, site in realtime")
     p.add_argument("--domain-id", type=_int_in(0, 232), metavar="0-232",

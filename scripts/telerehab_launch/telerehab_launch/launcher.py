@@ -41,6 +41,8 @@ __all__ = ["RunOptions", "RunError", "RunInputError", "claim_output", "prepare",
 LAUNCHER_NODE = "telerehab_launcher"
 RECORDER = "recorder"
 RELAY = "record_relay"     # the slave site's relay of its recorded topics (issue #20)
+MASTER_RELAY = "master_record_relay"   # the master site's, to the recorder's own process
+RELAYS = {"master": MASTER_RELAY, "slave": RELAY}
 _PLANT_TOPICS = ("/master/joint_states", "/master/human_torque", "/slave/joint_states",
                  "/slave/human_torque")
 LAYOUTS = ("auto", "none", "site", "one", "all")
@@ -67,8 +69,11 @@ def process_groups(started: list[str], compose: str, channel_site: str = "master
         return [("graph", list(started))]
     from .site import SITE_NODES
     groups = []
+    # with the master site's relay, the recorder is a process of its own (its writes off
+    # the master site's core: docs/design.md "The record relay")
+    alone = {RECORDER} if MASTER_RELAY in started else set()
     for role in ("master", "slave"):
-        mine = set(SITE_NODES[role]) | ({"channel"} if channel_site == role else set())
+        mine = (set(SITE_NODES[role]) | ({"channel"} if channel_site == role else set())) - alone
         names = [n for n in started if n in mine]
         if names:
             groups.append((f"{role}_site", names))
@@ -158,14 +163,18 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set(node, param, value)
     if RECORDER in sc.nodes and sc.get(RECORDER, "topics") is None:
         sc.set(RECORDER, "topics", _recorded_topics(sc))
-    relayed = _relayed_topics(sc, opts)
-    if relayed:
-        sc.nodes.append(RELAY)
-        sc.params.setdefault(RELAY, {})
-        sc.set(RELAY, "topics", list(relayed))     # (own lists: the YAML has no aliases)
-        sc.set(RELAY, "relay_topic", relay_topic("slave"))
-        sc.set(RECORDER, "relay_topic", relay_topic("slave"))
-        sc.set(RECORDER, "relayed_topics", list(relayed))
+    relays = _relayed_topics(sc, opts)          # site -> the topics its relay forwards
+    for site, topics in relays.items():
+        sc.nodes.append(RELAYS[site])
+        sc.params.setdefault(RELAYS[site], {})
+        sc.set(RELAYS[site], "topics", list(topics))   # (own lists: the YAML has no aliases)
+        sc.set(RELAYS[site], "relay_topic", relay_topic(site))
+    relayed = [t for topics in relays.values() for t in topics]
+    if relays:
+        sc.set(RECORDER, "relay_topics", [relay_topic(site) for site in relays])
+        sc.set(RECORDER, "relayed_topics", relayed)
+    if "master" in relays:     # the recorder alone: its writes are no part of the loop, so
+        sc.set(RECORDER, "thread_priority", 0)   # its bursts never hold a site off a core
     # what the evaluator writes into the score
     if "evaluator" in sc.nodes:
         sc.set("evaluator", "scenario", sc.name + (f"-case{opts.case}" if opts.case else ""))
@@ -190,9 +199,12 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
             # listens to every plant topic of the graph)
             mine = [t for t in recorded if plant == "master_plant" or t.startswith("/slave/")]
             recorder = RECORDER
-            if relayed and plant == "master_plant":   # the relay's batches reach the recorder
-                mine = [t for t in mine if t not in relayed] + [relay_topic("slave")]
-            elif relayed:                              # the relay takes the slave's topics
+            if relays and plant == "master_plant":   # the relays' batches reach the recorder
+                # (the master site's relay is a node of the master plant's own process,
+                # subscribed from its constructor on, before any callback runs)
+                mine = ([t for t in mine if t not in relayed]
+                        + [relay_topic(site) for site in relays])
+            elif "slave" in relays:                    # the relay takes the slave's topics
                 recorder = RELAY
             if plant in sc.nodes and mine:
                 sc.set(plant, "recorder_node", recorder)
@@ -223,23 +235,37 @@ def _regions(score) -> dict:
     return out
 
 
-def _relayed_topics(sc: Scenario, opts: RunOptions) -> list[str]:
-    """The recorded topics the slave site's record relay forwards to the recorder (issue
-    #20): those published by the slave site's nodes, when the slave site is a process of
-    its own on this host (layout ``site`` of ``telerehab run``). Else none: in one process
-    the local path hands the recorder every message anyway; with one process per node a
-    relay would add a hop; a site of ``telerehab site`` does not know whether the other
-    site records. ``--set recorder.relayed_topics:="['']"`` (any value given) records every
-    topic directly, for comparison."""
+def _relayed_topics(sc: Scenario, opts: RunOptions) -> dict[str, list[str]]:
+    """Per site (master, slave), the recorded topics its record relay forwards to the
+    recorder in batches (issue #20), when the sites are processes of their own (layout
+    ``site``). The master site's relay (this host runs the master site): the per-sample
+    topics of the master site's nodes, and the recorder is then a process of its own
+    (process_groups); the run's announcements (/telerehab/start, the final score) reach it
+    over DDS as they do every reader elsewhere. The slave site's relay: the topics of the
+    slave site's nodes, only with both sites on this host (``telerehab run``): a site of
+    ``telerehab site`` does not know whether the other site records. None in one process
+    (the local path hands the recorder every message anyway) or with one process per node
+    (a relay would add a hop). ``--set recorder.relayed_topics:="['']"`` (any value given)
+    records every topic directly, for comparison."""
+    from telerehab_common.ros.intra import ANNOUNCEMENTS
     from .site import SITE_NODES
-    if RECORDER not in sc.nodes or "slave_plant" not in sc.nodes or opts.site is not None:
-        return []
-    if sc.get(RECORDER, "relayed_topics") is not None:
-        return []
+    if RECORDER not in sc.nodes or sc.get(RECORDER, "relayed_topics") is not None:
+        return {}
     if default_layout(opts.compose, sc.get(GLOBAL, "mode", "lockstep")) != "site":
-        return []
-    slave = set(SITE_NODES["slave"])
-    return [t for t in sc.get(RECORDER, "topics") if PUBLISHERS.get(t) in slave]
+        return {}
+    here = ("master", "slave") if opts.site is None else (
+        ("master",) if opts.site.role == "master" else ())
+    channel = opts.site.channel if opts.site is not None else "master"
+    out = {}
+    for site in here:
+        if f"{site}_plant" not in sc.nodes:
+            continue
+        nodes = set(SITE_NODES[site]) | ({"channel"} if channel == site else set())
+        topics = [t for t in sc.get(RECORDER, "topics")
+                  if PUBLISHERS.get(t) in nodes and t not in ANNOUNCEMENTS]
+        if topics:
+            out[site] = topics
+    return out
 
 
 def _run_id(opts: RunOptions) -> str:

@@ -47,8 +47,10 @@ NODES = {
     "slave_controller": _CONTROLLER,
     # recording (issue #4): added by the launcher to every run unless --no-record
     "recorder": _kind("telerehab_eval", "recorder", "RECORDER_PARAMS", sim_time=False),
-    # the slave site's relay of its recorded topics (issue #20): added by the launcher
+    # the sites' relays of their recorded topics (issue #20): added by the launcher
     "record_relay": _kind("telerehab_eval", "record_relay", "RELAY_PARAMS", sim_time=False),
+    "master_record_relay": _kind("telerehab_eval", "record_relay", "RELAY_PARAMS",
+                                 sim_time=False),
     "therapist": _kind("telerehab_plant", "therapist", "THERAPIST_PARAMS"),
 }
 

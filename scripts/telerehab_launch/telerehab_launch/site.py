@@ -33,7 +33,7 @@ __all__ = ["SITE_NODES", "SiteOptions", "SiteError", "ClockProbe", "compare",
 ROLES = ("master", "slave")
 SITE_NODES = {
     "master": ("master_plant", "master_controller", "reference", "synthesis", "evaluator",
-               "recorder"),
+               "recorder", "master_record_relay"),
     "slave": ("slave_plant", "slave_controller", "therapist", "record_relay"),
 }
 # parameters that may differ between the hosts (not part of the shared hash)
@@ -41,6 +41,10 @@ SITE_NODES = {
 # master plant, which sees the whole graph
 _LOCAL = {"thread_priority", "cpu_latency_us", "expected_nodes", "output", "run_id", "recorder_node",
           "recorded_topics"}
+
+
+# nodes of one site's recording, whatever the other site does
+_LOCAL_NODES = {"recorder", "record_relay", "master_record_relay"}
 
 
 class SiteError(RuntimeError):
@@ -103,10 +107,10 @@ class SiteOptions:
 
 
 def shared_hash(values: dict[str, dict]) -> str:
-    """sha256 prefix of every parameter both sites must agree on (recorder, priorities and
-    the start-up node list are local)."""
+    """sha256 prefix of every parameter both sites must agree on (the recorder and the
+    record relays, priorities and the start-up node list are local)."""
     doc = {node: {k: v for k, v in sorted(p.items()) if k not in _LOCAL}
-           for node, p in sorted(values.items()) if node != "recorder"}
+           for node, p in sorted(values.items()) if node not in _LOCAL_NODES}
     text = json.dumps(doc, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
