@@ -33,13 +33,10 @@ RUNS = [  # (scenario, controller, strategy, case), as the reproduce table's job
 
 def trace(job, duration: float) -> np.ndarray:
     from telerehab_launch.bilateral_sim import simulate_bilateral
-    from telerehab_launch.reproduce import _overrides
-    from telerehab_launch.scenario import load
+    from telerehab_launch.reproduce import job_scenario
     from telerehab_launch.simulate import simulate_single
 
-    sc = load(job.scenario)
-    for node, param, value in _overrides(job, sc, quick=False):
-        sc.set(node, param, value)
+    sc = job_scenario(job, quick=False)
     sc.set("/**", "duration", duration)
     run = simulate_bilateral if job.bilateral else simulate_single
     return run(sc, record=True)["trace"]

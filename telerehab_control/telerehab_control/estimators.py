@@ -62,15 +62,24 @@ class SlotineLiEstimator:
             raise ValueError("gamma and initial estimates must have one entry per parameter")
         self.names = tuple(regressor.names)
         self._gamma_inv = self.gamma_inv.tolist()
+        self._last = None         # (inputs, Y) of the last regressor evaluation
+
+    def _rows(self, q, qd, a, b) -> list[list[float]]:
+        """Y(q, q', a, b); a control step asks twice (feedforward, then adapt) for the same
+        inputs, and gets the rows of the first evaluation the second time."""
+        key = (tuple(q), tuple(qd), tuple(a), tuple(b))
+        if self._last is None or self._last[0] != key:
+            self._last = (key, self.regressor.rows(q, qd, a, b))
+        return self._last[1]
 
     def feedforward(self, q, qd, a, b) -> list[float]:
         """Y p^ = M^ a + C^ b, eq. (5.28), per joint (plain floats)."""
         p = self.p.tolist()
-        return [sum(y * x for y, x in zip(row, p)) for row in self.regressor.rows(q, qd, a, b)]
+        return [sum(y * x for y, x in zip(row, p)) for row in self._rows(q, qd, a, b)]
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
         """p^ += -Gamma^-1 Y^T r dt, eq. (5.44)."""
-        y = self.regressor.rows(q, qd, a, b)
+        y = self._rows(q, qd, a, b)
         y_t_r = [sum(row[j] * x for row, x in zip(y, r)) for j in range(len(self._gamma_inv))]
         self.p = np.array([p - dt * g * e for p, g, e in zip(self.p.tolist(), self._gamma_inv, y_t_r)])
 

@@ -20,10 +20,13 @@ from std_msgs.msg import Header
 from harness import REPO, NodeProcess, PeerNode, read_in_other_process, telerehab
 from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_msgs.msg import JointTorque
+from telerehab_plant.config import PLANT_NODE_PARAMS
 
 from test_cli_runs import _children_of, _start_launcher
 
 SCENARIO = REPO / "scripts" / "telerehab_launch" / "config"
+# the plant's own rule for keeping real time (below it a run stops itself)
+_MIN_RTF = next(s.default for s in PLANT_NODE_PARAMS if s.name == "min_rtf")
 
 
 def _plant(domain_id, scenario, *extra, node="master_plant", exe="master_plant",
@@ -215,8 +218,8 @@ def test_realtime_run_never_starves_the_host():
     assert probe.returncode == 0, probe.stderr[-2000:]
     got = json.loads(probe.stdout[:probe.stdout.rindex("}") + 1])
     assert got["heartbeat_max_gap_s"] < 1.0, got
-    if got["exit_code"] == 0:
-        assert got["real_time_factor"] >= 0.9, got
+    if got["exit_code"] == 0:      # it kept real time by the plant's own rule (min_rtf)
+        assert got["real_time_factor"] >= _MIN_RTF, got
     else:
         line = got["last_line"]
         assert line.startswith("telerehab: error: ") and (

@@ -110,6 +110,23 @@ def test_arii_adaptation_law():
     np.testing.assert_allclose(est.feedforward(q, qd, a, b), y @ est.values(), rtol=1e-12)
 
 
+def test_arii_adaptation_after_a_feedforward_uses_the_rows_of_its_own_inputs():
+    """adapt() after feedforward() of the same inputs equals adapt() alone, and after
+    feedforward() of other inputs it uses its own (the regressor rows are reused only for
+    the same q, q', a, b)."""
+    q, qd = np.array([0.3, 0.7]), np.array([0.2, -0.5])
+    a, b, r = np.array([1.0, -2.0]), np.array([0.5, 0.4]), np.array([0.03, -0.02])
+    make = lambda: make_estimator("arii", 2, gamma=[0.02, 1.0, 2.0],  # noqa: E731
+                                  initial=[0.1, 0.01, 0.003])
+    alone, same, other = make(), make(), make()
+    alone.adapt(q, qd, a, b, r, DT)
+    same.feedforward(q, qd, a, b)
+    same.adapt(q, qd, a, b, r, DT)
+    other.feedforward(q + 0.1, qd, a, b)
+    other.adapt(q, qd, a, b, r, DT)
+    assert same.values().tolist() == alone.values().tolist() == other.values().tolist()
+
+
 def test_rbf_network_and_weight_law():
     est = estimator("rbfnn")
     rng = np.random.default_rng(0)

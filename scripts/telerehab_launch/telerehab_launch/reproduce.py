@@ -160,22 +160,25 @@ def _overrides(job: Job, sc, quick: bool, extra=()) -> list[tuple[str, str, obje
     return sets + list(extra)
 
 
+def job_scenario(job: Job, quick: bool, extra=()):
+    """A job's scenario, loaded, with its overrides set."""
+    sc = load(job.scenario)
+    for node, param, value in _overrides(job, sc, quick, extra):
+        sc.set(node, param, value)
+    return sc
+
+
 def check_job(job: Job, quick: bool, extra=()) -> None:
     """The parameter check of ``telerehab run`` (registry.validate) on a job's scenario
     with its overrides: ScenarioError or ParamError (one line) naming what is refused."""
     from .registry import validate
-    sc = load(job.scenario)
-    for node, param, value in _overrides(job, sc, quick, extra):
-        sc.set(node, param, value)
-    validate(sc)
+    validate(job_scenario(job, quick, extra))
 
 
 def _inprocess(job: Job, quick: bool, extra=()) -> dict:
     from .bilateral_sim import simulate_bilateral
     from .simulate import simulate_single
-    sc = load(job.scenario)
-    for node, param, value in _overrides(job, sc, quick, extra):
-        sc.set(node, param, value)
+    sc = job_scenario(job, quick, extra)
     if job.bilateral:
         r = simulate_bilateral(sc)
         return {"joints": r["joints"], "regions": r["regions"],
