@@ -159,10 +159,12 @@ class ControllerCore:
                     self.states.pop(ns)
                     self.torques.pop(ns, None)
         for ns in sorted(self.states):
+            if self._stale(ns):
+                continue
             if not self._has_inputs(ns):
                 break
             if not self._has_ref(ns):
-                if self.refs and min(self.refs) > ns:     # its reference will never come
+                if self._ref_passed(ns):
                     why = self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
                     self.states.pop(ns)
                     self.torques.pop(ns, None)
@@ -175,6 +177,29 @@ class ControllerCore:
                 out.append(step)
         self._prune()
         return out
+
+    def _ref_passed(self, ns: int) -> bool:
+        """The reference of sample ``ns`` will never come: one of a later stamp is in
+        (references come in stamp order). Those of samples at or before the last one stepped
+        do not count: one left by a sample whose state was refused would otherwise hold a
+        sample without a reference forever."""
+        cut = self.grid.stamp(self.last_k) if self.last_k >= 0 else -1
+        later = [x for x in self.refs if x > cut]
+        return bool(later) and min(later) > ns
+
+    def _stale(self, ns: int) -> bool:
+        """A state of a sample at or before the last one stepped is refused (logged, no
+        command) as soon as it comes, whether its other parts came or not: its torque may
+        have been pruned already (_prune), and in lockstep a stale state waiting for it
+        would hold every later sample behind it."""
+        if self.last_k < 0 or self.grid.tick(ns) > self.last_k:
+            return False
+        self.states.pop(ns)
+        for pending in (self.torques, self.tau_nets, self.refs):
+            pending.pop(ns, None)
+        self._bad("sample", InputError(
+            f"stale or repeated stamp (sample {self.grid.tick(ns)} after {self.last_k})"))
+        return True
 
     def _prune(self) -> None:
         if len(self.states) > _MAX_PENDING:
@@ -195,9 +220,6 @@ class ControllerCore:
             future_stamp(ns, self.host.now_ns(), FUTURE_HORIZON_NS, "sample")
         except InputError as exc:
             self._bad("sample", exc)
-            return None
-        if k <= self.last_k:
-            self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
             return None
         topic = None
         if self.source == "topic":
