@@ -30,7 +30,7 @@ Reports, in one run on this machine:
     the answered fraction and the command lag, CPU per sample;
   * what one wake-up costs here (``--no-wake-costs`` skips it): CPU per tick of a bare Python
     loop sleeping to deadlines, of an empty rclpy timer on our executor, and of one rcl wait
-    that finds nothing, normal scheduler and SCHED_FIFO; and the publishing thread's CPU per
+    that finds nothing (on 40 subscriptions and on 1), normal scheduler and SCHED_FIFO; and the publishing thread's CPU per
     write with no reader, one in the same process, one or two in other processes;
 and the graph rates as fractions of the ceiling. Run it with the venv's Python
 (scripts/bootstrap.sh first).
@@ -348,11 +348,11 @@ if kind == "timer":                       # an empty timer callback on our execu
     while ticks[0] < n:
         ex.spin_once(0.1)
     print((time.process_time() - c0) / ticks[0] * 1e6)
-else:                                     # one rcl wait on 40 subscriptions, none ready
+else:                                     # one rcl wait on 40 (or 1) subscriptions, none ready
     from rclpy._rclpy_pybind11 import WaitSet
     from sensor_msgs.msg import JointState
     subs = [node.create_subscription(JointState, f"wake_cost_{i}", lambda m: None, 10)
-            for i in range(40)]
+            for i in range(40 if kind == "wait0" else 1)]
     ws = WaitSet(len(subs), 0, 0, 0, 0, 0, node.context.handle)
     c0 = time.process_time()
     for _ in range(n):
@@ -371,8 +371,8 @@ def wake_costs(domain: int, priority: int = 50) -> list[dict]:
     rclpy loops of ``_WAKE_COST``."""
     env = _ros_env(domain)
     rows = []
-    for kind in ("sleep", "timer", "wait0"):
-        for period in ((0.001,) if kind == "wait0" else (0.001, 0.005)):
+    for kind in ("sleep", "timer", "wait0", "wait1"):
+        for period in ((0.001,) if kind.startswith("wait") else (0.001, 0.005)):
             row = {"kind": kind, "period_ms": period * 1e3}
             for name, fifo in (("normal", 0), ("fifo", priority)):
                 if kind == "sleep":
@@ -450,7 +450,8 @@ def publish_costs(domain: int) -> list[dict]:
 
 _WAKE_KINDS = {"sleep": "bare Python loop sleeping to deadlines (no ROS)",
                "timer": "empty rclpy timer callback, WaitSetExecutor",
-               "wait0": "one rcl wait finding nothing, 40 subscriptions (no period)"}
+               "wait0": "one rcl wait finding nothing, 40 subscriptions (no period)",
+               "wait1": "one rcl wait finding nothing, 1 subscription (no period)"}
 
 
 def wake_floor(period: float = 0.001, priority: int = 50, samples: int = 5000) -> dict:
@@ -637,7 +638,7 @@ def main() -> int:
         print("| loop | period [ms] | normal scheduler | SCHED_FIFO 50 |")
         print("|---|---|---|---|")
         for w in results["wake_costs"]:
-            period = f"{w['period_ms']:g}" if w["kind"] != "wait0" else "-"
+            period = f"{w['period_ms']:g}" if not w["kind"].startswith("wait") else "-"
             print(f"| {_WAKE_KINDS[w['kind']]} | {period} | {w['normal']:.1f} | {w['fifo']:.1f} |")
         print("CPU of one JointState write at 1 kHz [us] (publishing thread), by its readers:")
         print("| readers in this process | readers in other processes | publish CPU [us] |")

@@ -1,7 +1,7 @@
 """One case of tests/integration/test_intra_process.py in a process of its own (the local
 path needs the DDS participant set up before rclpy.init): prints one JSON line.
 
-    python intra_child.py order|depth|off|latched      (ROS_DOMAIN_ID from the environment)
+    python intra_child.py order|depth|off|latched|remote_fed      (ROS_DOMAIN_ID from the environment)
 """
 from __future__ import annotations
 
@@ -121,6 +121,54 @@ def order() -> dict:
     return out
 
 
+# A plain rclpy publisher in another process: once it has a reader, publishes argv[2]
+# JointStates on argv[1] (transient-local, so all of them reach the reader) and stays until
+# its stdin closes.
+PLAIN_WRITER = r"""
+import sys, rclpy
+from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
+from sensor_msgs.msg import JointState
+topic, n = sys.argv[1], int(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node("plain_writer")
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+pub = node.create_publisher(JointState, topic, qos)
+while pub.get_subscription_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.01)
+for k in range(n):
+    js = JointState(name=["elbow"], position=[0.1 * k])
+    js.header.stamp.nanosec = k
+    pub.publish(js)
+print("sent", flush=True)
+sys.stdin.read()
+rclpy.shutdown()
+"""
+
+
+def remote_fed() -> dict:
+    """Which subscriptions every wait includes: none while every publisher of their topics
+    is in this process, the topic's once a publisher elsewhere appears; what it sent before
+    the executor noticed it arrives too, in order."""
+    g = Graph(intra=True)
+    g.ex.spin_once(timeout_sec=0.0)      # the first wait is a cold one: every entity
+    before = g.ex.waited_topics()
+    g.pub.publish(_state(0))
+    g.spin_until(lambda: len(g.got) == 1, "the local sample")
+    writer = subprocess.Popen([sys.executable, "-c", PLAIN_WRITER, TOPIC, "20"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                              env=dict(os.environ))
+    try:
+        g.spin_until(lambda: len(g.got) == 21, "the writer's samples")
+        g.spin_until(lambda: TOPIC in g.ex.waited_topics(), "the topic in every wait")
+        after = g.ex.waited_topics()
+    finally:
+        writer.stdin.close()
+        writer.wait(timeout=60)
+    return {"before": before, "after": after,
+            "remote_order": [m.header.stamp.nanosec for m in g.got[1:]], "raw": len(g.raw)}
+
+
 def depth() -> dict:
     from telerehab_common.ros.qos import LOOP_QOS_REALTIME
     g = Graph(intra=True, depth_qos=LOOP_QOS_REALTIME)
@@ -191,5 +239,6 @@ if __name__ == "__main__":
     case = sys.argv[1]
     ok, why_not = setup_process(case != "off")
     assert ok == (case != "off"), why_not
-    print(json.dumps({"order": order, "depth": depth, "off": off, "latched": latched}[case]()),
+    print(json.dumps({"order": order, "depth": depth, "off": off, "latched": latched,
+                      "remote_fed": remote_fed}[case]()),
           flush=True)

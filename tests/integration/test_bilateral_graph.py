@@ -74,8 +74,11 @@ def _same_digits(metrics: dict, ref: list, starts=(4.0, 5.0)):
         assert got["region_f_start_s"] is not None and got["region_f_start_s"] > start
 
 
-@pytest.mark.parametrize("scenario, sets", [("qube-tele", SHORT), ("exo-tele", SHORT_EXO)])
-def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id, scenario, sets):
+def test_lockstep_bilateral_graph_equals_in_process(tmp_path, domain_id):
+    """Every node its own process (--compose none), the exoskeleton with HTR (the QUBE's
+    digits in a graph: the site layout and the channel-law cases below, HTR among them;
+    this layout on the QUBE took 72 s of the suite and tested nothing they do not)."""
+    scenario, sets = "exo-tele", SHORT_EXO
     metrics, out = _run(tmp_path, domain_id, "--strategy", "htr", "--compose", "none", sets=sets,
                         scenario=scenario)
     assert metrics["strategy"] == "htr" and metrics["run"]["compose"] == "none"

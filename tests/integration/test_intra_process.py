@@ -48,6 +48,17 @@ def test_a_latched_sample_published_once_reaches_a_reader_that_comes_later(domai
                  "start_got": True}
 
 
+def test_a_wait_includes_only_subscriptions_a_publisher_elsewhere_feeds(domain_id):
+    """With the local path on, a subscription whose publishers are all in the process is
+    left out of the per-sample wait (its messages come from publish_local); once a
+    publisher in another process appears it is waited on, and the samples that publisher
+    sent before the executor noticed it arrive all the same, in order, typed and raw."""
+    r = _child("remote_fed", domain_id)
+    assert r["before"] == []
+    assert r["after"] == ["/master/joint_states", "/master/joint_states"]
+    assert r["remote_order"] == list(range(20)) and r["raw"] == 21
+
+
 def test_local_queue_keeps_the_subscriptions_depth(domain_id):
     """A keep-last 2 subscription (the realtime loop's) gets the newest two of a burst."""
     r = _child("depth", domain_id)

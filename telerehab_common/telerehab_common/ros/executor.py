@@ -19,7 +19,10 @@ waitables (QoS events) and tasks run in the calling thread. It runs every entity
 ready after one wait, timers first, then subscriptions (every message waiting, up to DRAIN,
 in order), then guard conditions and clients. Services (each node's parameter and type
 description services) and waitables (QoS events) are off the loop: they join the wait every
-COLD_PERIOD, so `ros2 param` and the graph tools still answer, within 50 ms.
+COLD_PERIOD, so `ros2 param` and the graph tools still answer, within 50 ms. With the local
+path on, so do the subscriptions that only this process's publishers feed (adding an entity
+to the wait set costs ~1 us: a master site waited on 51 entities 3 times per sample, now on
+17; a publisher that appears elsewhere is waited on from the next cold wait on).
 
 With ``intra_process`` on (a process set up by telerehab_common.ros.intra.setup_process: a
 site container), a publish hands the message to this executor's subscriptions of its topic
@@ -97,13 +100,18 @@ class _Entities:
                 len(self.services) + sum(e.num_services for e in extra),
                 sum(e.num_events for e in extra), executor.context.handle)
         # hot: waited on at every spin; cold: services (parameters, type descriptions) and
-        # waitables (QoS events), added every COLD_PERIOD only (a wait with Fast DDS costs
-        # more per entity, and every node brings ~7 services)
-        self.hot = [(self.wait_set.add_subscription, [s.handle for s in self.subs]),
+        # waitables (QoS events), added every COLD_PERIOD only (adding an entity to the wait
+        # set costs ~1 us here, and every node brings ~7 services). With the local path on,
+        # a subscription is hot only while a publisher in another process is matched
+        # (remote_fed): the others get their messages from publish_local, never from DDS.
+        self.remote_only = executor.intra_process
+        self.hot_subs = [s.handle for s in self.subs]
+        self.hot = [(self.wait_set.add_subscription, self.hot_subs),
                     (self.wait_set.add_timer, [t.handle for t in self.timers]),
                     (self.wait_set.add_guard_condition, [g.handle for g in self.guards]),
                     (self.wait_set.add_client, [c.handle for c in self.clients])]
         self.cold = [s.handle for s in self.services]
+        self.cold_subs: list = []
         # the local path's transient-local publishers (a latched /telerehab/start is
         # published once): asked every cold wait whether a reader elsewhere has come, so
         # a late one still gets what they delivered locally (intra.Outbox.check_remote)
@@ -127,13 +135,29 @@ class _Entities:
                                       if s.msg_type is msg_type]
         return subs
 
+    def remote_fed(self) -> None:
+        """With the local path on: which subscriptions a publisher in another process feeds
+        (the participant ignores the process's own endpoints, so a subscription's matched
+        publishers are all elsewhere); those are hot, the rest wait with the cold set. A
+        publisher that appears elsewhere is waited on from the next cold wait on; what it
+        sent before is taken in that cold wait."""
+        hot, cold = [], []
+        for s in self.subs:
+            (hot if s.get_publisher_count() > 0 else cold).append(s.handle)
+        self.hot_subs[:] = hot
+        self.cold_subs = cold
+
     def fill(self, cold: bool) -> None:
         ws = self.wait_set
         ws.clear_entities()
+        if cold and self.remote_only:
+            self.remote_fed()
         for add, handles in self.hot:
             for h in handles:
                 add(h)
         if cold:
+            for h in self.cold_subs:
+                ws.add_subscription(h)
             for h in self.cold:
                 ws.add_service(h)
             for w in self.waitables:
@@ -219,6 +243,15 @@ class WaitSetExecutor(Executor):
         if ents is None:
             ents = self._entities = self._build()
         return len(ents.local_subs(pub.name, pub.msg_type))
+
+    def waited_topics(self) -> list[str]:
+        """The topics of the subscriptions every wait includes (with the local path on, those
+        a publisher in another process feeds; the others join the cold wait)."""
+        ents = self._entities
+        if ents is None:
+            return []
+        hot = {h.pointer for h in ents.hot_subs}
+        return sorted(s.topic_name for s in ents.subs if s.handle.pointer in hot)
 
     def spin(self) -> None:
         while self._context.ok() and not self._is_shutdown:
