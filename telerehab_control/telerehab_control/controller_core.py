@@ -192,13 +192,13 @@ class ControllerCore:
         command) as soon as it comes, whether its other parts came or not: its torque may
         have been pruned already (_prune), and in lockstep a stale state waiting for it
         would hold every later sample behind it."""
-        if self.last_k < 0 or self.grid.tick(ns) > self.last_k:
+        k = self.grid.tick(ns)
+        if self.last_k < 0 or k > self.last_k:
             return False
         self.states.pop(ns)
         for pending in (self.torques, self.tau_nets, self.refs):
             pending.pop(ns, None)
-        self._bad("sample", InputError(
-            f"stale or repeated stamp (sample {self.grid.tick(ns)} after {self.last_k})"))
+        self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
         return True
 
     def _prune(self) -> None:
