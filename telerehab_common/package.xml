@@ -16,6 +16,8 @@
   <exec_depend>telerehab_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- optional: without it the laws run interpreted (telerehab_common/compiled.py) -->
+  <exec_depend>python3-numba</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -13,15 +13,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from .estimators import QubeRegressor, RbfEstimator, SlotineLiEstimator, TwoLinkRegressor
-from .impedance import ImpedanceModel
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel
+
+from .estimators import (QubeRegressor, RbfEstimator, SlotineLiEstimator, TwoLinkRegressor,
+                         arii_adapt, arii_feedforward, rbf_adapt, rbf_feedforward)
+from .impedance import ImpedanceConst, ImpedanceModel, impedance_acceleration, impedance_advance
 from .reference import Sample
 
 __all__ = ["Gains", "SafetyLimits", "ControlStep", "AdaptiveImpedanceController",
-           "make_estimator", "tau_net_of", "CONTROLLERS", "TAU_NET_SOURCES"]
+           "make_estimator", "tau_net_of", "arii_control_step", "rbf_control_step", "CONTROLLERS", "TAU_NET_SOURCES"]
 
 CONTROLLERS = ("arii", "rbfnn")
 TAU_NET_SOURCES = ("patient", "topic", "zero")
@@ -87,8 +92,138 @@ def _per_joint(values, n: int) -> list[float]:
     return np.broadcast_to(np.asarray(values, dtype=float), (n,)).tolist()
 
 
+class ControlConst(NamedTuple):
+    """The per-joint gains and limits of a control step (:func:`arii_control_step`)."""
+
+    lam: tuple
+    kp: tuple
+    ki: tuple
+    kr: tuple
+    eps: tuple
+    torque_max: tuple
+    low: tuple            # position_min - tolerance
+    high: tuple           # position_max + tolerance
+    velocity_max: tuple
+    windup: tuple         # torque_max / K_i: the integral term's own limit
+    max_step: float
+    impedance: ImpedanceConst
+
+
+# a control step's faults: code, then the joint; the controller words them
+FAULT_NONE, FAULT_RANGE, FAULT_VELOCITY, FAULT_REFERENCE, FAULT_NONFINITE = range(5)
+# blocks of n of a control step's ``out``, then saturated, fault, fault joint, adapted
+U, U_RAW, Q_IMP, QD_IMP, XI, XI_DOT, R = range(7)
+
+
+@kernel
+def control_errors(c: ControlConst, imp, q, qd, rp, rv, ra, tau, work, out) -> None:
+    """The errors of one control step: xi, xi', r, q_d,imp, q_d,imp' into ``out`` and the
+    estimator's inputs a = v' + q~''_tau_net, b = v + q~'_tau_net (and r) into ``work``."""
+    n = len(q)
+    a, b, r = work[0], work[1], work[3]
+    for i in range(n):
+        p_i, v_i = imp[i], imp[n + i]
+        qt_dd = impedance_acceleration(c.impedance.j[i], c.impedance.b[i], c.impedance.k[i],
+                                       p_i, v_i, tau[i])                       # (5.5)
+        xi = q[i] - rp[i] - p_i                                                # (5.13)
+        xi_dot = qd[i] - rv[i] - v_i                                           # (5.14)
+        v = rv[i] - c.lam[i] * xi                                              # (5.17)
+        v_dot = ra[i] - c.lam[i] * xi_dot                                      # (5.18)
+        r[i] = xi_dot + c.lam[i] * xi                                          # (5.19)
+        a[i] = v_dot + qt_dd
+        b[i] = v + v_i
+        out[XI * n + i], out[XI_DOT * n + i], out[R * n + i] = xi, xi_dot, r[i]
+        out[Q_IMP * n + i] = rp[i] + p_i                                       # (5.10)
+        out[QD_IMP * n + i] = rv[i] + v_i                                      # (5.11)
+
+
+@kernel
+def control_command(c: ControlConst, integral, q, qd, tau_p, adapt: bool, latched: bool,
+                    work, out) -> tuple[bool, bool]:
+    """u of (5.16)/(6.7) from the estimator's feedforward (work[2]), the robust term and
+    the integral, the safety checks of section 4.4.2 and the saturation; returns whether
+    the estimator adapts this sample and whether a fault stopped the command. A fault (``latched``, or a new one: the joint range,
+    the velocity, the impedance reference out of range, a non-finite command) makes the
+    command zero and stops the adaptation and the integral."""
+    n = len(q)
+    ff, r = work[2], work[3]
+    finite = True
+    saturated = False
+    for i in range(n):
+        tau_r = c.kr[i] * r[i] / (abs(r[i]) + c.eps[i])                        # (5.34), smoothed
+        u_raw = ff[i] - c.kp[i] * r[i] - c.ki[i] * integral[i] - tau_r + tau_p[i]   # (5.16)
+        out[U_RAW * n + i] = u_raw
+        finite = finite and math.isfinite(u_raw)
+        saturated = saturated or abs(u_raw) > c.torque_max[i]
+    fault, joint = FAULT_NONE, 0
+    if not latched:     # joint range, velocity, then the impedance reference
+        for i in range(n):
+            if fault == FAULT_NONE and not (c.low[i] <= q[i] <= c.high[i]):
+                fault, joint = FAULT_RANGE, i
+        for i in range(n):
+            if fault == FAULT_NONE and abs(qd[i]) > c.velocity_max[i]:
+                fault, joint = FAULT_VELOCITY, i
+        for i in range(n):
+            q_imp = out[Q_IMP * n + i]
+            if fault == FAULT_NONE and not (c.low[i] <= q_imp <= c.high[i]):
+                fault, joint = FAULT_REFERENCE, i
+        if fault == FAULT_NONE and not finite:
+            fault = FAULT_NONFINITE
+    stopped = latched or fault != FAULT_NONE
+    for i in range(n):
+        m = c.torque_max[i]
+        out[U * n + i] = 0.0 if stopped else min(max(out[U_RAW * n + i], -m), m)
+    adapt = adapt and not stopped
+    flags = 7 * n
+    out[flags] = 1.0 if saturated else 0.0
+    out[flags + 1] = fault
+    out[flags + 2] = joint
+    out[flags + 3] = 1.0 if adapt else 0.0
+    return adapt, stopped
+
+
+@kernel
+def control_advance(c: ControlConst, imp, integral, tau, dt: float, stopped: bool, work) -> None:
+    """The end of a control step: int r dt (unless a fault stopped the command) and the
+    impedance model (5.5) advance by dt."""
+    r = work[3]
+    h = min(dt, c.max_step)
+    if not stopped:
+        # Anti-windup: the integral term alone never asks for more than the motor limit.
+        for i in range(len(integral)):
+            integral[i] = min(max(integral[i] + r[i] * h, -c.windup[i]), c.windup[i])
+    impedance_advance(c.impedance, imp, tau, dt)
+
+
+# One control step is these kernels in this order, with the estimator's feedforward and
+# adaptation between them; one compiled call per estimator kind.
+@kernel
+def arii_control_step(c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau, dt,
+                      adapt, latched, work, out) -> None:
+    """A control step of ARII (5.16) with the Slotine-Li estimate (5.28), (5.44)."""
+    control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out)
+    arii_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], work[4])
+    adapting, stopped = control_command(c, integral, q, qd, tau_p, adapt, latched, work, out)
+    if adapting:
+        arii_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c.max_step))
+    control_advance(c, imp, integral, tau, dt, stopped, work)
+
+
+@kernel
+def rbf_control_step(c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau, dt,
+                     adapt, latched, work, out) -> None:
+    """A control step of RBFNN-I (6.7) with the RBF networks (6.1)-(6.2), (6.35)-(6.36)."""
+    control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out)
+    rbf_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], work[4])
+    adapting, stopped = control_command(c, integral, q, qd, tau_p, adapt, latched, work, out)
+    if adapting:
+        rbf_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c.max_step))
+    control_advance(c, imp, integral, tau, dt, stopped, work)
+
+
 class AdaptiveImpedanceController:
-    """One controller instance; call :meth:`update` once per control period."""
+    """One controller instance; call :meth:`update` once per control period (one call of
+    the :func:`arii_control_step` or :func:`rbf_control_step` kernel)."""
 
     def __init__(self, name: str, estimator, impedance: ImpedanceModel, gains: Gains,
                  limits: SafetyLimits, max_step: float = 0.01):
@@ -101,96 +236,77 @@ class AdaptiveImpedanceController:
         self.impedance = impedance
         self.gains = gains
         self.limits = limits
-        self.n = impedance.j.shape[0]
-        self._integral = [0.0] * self.n          # int r dt
+        self.n = n = impedance.j.shape[0]
         self.fault = ""
-        # per-joint floats of the gains and limits, for the per-sample arithmetic
-        self._gains = tuple(_per_joint(x, self.n) for x in (
-            gains.lam, gains.kp, gains.ki, gains.kr, gains.eps, limits.torque_max))
         tol = limits.position_tolerance
-        self._range = (_per_joint(np.asarray(limits.position_min, dtype=float) - tol, self.n),
-                       _per_joint(np.asarray(limits.position_max, dtype=float) + tol, self.n))
-        self._windup = _per_joint(np.asarray(limits.torque_max, dtype=float)
-                                  / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12), self.n)
+        self.const = ControlConst(
+            *(tuple(_per_joint(x, n)) for x in (gains.lam, gains.kp, gains.ki, gains.kr,
+                                                gains.eps, limits.torque_max)),
+            tuple(_per_joint(np.asarray(limits.position_min, dtype=float) - tol, n)),
+            tuple(_per_joint(np.asarray(limits.position_max, dtype=float) + tol, n)),
+            tuple(_per_joint(limits.velocity_max, n)),
+            tuple(_per_joint(np.asarray(limits.torque_max, dtype=float)
+                             / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12), n)),
+            self.max_step, impedance.const)
+        self._integral = compiled.vector(n)          # int r dt
+        n_est = 2 * n * n if isinstance(estimator, RbfEstimator) else len(estimator.names)
+        self._work = (*(compiled.vector(n) for _ in range(4)), compiled.vector(n_est))
+        self._out = compiled.vector(7 * n + 4)
+        self._step = rbf_control_step if isinstance(estimator, RbfEstimator) else arii_control_step
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """Compile (or load) the step before the first sample, on scratch copies."""
+        e, n = self.estimator, self.n
+        z = compiled.vector(n)
+        compiled.prepare([(self._step, (
+            self.const, e.const, e.state.copy(), e.scratch.copy(),
+            compiled.vector(2 * n), compiled.vector(n), z, z, z, z, z, z, z, 1e-3, True, False,
+            tuple(w.copy() for w in self._work), compiled.vector(7 * n + 4)))])
 
     def reset(self) -> None:
-        self._integral = [0.0] * self.n
+        for i in range(self.n):
+            self._integral[i] = 0.0
         self.impedance.reset()
         self.fault = ""
 
-    def _outside_range(self, x, what: str = "") -> str:
-        """One line when x leaves [position_min - tolerance, position_max + tolerance]."""
-        for i, (value, low, high) in enumerate(zip(x, *self._range)):
-            if not (low <= value <= high):
-                return (f"{what}joint {i + 1} at {np.degrees(value):.1f} deg left the software "
-                        f"range [{np.degrees(low):.1f}, {np.degrees(high):.1f}] deg")
-        return ""
-
-    def _check_limits(self, q: np.ndarray, qd: np.ndarray, q_imp: np.ndarray) -> str:
-        """Joint range and velocity (section 4.4.2), and the impedance reference q_d,imp:
-        outside the range the controller would drive the joint out too, whatever the
-        cause (e.g. an impedance state integrated over a long gap)."""
-        fault = self._outside_range(q)
-        for i in range(self.n):
-            if not fault and abs(qd[i]) > self.limits.velocity_max[i]:
-                fault = (f"joint {i + 1} velocity {qd[i]:.2f} rad/s exceeds "
-                         f"{self.limits.velocity_max[i]:.2f} rad/s")
-        return fault or self._outside_range(q_imp, "impedance reference q_d,imp of ")
+    def _fault_text(self, code: int, i: int, q, qd) -> str:
+        """The one line of a fault of the control step."""
+        if code == FAULT_NONFINITE:
+            return "control law produced a non-finite command"
+        if code == FAULT_VELOCITY:
+            vmax = self.const.velocity_max[i]
+            return f"joint {i + 1} velocity {qd[i]:.2f} rad/s exceeds {vmax:.2f} rad/s"
+        what, value = ("", q[i]) if code == FAULT_RANGE else (
+            "impedance reference q_d,imp of ", self._out[Q_IMP * self.n + i])
+        low, high = self.const.low[i], self.const.high[i]
+        return (f"{what}joint {i + 1} at {np.degrees(value):.1f} deg left the software "
+                f"range [{np.degrees(low):.1f}, {np.degrees(high):.1f}] deg")
 
     def update(self, q, qd, ref: Sample, tau_p_meas, tau_net, dt: float,
                adapt: bool = True) -> ControlStep:
-        """Compute u for the measured (q, q'), reference and human torques; advance by dt.
-
-        The arithmetic is per joint on plain floats: on 1-2 joints numpy's call overhead
-        was most of the law's cost (issue #20)."""
-        q, qd, tau_p, tau = (np.asarray(x, dtype=float).tolist()
-                             for x in (q, qd, tau_p_meas, tau_net))
-        rp, rv, ra = (np.asarray(x, dtype=float).tolist()
-                      for x in (ref.position, ref.velocity, ref.acceleration))
-        lam, kp, ki, kr, eps, tmax = self._gains
-        imp = self.impedance
-        ip, iv = imp.position.tolist(), imp.velocity.tolist()
-        qt_dd = imp.accelerations(ip, iv, tau)                                   # (5.5)
-        xi = [x - y - z for x, y, z in zip(q, rp, ip)]                            # (5.13)
-        xi_dot = [x - y - z for x, y, z in zip(qd, rv, iv)]                       # (5.14)
-        v = [y - g * e for y, g, e in zip(rv, lam, xi)]                           # (5.17)
-        v_dot = [y - g * e for y, g, e in zip(ra, lam, xi_dot)]                   # (5.18)
-        r = [ed + g * e for ed, g, e in zip(xi_dot, lam, xi)]                     # (5.19)
-        a = [x + y for x, y in zip(v_dot, qt_dd)]
-        b = [x + y for x, y in zip(v, iv)]
-        tau_r = [k * x / (abs(x) + e) for k, x, e in zip(kr, r, eps)]            # (5.34), smoothed
-        ff = self.estimator.feedforward(q, qd, a, b)                             # (5.16)/(6.7)
-        u_raw = [f - p * x - i * s - t + h
-                 for f, p, x, i, s, t, h in zip(ff, kp, r, ki, self._integral, tau_r, tau_p)]
-        q_imp = [x + y for x, y in zip(rp, ip)]                                   # (5.10)
-        qd_imp = [x + y for x, y in zip(rv, iv)]                                  # (5.11)
-        if not self.fault:
-            self.fault = self._check_limits(q, qd, q_imp)
-        if not self.fault and not all(map(math.isfinite, u_raw)):
-            self.fault = "control law produced a non-finite command"
-        if self.fault:
-            u = [0.0] * self.n
-            adapt = False
-        else:
-            u = [min(max(x, -m), m) for x, m in zip(u_raw, tmax)]
-        saturated = any(abs(x) > m for x, m in zip(u_raw, tmax))
-        estimates = self.estimator.values()
-        h = min(dt, self.max_step)
-        if adapt:
-            self.estimator.adapt(q, qd, a, b, r, h)                             # (5.44)/(6.35-6.36)
-        if not self.fault:
-            # Anti-windup: the integral term alone never asks for more than the motor limit.
-            self._integral = [min(max(s + x * h, -w), w)
-                              for s, x, w in zip(self._integral, r, self._windup)]
-        imp.step(tau, dt)
-        return ControlStep(np.array(u), np.array(u_raw), np.array(q_imp), np.array(qd_imp),
-                           np.array(xi), np.array(xi_dot), np.array(r), saturated, adapt,
-                           estimates, self.fault)
+        """Compute u for the measured (q, q'), reference and human torques; advance by dt."""
+        e, arg, out, n = self.estimator, compiled.arg, self._out, self.n
+        q, qd = arg(q), arg(qd)
+        self._step(self.const, e.const, e.state, e.scratch, self.impedance.state,
+                   self._integral, q, qd, arg(ref.position), arg(ref.velocity),
+                   arg(ref.acceleration), arg(tau_p_meas), arg(tau_net), float(dt),
+                   bool(adapt), bool(self.fault), self._work, out)
+        flags = 7 * n
+        if out[flags + 1] != FAULT_NONE:
+            self.fault = self._fault_text(int(out[flags + 1]), int(out[flags + 2]), q, qd)
+        v = np.array(out, dtype=float)
+        estimates = np.array(self._work[4], dtype=float)
+        if isinstance(e, RbfEstimator):
+            e._estimates = estimates.copy()
+        return ControlStep(v[0:n], v[n:2 * n], v[2 * n:3 * n], v[3 * n:4 * n], v[4 * n:5 * n],
+                           v[5 * n:6 * n], v[6 * n:7 * n], bool(out[flags]),
+                           bool(out[flags + 3]), estimates, self.fault)
 
     @property
     def integral(self) -> np.ndarray:
         """int r dt (clipped for anti-windup)."""
-        return np.array(self._integral)
+        return np.array(self._integral, dtype=float)
 
 
 def make_estimator(kind: str, n_joints: int, *, gamma=None, initial=None, m_centers=None,

@@ -10,11 +10,68 @@ a = v' + q~''_tau_net and b = v + q~'_tau_net, and adapts itself from the slidin
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel
+
 __all__ = ["QubeRegressor", "TwoLinkRegressor", "SlotineLiEstimator", "RbfEstimator",
-           "gaussian_layer"]
+           "gaussian_layer", "arii_rows", "arii_feedforward", "arii_adapt", "rbf_feedforward",
+           "rbf_adapt"]
+
+
+@kernel
+def two_link_regressor(q, qd, a, b, y) -> None:
+    """Y of (5.32) for p = [a1, a2, a3], rows of 3 in the flat y. The printed Y12 has the
+    sign of the q1' q~'_tau_net,2 product flipped; this form satisfies (5.28)."""
+    c2, s2 = math.cos(q[1]), math.sin(q[1])
+    y[0], y[2] = a[0], a[1]
+    y[1] = (2 * a[0] + a[1]) * c2 - (qd[1] * b[0] + (qd[0] + qd[1]) * b[1]) * s2
+    y[3] = 0.0
+    y[4] = a[0] * c2 + qd[0] * b[0] * s2
+    y[5] = a[0] + a[1]                                                 # (5.32)
+
+
+@kernel
+def arii_rows(q, qd, a, b, y) -> None:
+    """The regressor Y(q, q', a, b) into the flat y: 1 joint u = m q'' + c q' (Y = [a, b]),
+    2 joints the two-link arm (5.32)."""
+    if len(q) == 1:
+        y[0], y[1] = a[0], b[0]
+    else:
+        two_link_regressor(q, qd, a, b, y)
+
+
+class AriiConst(NamedTuple):
+    gamma_inv: tuple      # Gamma^-1 (Gamma is diagonal)
+
+
+@kernel
+def arii_feedforward(c: AriiConst, p, y, q, qd, a, b, ff, estimates) -> None:
+    """Y p^ = M^ a + C^ b, eq. (5.28), per joint; Y is left in y for the adaptation of
+    the same sample; the estimates used go to ``estimates``."""
+    arii_rows(q, qd, a, b, y)
+    m = len(p)
+    for j in range(m):
+        estimates[j] = p[j]
+    for i in range(len(q)):
+        acc = 0.0
+        for j in range(m):
+            acc += y[i * m + j] * p[j]
+        ff[i] = acc
+
+
+@kernel
+def arii_adapt(c: AriiConst, p, y, q, qd, a, b, r, dt: float) -> None:
+    """p^ += -Gamma^-1 Y^T r dt, eq. (5.44), with the Y of this sample's feedforward."""
+    m = len(p)
+    for j in range(m):
+        acc = 0.0
+        for i in range(len(r)):
+            acc += y[i * m + j] * r[i]
+        p[j] = p[j] - dt * c.gamma_inv[j] * acc
 
 
 class QubeRegressor:
@@ -27,15 +84,13 @@ class QubeRegressor:
 
     def rows(self, q, qd, a, b) -> list[list[float]]:
         """Y as rows of plain floats."""
-        return [[a[0], b[0]]]
+        y = [0.0] * 2
+        getattr(arii_rows, "py_func", arii_rows)(q, qd, a, b, y)
+        return [y]
 
 
 class TwoLinkRegressor:
-    """Regressor of the planar two-link arm with p = [a1, a2, a3], eq. (5.30)-(5.32).
-
-    Derived from M^(5.30) a + C^(5.31) b. The printed Y12 of (5.32) has the sign of the
-    q1' q~'_tau_net,2 product flipped; this form is the one that satisfies (5.28).
-    """
+    """Regressor of the planar two-link arm with p = [a1, a2, a3], eq. (5.30)-(5.32)."""
 
     names = ("a1", "a2", "a3")
 
@@ -44,53 +99,125 @@ class TwoLinkRegressor:
 
     def rows(self, q, qd, a, b) -> list[list[float]]:
         """Y of (5.32) as rows of plain floats."""
-        c2, s2 = math.cos(q[1]), math.sin(q[1])
-        y12 = (2 * a[0] + a[1]) * c2 - (qd[1] * b[0] + (qd[0] + qd[1]) * b[1]) * s2
-        y22 = a[0] * c2 + qd[0] * b[0] * s2
-        return [[a[0], y12, a[1]],
-                [0.0, y22, a[0] + a[1]]]                             # (5.32)
+        y = [0.0] * 6
+        getattr(two_link_regressor, "py_func", two_link_regressor)(
+            *(np.asarray(x, dtype=float).tolist() for x in (q, qd, a, b)), y)
+        return [y[0:3], y[3:6]]
 
 
 class SlotineLiEstimator:
-    """ARII parameter estimate p^ with the adaptive law p^' = -Gamma^-1 Y^T r (5.44)."""
+    """ARII parameter estimate p^ with the adaptive law p^' = -Gamma^-1 Y^T r (5.44).
+
+    ``const``, ``state`` (p^) and ``scratch`` (Y) are what the controller's compiled step
+    hands arii_feedforward and arii_adapt."""
 
     def __init__(self, regressor, gamma, initial):
         self.regressor = regressor
         self.gamma_inv = 1.0 / np.asarray(gamma, dtype=float)     # Gamma is diagonal
-        self.p = np.array(initial, dtype=float)
-        if self.p.shape != self.gamma_inv.shape:
+        p = np.array(initial, dtype=float)
+        if p.shape != self.gamma_inv.shape:
             raise ValueError("gamma and initial estimates must have one entry per parameter")
         self.names = tuple(regressor.names)
-        self._gamma_inv = self.gamma_inv.tolist()
-        self._last = None         # (inputs, Y) of the last regressor evaluation
+        self.const = AriiConst(tuple(self.gamma_inv.tolist()))
+        self.state = compiled.vector(p)
+        self.n_joints = 1 if isinstance(regressor, QubeRegressor) else 2
+        self.scratch = compiled.vector(self.n_joints * len(p))
 
-    def _rows(self, q, qd, a, b) -> list[list[float]]:
-        """Y(q, q', a, b); a control step asks twice (feedforward, then adapt) for the same
-        inputs, and gets the rows of the first evaluation the second time."""
-        key = (tuple(q), tuple(qd), tuple(a), tuple(b))
-        if self._last is None or self._last[0] != key:
-            self._last = (key, self.regressor.rows(q, qd, a, b))
-        return self._last[1]
+    @property
+    def p(self) -> np.ndarray:
+        return np.array(self.state, dtype=float)
+
+    def _args(self, *vectors):
+        return tuple(compiled.arg(v) for v in vectors)
 
     def feedforward(self, q, qd, a, b) -> list[float]:
         """Y p^ = M^ a + C^ b, eq. (5.28), per joint (plain floats)."""
-        p = self.p.tolist()
-        return [sum(y * x for y, x in zip(row, p)) for row in self._rows(q, qd, a, b)]
+        ff = compiled.vector(len(q))
+        arii_feedforward(self.const, self.state, self.scratch, *self._args(q, qd, a, b), ff,
+                         compiled.vector(len(self.state)))
+        return [float(x) for x in ff]
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
         """p^ += -Gamma^-1 Y^T r dt, eq. (5.44)."""
-        y = self._rows(q, qd, a, b)
-        y_t_r = [sum(row[j] * x for row, x in zip(y, r)) for j in range(len(self._gamma_inv))]
-        self.p = np.array([p - dt * g * e for p, g, e in zip(self.p.tolist(), self._gamma_inv, y_t_r)])
+        q, qd, a, b, r = self._args(q, qd, a, b, r)
+        arii_rows(q, qd, a, b, self.scratch)
+        arii_adapt(self.const, self.state, self.scratch, q, qd, a, b, r, float(dt))
 
     def values(self) -> np.ndarray:
-        return self.p.copy()
+        return self.p
 
 
 def gaussian_layer(x: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
-    """phi_j = exp(-||x - c_j||^2 / sigma^2), eq. (6.1); centers has one column per node."""
-    d = centers - np.asarray(x, dtype=float)[:, None]
-    return np.exp(-np.sum(d * d, axis=0) / width**2)
+    """phi_j = exp(-||x - c_j||^2 / sigma^2), eq. (6.1); centers has one column per node
+    (:func:`gaussian_into`, arrays in and out)."""
+    centers = np.asarray(centers, dtype=float)
+    out = compiled.vector(centers.shape[1])
+    gaussian_into(compiled.arg(x), compiled.arg(centers.ravel()), centers.shape[1], 0,
+                  float(width), out)
+    return np.array(out)
+
+
+@kernel
+def gaussian_into(x, centers, nodes: int, offset: int, width: float, out) -> None:
+    """phi_k = exp(-||x - c_k||^2 / sigma^2), eq. (6.1), into out[offset:offset + nodes];
+    centers is flat, one row of ``nodes`` per input."""
+    w2 = width ** 2
+    for k in range(nodes):
+        acc = 0.0
+        for i in range(len(x)):
+            d = centers[i * nodes + k] - x[i]
+            acc += d * d
+        out[offset + k] = math.exp(-acc / w2)
+
+
+class RbfConst(NamedTuple):
+    nodes: int
+    m_centers: tuple     # n rows of ``nodes`` (flat)
+    c_centers: tuple     # 2 n rows of ``nodes`` (flat), inputs z = [q, q']
+    width: float
+    gamma_m: tuple
+    gamma_c: tuple
+
+
+@kernel
+def rbf_feedforward(c: RbfConst, w, s, q, qd, a, b, ff, estimates) -> None:
+    """M^ a + C^ b with M^_ij = W_M,ij^T phi_M(q), C^_ij = W_C,ij^T phi_C(q, q'), eq.
+    (6.1)-(6.2), (6.7). w = [W_M, W_C] flat (i, j, node); s keeps phi_M, phi_C for the
+    adaptation; the estimates are [M^, C^] (row-major)."""
+    n, nodes = len(q), c.nodes
+    z = np.empty(2 * n)
+    for i in range(n):
+        z[i], z[n + i] = q[i], qd[i]
+    gaussian_into(q, c.m_centers, nodes, 0, c.width, s)
+    gaussian_into(z, c.c_centers, nodes, nodes, c.width, s)
+    half = n * n * nodes
+    for i in range(n):
+        acc_m, acc_c = 0.0, 0.0
+        for j in range(n):
+            m_ij, c_ij = 0.0, 0.0
+            base = (i * n + j) * nodes
+            for k in range(nodes):
+                m_ij += w[base + k] * s[k]
+                c_ij += w[half + base + k] * s[nodes + k]
+            estimates[i * n + j], estimates[n * n + i * n + j] = m_ij, c_ij
+            acc_m += m_ij * a[j]
+            acc_c += c_ij * b[j]
+        ff[i] = acc_m + acc_c
+
+
+@kernel
+def rbf_adapt(c: RbfConst, w, s, q, qd, a, b, r, dt: float) -> None:
+    """The weight laws W^_M,ij' = -Gamma_M phi_M a_j r_i, W^_C,ij' = -Gamma_C phi_C b_j r_i
+    ((6.35)-(6.36) with the signs of the Lyapunov proof), with the phi of this sample's
+    feedforward."""
+    n, nodes = len(q), c.nodes
+    half = n * n * nodes
+    for i in range(n):
+        for j in range(n):
+            base = (i * n + j) * nodes
+            for k in range(nodes):
+                w[base + k] -= dt * (r[i] * a[j] * (c.gamma_m[k] * s[k]))
+                w[half + base + k] -= dt * (r[i] * b[j] * (c.gamma_c[k] * s[nodes + k]))
 
 
 class RbfEstimator:
@@ -99,7 +226,8 @@ class RbfEstimator:
     The weight laws follow from the Lyapunov function (6.24): with W~ = W^ - W,
     W^_M,ij' = -Gamma_M phi_M a_j r_i and W^_C,ij' = -Gamma_C phi_C b_j r_i. The printed
     (6.35)/(6.36) carry the opposite sign convention of (6.19) and (6.36) multiplies by
-    v' instead of v + q~'_tau_net; see docs/design.md.
+    v' instead of v + q~'_tau_net; see docs/design.md. The weights are one float64 array
+    (``state``) in both forms of the laws; ``w_m`` and ``w_c`` are (n, n, nodes) views of it.
     """
 
     def __init__(self, n_joints: int, m_centers, c_centers, width: float, gamma_m, gamma_c):
@@ -114,11 +242,17 @@ class RbfEstimator:
         self.width = float(width)
         self.gamma_m = np.broadcast_to(np.asarray(gamma_m, dtype=float), (nodes,)).copy()
         self.gamma_c = np.broadcast_to(np.asarray(gamma_c, dtype=float), (nodes,)).copy()
-        self.w_m = np.zeros((n_joints, n_joints, nodes))
-        self.w_c = np.zeros((n_joints, n_joints, nodes))
+        self.const = RbfConst(nodes, tuple(self.m_centers.ravel().tolist()),
+                              tuple(self.c_centers.ravel().tolist()), self.width,
+                              tuple(self.gamma_m.tolist()), tuple(self.gamma_c.tolist()))
+        self.state = np.zeros(2 * n_joints * n_joints * nodes)
+        half = n_joints * n_joints * nodes
+        self.w_m = self.state[:half].reshape(n_joints, n_joints, nodes)
+        self.w_c = self.state[half:].reshape(n_joints, n_joints, nodes)
+        self.scratch = np.zeros(2 * nodes)
         ij = [(i, j) for i in range(n_joints) for j in range(n_joints)]
         self.names = tuple(f"M{i + 1}{j + 1}" for i, j in ij) + tuple(f"C{i + 1}{j + 1}" for i, j in ij)
-        self._last = None
+        self._estimates = None
 
     def matrices(self, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(M^, C^, phi_M, phi_C) at (q, q'), eq. (6.2)."""
@@ -127,22 +261,22 @@ class RbfEstimator:
         return self.w_m @ phi_m, self.w_c @ phi_c, phi_m, phi_c
 
     def feedforward(self, q, qd, a, b) -> list[float]:
-        m_hat, c_hat, phi_m, phi_c = self.matrices(q, qd)
-        self._last = (m_hat, c_hat, phi_m, phi_c, np.array(q), np.array(qd))
-        return (m_hat @ a + c_hat @ b).tolist()
+        ff, est = np.zeros(self.n), np.zeros(2 * self.n * self.n)
+        rbf_feedforward(self.const, self.state, self.scratch, *(np.asarray(x, dtype=float)
+                        for x in (q, qd, a, b)), ff, est)
+        self._estimates = est
+        return ff.tolist()
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
         """Weight laws (6.35)-(6.36) with the signs of the Lyapunov proof."""
-        last = self._last
-        if last is not None and np.array_equal(last[4], q) and np.array_equal(last[5], qd):
-            phi_m, phi_c = last[2], last[3]
-        else:
-            _, _, phi_m, phi_c = self.matrices(q, qd)
-        # W_M,ij -= dt Gamma_M phi_M a_j r_i ; W_C,ij -= dt Gamma_C phi_C b_j r_i
-        self.w_m -= dt * np.einsum("i,j,k->ijk", r, a, self.gamma_m * phi_m)
-        self.w_c -= dt * np.einsum("i,j,k->ijk", r, b, self.gamma_c * phi_c)
+        q, qd, a, b, r = (np.asarray(x, dtype=float) for x in (q, qd, a, b, r))
+        z = np.concatenate([q, qd])
+        c = self.const
+        gaussian_into(q, c.m_centers, c.nodes, 0, c.width, self.scratch)
+        gaussian_into(z, c.c_centers, c.nodes, c.nodes, c.width, self.scratch)
+        rbf_adapt(self.const, self.state, self.scratch, q, qd, a, b, r, float(dt))
 
     def values(self) -> np.ndarray:
-        if self._last is None:
+        if self._estimates is None:
             return np.zeros(2 * self.n * self.n)
-        return np.concatenate([self._last[0].ravel(), self._last[1].ravel()])
+        return self._estimates.copy()

@@ -1,14 +1,61 @@
 """Impedance model of section 5.2. No ROS imports."""
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
-__all__ = ["ImpedanceModel", "damping_for_ratio"]
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel
+
+__all__ = ["ImpedanceModel", "ImpedanceConst", "damping_for_ratio", "impedance_acceleration",
+           "impedance_advance"]
 
 
 def damping_for_ratio(inertia: np.ndarray, stiffness: np.ndarray, zeta: float) -> np.ndarray:
     """b_i = sqrt(4 zeta^2 j_i k_i), eq. (5.7)."""
     return np.sqrt(4.0 * zeta**2 * inertia * stiffness)
+
+
+class ImpedanceConst(NamedTuple):
+    """J, B, K per joint and the longest RK4 sub-step of :func:`impedance_advance`."""
+
+    j: tuple
+    b: tuple
+    k: tuple
+    max_step: float
+
+
+@kernel
+def impedance_acceleration(j: float, b: float, k: float, p: float, v: float, t: float) -> float:
+    """q~'' = (-tau_net - B q~' - K q~) / J, eq. (5.5), of one joint."""
+    return (-t - b * v - k * p) / j
+
+
+@kernel
+def impedance_advance(c: ImpedanceConst, state, tau, dt: float) -> None:
+    """Advance the state [q~ (n), q~' (n)] of (5.5) by dt with tau_net held, in RK4
+    sub-steps of at most c.max_step; the joints are independent."""
+    n = len(c.j)
+    steps = max(1, int(math.ceil(dt / c.max_step - 1e-9)))
+    h = dt / steps
+    half = 0.5 * h
+    w = h / 6.0
+    for i in range(n):
+        j, b, k, t = c.j[i], c.b[i], c.k[i], tau[i]
+        p0, v0 = state[i], state[n + i]
+        for _ in range(steps):
+            k1p, k1v = v0, impedance_acceleration(j, b, k, p0, v0, t)
+            p, v = p0 + half * k1p, v0 + half * k1v
+            k2p, k2v = v, impedance_acceleration(j, b, k, p, v, t)
+            p, v = p0 + half * k2p, v0 + half * k2v
+            k3p, k3v = v, impedance_acceleration(j, b, k, p, v, t)
+            p, v = p0 + h * k3p, v0 + h * k3v
+            k4p, k4v = v, impedance_acceleration(j, b, k, p, v, t)
+            p0 = p0 + w * (k1p + 2 * k2p + 2 * k3p + k4p)
+            v0 = v0 + w * (k1v + 2 * k2v + 2 * k3v + k4v)
+        state[i], state[n + i] = p0, v0
 
 
 class ImpedanceModel:
@@ -23,6 +70,7 @@ class ImpedanceModel:
     :attr:`max_step` (half the inverse of the fastest pole, ~10 ms with the thesis values,
     so one sub-step at the usual 1 ms): a long dt, e.g. a realtime loop that skipped
     samples, stays accurate instead of leaving RK4's stability region (h |pole| > 2.8).
+    The state is the law vector :attr:`state` = [q~, q~'] (telerehab_common.compiled).
     """
 
     def __init__(self, inertia, damping, stiffness):
@@ -31,10 +79,21 @@ class ImpedanceModel:
         self.k = np.asarray(stiffness, dtype=float)
         if np.any(self.j <= 0) or np.any(self.b < 0) or np.any(self.k < 0):
             raise ValueError("impedance J must be > 0 and B, K >= 0")
-        self._jbk = (self.j.tolist(), self.b.tolist(), self.k.tolist())
-        self.position = np.zeros_like(self.j)   # q~_tau_net
-        self.velocity = np.zeros_like(self.j)   # q~_tau_net'
+        self.n = self.j.shape[0]
         self.max_step = 0.5 / float(np.max(self.fastest_pole()))
+        self.const = ImpedanceConst(tuple(self.j.tolist()), tuple(self.b.tolist()),
+                                    tuple(self.k.tolist()), self.max_step)
+        self.state = compiled.vector(2 * self.n)
+
+    @property
+    def position(self) -> np.ndarray:
+        """q~_tau_net"""
+        return np.array(self.state[:self.n], dtype=float)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """q~_tau_net'"""
+        return np.array(self.state[self.n:], dtype=float)
 
     @property
     def damping_ratio(self) -> np.ndarray:
@@ -49,46 +108,16 @@ class ImpedanceModel:
 
     def acceleration(self, position, velocity, tau_net) -> np.ndarray:
         """q~'' of (5.5), arrays in and out."""
-        return np.array(self.accelerations(*(np.asarray(x, dtype=float).tolist()
-                                             for x in (position, velocity, tau_net))))
-
-    def accelerations(self, position: list[float], velocity: list[float],
-                      tau_net: list[float]) -> list[float]:
-        """q~'' = (-tau_net - B q~' - K q~) / J, eq. (5.5), per joint on plain floats (the
-        controller calls it five times a sample: numpy's call overhead on 1-2 element
-        arrays was most of its cost)."""
-        return [(-t - b * v - k * p) / j
-                for j, b, k, p, v, t in zip(self._jbk[0], self._jbk[1], self._jbk[2],
-                                            position, velocity, tau_net)]
+        return np.array([impedance_acceleration(j, b, k, p, v, t) for j, b, k, p, v, t in zip(
+            self.const.j, self.const.b, self.const.k, *(np.asarray(x, dtype=float).tolist()
+                                                        for x in (position, velocity, tau_net)))])
 
     def step(self, tau_net, dt: float) -> np.ndarray:
         """Advance by dt with tau_net held; returns q~'' at the start of the step."""
-        tau = np.asarray(tau_net, dtype=float).tolist()
-        n = max(1, int(np.ceil(dt / self.max_step - 1e-9)))
-        first = self._rk4(tau, dt / n)
-        for _ in range(n - 1):
-            self._rk4(tau, dt / n)
-        return np.array(first)
-
-    def _rk4(self, tau: list[float], dt: float) -> list[float]:
-        """One classical RK4 step of (5.5) for every joint (the joints are independent)."""
-        f = self.accelerations
-        p0, v0 = self.position.tolist(), self.velocity.tolist()
-        half = 0.5 * dt
-        k1p, k1v = v0, f(p0, v0, tau)
-        p, v = [x + half * k for x, k in zip(p0, k1p)], [x + half * k for x, k in zip(v0, k1v)]
-        k2p, k2v = v, f(p, v, tau)
-        p, v = [x + half * k for x, k in zip(p0, k2p)], [x + half * k for x, k in zip(v0, k2v)]
-        k3p, k3v = v, f(p, v, tau)
-        p, v = [x + dt * k for x, k in zip(p0, k3p)], [x + dt * k for x, k in zip(v0, k3v)]
-        k4p, k4v = v, f(p, v, tau)
-        w = dt / 6.0
-        self.position = np.array([x + w * (a + 2 * b + 2 * c + d)
-                                  for x, a, b, c, d in zip(p0, k1p, k2p, k3p, k4p)])
-        self.velocity = np.array([x + w * (a + 2 * b + 2 * c + d)
-                                  for x, a, b, c, d in zip(v0, k1v, k2v, k3v, k4v)])
-        return k1v
+        first = self.acceleration(self.position, self.velocity, tau_net)
+        impedance_advance(self.const, self.state, compiled.arg(tau_net), float(dt))
+        return first
 
     def reset(self) -> None:
-        self.position = np.zeros_like(self.j)
-        self.velocity = np.zeros_like(self.j)
+        for i in range(2 * self.n):
+            self.state[i] = 0.0

@@ -7,7 +7,34 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["KelvinVoigtPatient", "PhmiCoupling", "IntegralTherapist", "GatedIntegralTherapist"]
+from telerehab_common.compiled import kernel
+
+__all__ = ["KelvinVoigtPatient", "PhmiCoupling", "IntegralTherapist", "GatedIntegralTherapist",
+           "kelvin_voigt", "cuff_force", "cuff_joint_torques"]
+
+
+@kernel
+def kelvin_voigt(k: float, d: float, rest: float, q: float, qd: float) -> float:
+    """Visco-elastic patient joint torque K_p (q - q_o) + D_p q', eq. (4.3)."""
+    return k * (q - rest) + d * qd
+
+
+@kernel
+def cuff_force(kl: float, dl: float, qe: float, qp: float, qde: float, qdp: float) -> float:
+    """Cuff force F_i = k_i ds_i + d_i ds_i', ds_i = l_si (q_ei - q_pi), eq. (4.4)-(4.7),
+    with kl = k_i l_si and dl = d_i l_si."""
+    return kl * (qe - qp) + dl * (qde - qdp)
+
+
+@kernel
+def cuff_joint_torques(ls1: float, ls2: float, l1: float, q2: float, f1: float, f2: float
+                       ) -> tuple[float, float]:
+    """Joint torques J1^T F1 + J2^T F2 of (4.16)-(4.18) for a body whose second joint is
+    at q2. The cuff forces act perpendicular to their links (4.10)-(4.11); projecting the
+    Jacobians (4.16)-(4.17) on those directions leaves these lever arms. The sign follows
+    tau_p of (4.1): positive when the exoskeleton is ahead of the arm, i.e. a torque that
+    resists the exoskeleton's positive motion."""
+    return ls1 * f1 + (l1 * math.cos(q2) + ls2) * f2, ls2 * f2
 
 
 @dataclass(frozen=True)
@@ -26,7 +53,7 @@ class KelvinVoigtPatient:
     def torques(self, q: list[float], qd: list[float]) -> list[float]:
         """Visco-elastic torque K_p (q - q_o) + D_p q' of (4.3), per joint on plain floats
         (the plant's RK4 calls it four times a sample)."""
-        return [k * (x - x0) + d * v for k, d, x0, x, v in zip(*self._per_joint, q, qd)]
+        return [kelvin_voigt(k, d, x0, x, v) for k, d, x0, x, v in zip(*self._per_joint, q, qd)]
 
     @cached_property
     def _per_joint(self) -> tuple[list[float], list[float], list[float]]:
@@ -57,7 +84,7 @@ class PhmiCoupling:
                ) -> list[float]:
         """Cuff forces F_i = k_i ds_i + d_i ds_i', ds_i = l_si (q_ei - q_pi); (4.4)-(4.7),
         per cuff on plain floats (the plant's RK4 calls it four times a sample)."""
-        return [kl * (a - b) + dl * (va - vb)
+        return [cuff_force(kl, dl, a, b, va, vb)
                 for kl, dl, a, b, va, vb in zip(*self._gains, qe, qp, qde, qdp)]
 
     @cached_property
@@ -77,19 +104,12 @@ class PhmiCoupling:
         return np.array(self.joint_torques(f, float(q[1]) if len(f) == 2 else 0.0, l1))
 
     def joint_torques(self, forces: list[float], q2: float, l1: float) -> list[float]:
-        """Joint torques J1^T F1 + J2^T F2 of (4.16)-(4.18) for a body whose second joint
-        is at q2 (plain floats).
-
-        The cuff forces act perpendicular to their links (4.10)-(4.11); projecting the
-        Jacobians (4.16)-(4.17) on those directions leaves the lever arms below. The sign
-        follows tau_p of (4.1): positive when the exoskeleton is ahead of the arm, i.e. a
-        torque that resists the exoskeleton's positive motion.
-        """
+        """Joint torques of (4.16)-(4.18) (:func:`cuff_joint_torques`) for a body whose
+        second joint is at q2 (plain floats); one joint: the lever arm of its cuff."""
         ls = self._lever
         if len(forces) == 1:
             return [ls[0] * forces[0]]
-        f1, f2 = forces
-        return [ls[0] * f1 + (l1 * math.cos(q2) + ls[1]) * f2, ls[1] * f2]
+        return list(cuff_joint_torques(ls[0], ls[1], l1, q2, forces[0], forces[1]))
 
 
 @dataclass

@@ -6,14 +6,21 @@ angles/rates and the noisy, quantized patient torque of section 4.4.1.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
-from .dynamics import PlanarTwoLink, QubeModel, TwoLinkParams, QubeParams
-from .humans import KelvinVoigtPatient, PhmiCoupling
-from .integrators import rk4_step
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel
+
+from .dynamics import (PlanarTwoLink, QubeConst, QubeModel, TwoLinkConst, TwoLinkParams,
+                       QubeParams, qube_acceleration, two_link_acceleration)
+from .humans import (KelvinVoigtPatient, PhmiCoupling, cuff_force, cuff_joint_torques,
+                     kelvin_voigt)
+from .integrators import rk4_combine, rk4_stage
 from .sensor import NoisySensor, SensorNoise
 
 __all__ = ["JointLimits", "Measurement", "QubeMasterPlant", "ExoMasterPlant", "SlavePlant"]
@@ -62,16 +69,166 @@ class JointLimits:
                                           np.asarray(qd, dtype=float).tolist()))
 
     def stop_torques(self, q: list[float], qd: list[float]) -> list[float]:
-        """Reaction torque of the end stops per joint, on plain floats: a spring-damper
-        -k (q - limit) - d q' while a joint is past a limit, zero inside the range."""
-        out = []
-        for x, v, (low, high) in zip(q, qd, self._range):
-            if low <= x <= high:
-                out.append(0.0)
-            else:
-                past = x - high if x > high else x - low
-                out.append(-self.stop_stiffness * past - self.stop_damping * v)
-        return out
+        """Reaction torque of the end stops per joint, on plain floats (:func:`stop_torque`)."""
+        return [stop_torque(low, high, self.stop_stiffness, self.stop_damping, x, v)
+                for x, v, (low, high) in zip(q, qd, self._range)]
+
+
+@kernel
+def stop_torque(low: float, high: float, k: float, d: float, x: float, v: float) -> float:
+    """Reaction torque of an end stop (section 4.4.2): a spring-damper -k (q - limit) - d q'
+    while the joint is past a limit, zero inside the range."""
+    if low <= x <= high:
+        return 0.0
+    past = x - high if x > high else x - low
+    return -k * past - d * v
+
+
+QUBE_MASTER, EXO_MASTER, SLAVE_EXO, SLAVE_QUBE = range(4)     # PlantConst.kind
+
+
+class PlantConst(NamedTuple):
+    """Everything a plant kernel reads, for every plant kind (``kind`` says which; the
+    fields another kind needs are zeros). Per-joint values are law vectors."""
+
+    kind: int
+    exo: TwoLinkConst          # the exoskeleton (master or slave)
+    arm: TwoLinkConst          # the patient's arm (exoskeleton master)
+    qube: QubeConst            # the QUBE (master or slave)
+    l1_exo: float
+    l1_arm: float
+    patient_k: object          # K_p, D_p, q_o of (4.3)
+    patient_d: object
+    patient_rest: object
+    cuff_kl: object            # k_i l_si and d_i l_si of (4.4)-(4.7)
+    cuff_dl: object
+    lever: object              # l_si
+    friction: object           # viscous friction per joint
+    stop_low: object           # the end stops
+    stop_high: object
+    stop_k: float
+    stop_d: float
+
+
+NO_TWO_LINK = TwoLinkConst(1.0, 1.0, 0.0)
+NO_QUBE = QubeConst(1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def plant_const(kind: int, limits: "JointLimits", n: int, *, exo=NO_TWO_LINK, arm=NO_TWO_LINK,
+                qube=NO_QUBE, l1_exo=0.0, l1_arm=0.0, patient=None, cuffs=None,
+                friction=None) -> PlantConst:
+    """The PlantConst of a plant of ``kind`` with n joints (zeros where unused)."""
+    zeros = [0.0] * n
+    k, d, rest = patient if patient is not None else (zeros, zeros, zeros)
+    kl, dl, lever = cuffs if cuffs is not None else (zeros, zeros, zeros)
+    low, high = zip(*limits._range)
+    v = compiled.vector
+    return PlantConst(kind, exo, arm, qube, float(l1_exo), float(l1_arm), v(k), v(d), v(rest),
+                      v(kl), v(dl), v(lever), v(friction if friction is not None else zeros),
+                      v(low), v(high), float(limits.stop_stiffness), float(limits.stop_damping))
+
+
+@kernel
+def joint_stop(c: PlantConst, i: int, q: float, qd: float) -> float:
+    """The end-stop torque of joint i."""
+    return stop_torque(c.stop_low[i], c.stop_high[i], c.stop_k, c.stop_d, q, qd)
+
+
+@kernel
+def qube_master_derivative(c: PlantConst, x, u, ext, out) -> None:
+    """QUBE (4.22) with the Kelvin-Voigt patient (4.3) on its disk and the end stops."""
+    q, qd = x[0], x[1]
+    tau_p = kelvin_voigt(c.patient_k[0], c.patient_d[0], c.patient_rest[0], q, qd)   # (4.3)
+    out[0] = qd
+    out[1] = qube_acceleration(c.qube, qd, u[0] - tau_p + joint_stop(c, 0, q, qd))   # (4.1)
+
+
+@kernel
+def exo_master_derivative(c: PlantConst, x, u, ext, out) -> None:
+    """Exoskeleton (3.6, 4.1) and patient arm (4.3) joined by the pHMI cuffs (4.4)-(4.18);
+    state q_e, q_e', q_p, q_p'."""
+    qe1, qe2, qde1, qde2 = x[0], x[1], x[2], x[3]
+    qp1, qp2, qdp1, qdp2 = x[4], x[5], x[6], x[7]
+    f1 = cuff_force(c.cuff_kl[0], c.cuff_dl[0], qe1, qp1, qde1, qdp1)            # (4.4)-(4.7)
+    f2 = cuff_force(c.cuff_kl[1], c.cuff_dl[1], qe2, qp2, qde2, qdp2)
+    e1, e2 = cuff_joint_torques(c.lever[0], c.lever[1], c.l1_exo, qe2, f1, f2)   # (4.18)
+    a1, a2 = cuff_joint_torques(c.lever[0], c.lever[1], c.l1_arm, qp2, f1, f2)
+    t1 = u[0] - e1 - c.friction[0] * qde1 + joint_stop(c, 0, qe1, qde1)           # (4.1)
+    t2 = u[1] - e2 - c.friction[1] * qde2 + joint_stop(c, 1, qe2, qde2)
+    p1 = kelvin_voigt(c.patient_k[0], c.patient_d[0], c.patient_rest[0], qp1, qdp1)
+    p2 = kelvin_voigt(c.patient_k[1], c.patient_d[1], c.patient_rest[1], qp2, qdp2)
+    ae1, ae2 = two_link_acceleration(c.exo, qe2, qde1, qde2, t1, t2)
+    ap1, ap2 = two_link_acceleration(c.arm, qp2, qdp1, qdp2, a1 - p1, a2 - p2)    # (4.3)
+    out[0], out[1], out[2], out[3] = qde1, qde2, ae1, ae2
+    out[4], out[5], out[6], out[7] = qdp1, qdp2, ap1, ap2
+
+
+@kernel
+def slave_exo_derivative(c: PlantConst, x, u, ext, out) -> None:
+    """Therapist-side exoskeleton (4.2) with the held therapist torque ``ext``."""
+    q1, q2, qd1, qd2 = x[0], x[1], x[2], x[3]
+    t1 = u[0] - ext[0] - c.friction[0] * qd1 + joint_stop(c, 0, q1, qd1)          # (4.2)
+    t2 = u[1] - ext[1] - c.friction[1] * qd2 + joint_stop(c, 1, q2, qd2)
+    a1, a2 = two_link_acceleration(c.exo, q2, qd1, qd2, t1, t2)
+    out[0], out[1], out[2], out[3] = qd1, qd2, a1, a2
+
+
+@kernel
+def slave_qube_derivative(c: PlantConst, x, u, ext, out) -> None:
+    """Therapist-side QUBE (4.2, 4.22) with the held therapist torque ``ext``."""
+    q, qd = x[0], x[1]
+    torque = u[0] - ext[0] - c.friction[0] * qd + joint_stop(c, 0, q, qd)              # (4.2)
+    out[0] = qd
+    out[1] = qube_acceleration(c.qube, qd, torque)
+
+
+@kernel
+def plant_derivative(c: PlantConst, x, u, ext, out) -> None:
+    """x' of the plant of kind c.kind for the motor torque u and the external torque ext."""
+    if c.kind == QUBE_MASTER:
+        qube_master_derivative(c, x, u, ext, out)
+    elif c.kind == EXO_MASTER:
+        exo_master_derivative(c, x, u, ext, out)
+    elif c.kind == SLAVE_EXO:
+        slave_exo_derivative(c, x, u, ext, out)
+    else:
+        slave_qube_derivative(c, x, u, ext, out)
+
+
+@kernel
+def saturate_command(command, torque_max, applied) -> None:
+    """The motor command saturated to +-torque_max into ``applied``; zero on every joint
+    when one is NaN."""
+    n = len(applied)
+    bad = False
+    for i in range(n):
+        v = command[i]
+        if v != v:
+            bad = True
+        applied[i] = min(max(v, -torque_max[i]), torque_max[i])
+    if bad:
+        for i in range(n):
+            applied[i] = 0.0
+
+
+@kernel
+def plant_step(c: PlantConst, x, command, ext, torque_max, applied, dt: float, substeps: int,
+               work) -> None:
+    """One control period: the saturated command held over ``substeps`` classical RK4
+    steps (integrators.rk4_stage / rk4_combine) of the plant's derivative; work holds k1,
+    k2, k3, k4 and the stage state."""
+    saturate_command(command, torque_max, applied)
+    k1, k2, k3, k4, xt = work
+    h = dt / substeps
+    for _ in range(substeps):
+        plant_derivative(c, x, applied, ext, k1)
+        rk4_stage(x, k1, 0.5 * h, xt)
+        plant_derivative(c, xt, applied, ext, k2)
+        rk4_stage(x, k2, 0.5 * h, xt)
+        plant_derivative(c, xt, applied, ext, k3)
+        rk4_stage(x, k3, h, xt)
+        plant_derivative(c, xt, applied, ext, k4)
+        rk4_combine(x, h, k1, k2, k3, k4)
 
 
 @dataclass
@@ -87,7 +244,8 @@ class Measurement:
 
 
 class _Plant:
-    """Shared stepping logic; subclasses define the state derivative and the sensors."""
+    """Shared stepping logic; subclasses give the derivative kernel, its constants and the
+    sensors. The state ``x`` is a law vector (telerehab_common.compiled)."""
 
     n_joints: int
     joint_names: tuple[str, ...]
@@ -98,24 +256,49 @@ class _Plant:
         self.limits = limits
         self.substeps = substeps
         self.sensor = NoisySensor(noise, np.random.default_rng(seed))
-        self.applied = np.zeros(self.n_joints)
-        self.x = self.initial_state()
+        self._applied = compiled.vector(self.n_joints)
+        self._ext = compiled.vector(self.n_joints)
+        self._torque_max = compiled.vector(np.broadcast_to(
+            np.asarray(limits.torque_max, dtype=float), (self.n_joints,)))
+        self.x = compiled.vector(self.initial_state())
+        self._work = tuple(compiled.vector(len(self.x)) for _ in range(5))
+        scratch = compiled.vector(self.x)
+        compiled.prepare([(plant_step, (self.constants(), scratch,
+                                        compiled.vector(self.n_joints), self._ext,
+                                        self._torque_max, compiled.vector(self.n_joints),
+                                        1e-3, 1, self._work))])
 
     def initial_state(self) -> np.ndarray:
         raise NotImplementedError
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def constants(self) -> PlantConst:
+        """The plant kernels' constants."""
         raise NotImplementedError
+
+    @cached_property
+    def _constants(self) -> PlantConst:
+        return self.constants()
+
+    @property
+    def applied(self) -> np.ndarray:
+        """The saturated motor torque of the last step."""
+        return np.array(self._applied, dtype=float)
+
+    @applied.setter
+    def applied(self, value) -> None:
+        for i, v in enumerate(np.asarray(value, dtype=float).tolist()):
+            self._applied[i] = v
+
+    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The state derivative at x for the motor torque u (arrays in and out)."""
+        out = compiled.vector(len(self.x))
+        plant_derivative(self._constants, compiled.vector(x), compiled.vector(u), self._ext, out)
+        return np.array(out)
 
     def step(self, command: np.ndarray, dt: float) -> None:
         """Hold the saturated command for dt and integrate the plant."""
-        u = self.limits.saturate(np.asarray(command, dtype=float))
-        if not np.isfinite(u).all():
-            u = np.zeros(self.n_joints)
-        self.applied = u
-        h = dt / self.substeps
-        for _ in range(self.substeps):
-            self.x = rk4_step(self.derivative, self.x, u, h)
+        plant_step(self._constants, self.x, compiled.arg(command),
+                   self._ext, self._torque_max, self._applied, dt, self.substeps, self._work)
 
     def measure(self) -> Measurement:
         raise NotImplementedError
@@ -123,7 +306,7 @@ class _Plant:
     def measure_position(self) -> np.ndarray:
         """Joint positions of the driven body (the first n_joints states), without a
         sensor reading (no noise drawn: the run's random sequence is unchanged)."""
-        return self.x[:self.n_joints].copy()
+        return np.array(self.x[:self.n_joints], dtype=float)
 
 
 class QubeMasterPlant(_Plant):
@@ -142,18 +325,16 @@ class QubeMasterPlant(_Plant):
         self.patient = patient
         super().__init__(limits, noise, seed, substeps)
 
+
     def initial_state(self) -> np.ndarray:
         return np.array([self.patient.rest[0], 0.0])
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        q, qd = x.tolist()
-        (tau_p,) = self.patient.torques([q], [qd])
-        (stop,) = self.limits.stop_torques([q], [qd])
-        torque = float(u[0]) - tau_p + stop                          # (4.1)
-        return np.array([qd, self.model.acceleration(qd, torque)])
+    def constants(self) -> PlantConst:
+        return plant_const(QUBE_MASTER, self.limits, 1, qube=self.model.const,
+                           patient=self.patient._per_joint)
 
     def measure(self) -> Measurement:
-        q, qd = self.x[0:1].copy(), self.x[1:2].copy()
+        q, qd = np.array(self.x[0:1], dtype=float), np.array(self.x[1:2], dtype=float)
         tau_p = self.patient.torque(q, qd)
         return Measurement(q, qd, self.applied.copy(), tau_p, self.sensor.measure(tau_p), q.copy())
 
@@ -182,30 +363,23 @@ class ExoMasterPlant(_Plant):
         self._l1_exo, self._l1_arm = float(exo.l1), float(arm.l1)
         super().__init__(limits, noise, seed, substeps)
 
+
     def initial_state(self) -> np.ndarray:
         rest = self.patient.rest
         return np.concatenate([rest, np.zeros(2), rest, np.zeros(2)])
 
-    def _cuff_forces(self, x: np.ndarray) -> np.ndarray:
+    def constants(self) -> PlantConst:
+        return plant_const(EXO_MASTER, self.limits, 2, exo=self.exo.const, arm=self.arm.const,
+                           l1_exo=self._l1_exo, l1_arm=self._l1_arm,
+                           patient=self.patient._per_joint,
+                           cuffs=(*self.phmi._gains, self.phmi._lever), friction=self._friction)
+
+    def _cuff_forces(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
         return self.phmi.sensor_forces(x[0:2], x[2:4], x[4:6], x[6:8])
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The state derivative, on plain floats (RK4 calls it four times a sample)."""
-        s = x.tolist()
-        qe, qde, qp, qdp = s[0:2], s[2:4], s[4:6], s[6:8]
-        forces = self.phmi.forces(qe, qde, qp, qdp)
-        on_exo = self.phmi.joint_torques(forces, qe[1], self._l1_exo)             # (4.18)
-        on_arm = self.phmi.joint_torques(forces, qp[1], self._l1_arm)
-        stops = self.limits.stop_torques(qe, qde)
-        exo_torque = [ui - te - b * v + st                                           # (4.1)
-                      for ui, te, b, v, st in zip(u.tolist(), on_exo, self._friction, qde, stops)]
-        patient = self.patient.torques(qp, qdp)
-        arm_torque = [ta - tp for ta, tp in zip(on_arm, patient)]                    # (4.3)
-        return np.array([qde[0], qde[1], *self.exo.acceleration_of(qe[1], *qde, *exo_torque),
-                         qdp[0], qdp[1], *self.arm.acceleration_of(qp[1], *qdp, *arm_torque)])
-
     def measure(self) -> Measurement:
-        x = self.x
+        x = np.array(self.x, dtype=float)
         qe = x[0:2].copy()
         forces = self._cuff_forces(x)
         tau_true = self.phmi.joint_torque(forces, qe, self.exo.params.l1)
@@ -235,8 +409,8 @@ class SlavePlant(_Plant):
                                  else np.asarray(viscous_friction, dtype=float))
         self.rest = np.zeros(self.n_joints) if rest is None else np.asarray(rest, dtype=float)
         self._friction = self.viscous_friction.tolist()
-        self._hold(np.zeros(self.n_joints))
         super().__init__(limits, noise, seed, substeps)
+        self._hold(np.zeros(self.n_joints))
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate([self.rest, np.zeros(self.n_joints)])
@@ -255,22 +429,19 @@ class SlavePlant(_Plant):
 
     def _hold(self, tau_t: np.ndarray) -> None:
         self.tau_t = tau_t
-        self._tau_t = tau_t.tolist()
+        if hasattr(self, "_ext"):
+            for i, v in enumerate(tau_t.tolist()):
+                self._ext[i] = v
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The state derivative, on plain floats (RK4 calls it four times a sample)."""
-        n = self.n_joints
-        s = x.tolist()
-        q, qd = s[:n], s[n:]
-        stops = self.limits.stop_torques(q, qd)
-        torque = [ui - tt - b * v + st                                               # (4.2)
-                  for ui, tt, b, v, st in zip(u.tolist(), self._tau_t, self._friction, qd, stops)]
+    def constants(self) -> PlantConst:
         if self.exo is not None:
-            return np.array([*qd, *self.exo.acceleration_of(q[1], *qd, *torque)])
-        return np.array([qd[0], self.qube.acceleration(qd[0], torque[0])])
+            return plant_const(SLAVE_EXO, self.limits, 2, exo=self.exo.const,
+                               friction=self._friction)
+        return plant_const(SLAVE_QUBE, self.limits, 1, qube=self.qube.const,
+                           friction=self._friction)
 
     def measure(self) -> Measurement:
         n = self.n_joints
-        q, qd = self.x[:n].copy(), self.x[n:].copy()
+        q, qd = np.array(self.x[:n], dtype=float), np.array(self.x[n:], dtype=float)
         return Measurement(q, qd, self.applied.copy(), self.tau_t.copy(),
                            self.sensor.measure(self.tau_t))

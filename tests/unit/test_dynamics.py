@@ -246,7 +246,7 @@ def test_rk4_is_fourth_order():
 def test_two_by_two_solve_pivots_like_lapack():
     """The plant's 2 x 2 elimination (partial pivoting) against numpy's LAPACK solve, on
     random systems of which half need the row swap (|c| > |a|)."""
-    from telerehab_plant.dynamics import _solve2
+    from telerehab_plant.dynamics import solve2
     rng = np.random.default_rng(11)
     swapped = 0
     for _ in range(400):
@@ -255,6 +255,6 @@ def test_two_by_two_solve_pivots_like_lapack():
         if abs(np.linalg.det(m)) < 1e-3:
             continue
         swapped += abs(m[1, 0]) > abs(m[0, 0])
-        x = _solve2(m[0, 0], m[0, 1], m[1, 0], m[1, 1], rhs[0], rhs[1])
+        x = solve2(m[0, 0], m[0, 1], m[1, 0], m[1, 1], rhs[0], rhs[1])
         np.testing.assert_allclose(x, np.linalg.solve(m, rhs), rtol=1e-9, atol=1e-12)
     assert swapped > 50

@@ -163,7 +163,7 @@ def test_exo_cuff_forces_act_on_both_bodies():
     plant = make_exo()
     for _ in range(200):
         plant.step(np.array([0.4, -0.2]), DT)
-    x = plant.x
+    x = np.asarray(plant.x)
     qe, qde, qp, qdp = x[0:2], x[2:4], x[4:6], x[6:8]
     ls, k, d = np.array([0.2, 0.1]), np.array([800.0, 266.667]), np.array([10.0, 2.5])
     f = k * ls * (qe - qp) + d * ls * (qde - qdp)
