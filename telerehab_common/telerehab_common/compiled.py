@@ -27,7 +27,8 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["MODE_ENV", "kernel", "vector", "arg", "is_compiled", "prepare", "status"]
+__all__ = ["MODE_ENV", "kernel", "vector", "matrix", "arg", "layout", "pack", "is_compiled",
+           "prepare", "status"]
 
 MODE_ENV = "TELEREHAB_LAWS"
 _MODES = ("compiled", "interpreted")
@@ -38,7 +39,7 @@ _LAW_PACKAGES = ("telerehab_common", "telerehab_plant", "telerehab_control", "te
 
 def _cache_dir() -> str:
     """numba's cache of the compiled laws: one folder per version of the law sources (a
-    hash of their text), under $XDG_CACHE_HOME/telerehab (~/.cache). numba keys its cache
+    hash of the text of the modules that hold kernels), under $XDG_CACHE_HOME/telerehab (~/.cache). numba keys its cache
     by file and modification time and unpickles the old index before it compares them, so
     an index written by an older source can name a class that is gone; a folder per
     source version never meets one."""
@@ -47,7 +48,9 @@ def _cache_dir() -> str:
         spec = importlib.util.find_spec(name)
         for folder in (spec.submodule_search_locations or []) if spec else []:
             for path in sorted(pathlib.Path(folder).rglob("*.py")):
-                digest.update(str(path.relative_to(folder)).encode() + b"\0" + path.read_bytes())
+                text = path.read_bytes()
+                if b"@kernel" in text:        # the modules of the laws (and this one)
+                    digest.update(str(path.relative_to(folder)).encode() + b"\0" + text)
     home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(home, "telerehab", "numba", digest.hexdigest()[:16])
 
@@ -70,8 +73,9 @@ def _choose() -> tuple[bool, str]:
 
 
 _COMPILED, _WHY = _choose()
+# no cache for this version of the law sources yet: this process compiles them
+_FRESH_CACHE = _COMPILED and not os.path.isdir(os.environ.get("NUMBA_CACHE_DIR", ""))
 _KERNELS: list = []
-_noticed = False
 
 
 def is_compiled() -> bool:
@@ -104,6 +108,47 @@ def vector(values: Iterable[float] | int) -> Sequence[float]:
     return [float(x) for x in np.asarray(values, dtype=float).ravel().tolist()]
 
 
+def matrix(rows: int, n: int):
+    """``rows`` work vectors of n zeros: a float64 2-d array when compiled (a row is a view),
+    a list of lists when interpreted; ``m[r][i]`` in both."""
+    if _COMPILED:
+        return np.zeros((rows, n))
+    return [[0.0] * n for _ in range(rows)]
+
+
+def layout(fields: type, **sizes: int):
+    """(offsets, size) of a law's constant vector: ``fields`` is a NamedTuple class whose
+    fields name its entries, each one float unless ``sizes`` gives it more (a per-joint
+    block, another law's block); ``offsets`` is an instance of it holding each entry's
+    index. A kernel reads ``c[L.coupling]`` or ``c[L.patient_k + i]``: numba folds the
+    index of a global NamedTuple of ints to a constant, and one float64 array crosses the
+    boundary of a compiled call in ~0.2 us, where a NamedTuple of 20 floats or of arrays
+    takes ~3 us."""
+    offsets, at = [], 0
+    for name in fields._fields:
+        offsets.append(at)
+        at += sizes.get(name, 1)
+    return fields(*offsets), at
+
+
+def pack(offsets, size: int, **values) -> Sequence[float]:
+    """A constant vector of the layout (offsets, size): each named entry a float or a
+    sequence (its block); entries not given are zero."""
+    out = [0.0] * size
+    ends = dict(zip(offsets._fields, [*offsets[1:], size]))
+    for name, value in values.items():
+        at = getattr(offsets, name)
+        if np.size(value) > ends[name] - at:
+            raise ValueError(f"{type(offsets).__name__}.{name}: {np.size(value)} values for a "
+                             f"block of {ends[name] - at}")
+        if isinstance(value, (int, float, np.integer, np.floating)):
+            out[at] = float(value)
+        else:
+            for i, x in enumerate(np.asarray(value, dtype=float).ravel().tolist()):
+                out[at + i] = x
+    return vector(out)
+
+
 def arg(values) -> Sequence[float]:
     """A per-sample input handed to a kernel (a measurement, a command): a float64 array
     (no copy when it is one) when compiled, a list of floats when interpreted."""
@@ -114,24 +159,20 @@ def arg(values) -> Sequence[float]:
     return np.asarray(values, dtype=float).tolist()
 
 
-def prepare(calls: Iterable[tuple[Callable, tuple]]) -> None:
-    """Compile (or load from numba's cache) the kernels a law object will call each
-    sample, by calling each once on scratch arguments: a realtime loop never compiles
-    inside its loop. A progress bar on stderr appears only when this takes longer than
-    a second (a first run, or the first after a change of a law's source)."""
+def prepare(what: str, calls: Iterable[tuple[Callable, tuple]]) -> None:
+    """Compile (or load from numba's cache) the kernels a law object (``what``) will call
+    each sample, by calling each once on scratch arguments: a realtime loop never compiles
+    inside its loop. In a process that found no cache for this version of the law sources
+    (a fresh clone, or the first run after a change), one line per law object says what it
+    compiles and how long that took."""
     calls = list(calls)
     if not _COMPILED or not calls:
         return
-    from tqdm import tqdm
-
-    global _noticed
     t0 = time.perf_counter()
-    with tqdm(calls, desc="compiling the laws (numba, cached for later runs)", unit="law",
-              delay=1.0, file=sys.stderr, leave=False) as bar:
-        for fn, args in bar:
-            fn(*args)
+    for fn, args in calls:
+        fn(*args)
     took = time.perf_counter() - t0
-    if took > 1.0 and not _noticed:
-        _noticed = True
-        print(f"telerehab: compiled the laws in {took:.1f} s (numba; cached on disk, the "
-              f"next runs load them)", file=sys.stderr, flush=True)
+    if _FRESH_CACHE and took >= 0.05:
+        print(f"telerehab: compiled the laws of {what} with numba in "
+              f"{took:.1f} s (first run since they changed; cached for "
+              "the next runs)", file=sys.stderr, flush=True)

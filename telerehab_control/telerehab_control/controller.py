@@ -18,11 +18,12 @@ from typing import NamedTuple
 import numpy as np
 
 from telerehab_common import compiled
-from telerehab_common.compiled import kernel
+from telerehab_common.compiled import kernel, layout
 
 from .estimators import (QubeRegressor, RbfEstimator, SlotineLiEstimator, TwoLinkRegressor,
                          arii_adapt, arii_feedforward, rbf_adapt, rbf_feedforward)
-from .impedance import ImpedanceConst, ImpedanceModel, impedance_acceleration, impedance_advance
+from .impedance import (IL, IMPEDANCE_SIZE, ImpedanceConst, ImpedanceModel,
+                        impedance_acceleration, impedance_advance)
 from .reference import Sample
 
 __all__ = ["Gains", "SafetyLimits", "ControlStep", "AdaptiveImpedanceController",
@@ -93,20 +94,26 @@ def _per_joint(values, n: int) -> list[float]:
 
 
 class ControlConst(NamedTuple):
-    """The per-joint gains and limits of a control step (:func:`arii_control_step`)."""
+    """The fields of a control step's constant vector (per-joint blocks of two joints)."""
 
-    lam: tuple
-    kp: tuple
-    ki: tuple
-    kr: tuple
-    eps: tuple
-    torque_max: tuple
-    low: tuple            # position_min - tolerance
-    high: tuple           # position_max + tolerance
-    velocity_max: tuple
-    windup: tuple         # torque_max / K_i: the integral term's own limit
-    max_step: float
+    max_step: float       # the longest step of the adaptation and of int r dt
+    lam: float
+    kp: float
+    ki: float
+    kr: float
+    eps: float
+    torque_max: float
+    low: float            # position_min - tolerance
+    high: float           # position_max + tolerance
+    velocity_max: float
+    windup: float         # torque_max / K_i: the integral term's own limit
     impedance: ImpedanceConst
+
+
+_JOINT_BLOCKS = ("lam", "kp", "ki", "kr", "eps", "torque_max", "low", "high", "velocity_max",
+                 "windup")
+CL, CONTROL_SIZE = layout(ControlConst, impedance=IMPEDANCE_SIZE,
+                          **{name: 2 for name in _JOINT_BLOCKS})
 
 
 # a control step's faults: code, then the joint; the controller words them
@@ -116,20 +123,22 @@ U, U_RAW, Q_IMP, QD_IMP, XI, XI_DOT, R = range(7)
 
 
 @kernel
-def control_errors(c: ControlConst, imp, q, qd, rp, rv, ra, tau, work, out) -> None:
+def control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out) -> None:
     """The errors of one control step: xi, xi', r, q_d,imp, q_d,imp' into ``out`` and the
-    estimator's inputs a = v' + q~''_tau_net, b = v + q~'_tau_net (and r) into ``work``."""
+    estimator's inputs a = v' + q~''_tau_net, b = v + q~'_tau_net (and r) into the rows of
+    ``work`` (a, b, ff, r)."""
     n = len(q)
     a, b, r = work[0], work[1], work[3]
     for i in range(n):
         p_i, v_i = imp[i], imp[n + i]
-        qt_dd = impedance_acceleration(c.impedance.j[i], c.impedance.b[i], c.impedance.k[i],
+        qt_dd = impedance_acceleration(c[CL.impedance + IL.j + i], c[CL.impedance + IL.b + i],
+                                       c[CL.impedance + IL.k + i],
                                        p_i, v_i, tau[i])                       # (5.5)
         xi = q[i] - rp[i] - p_i                                                # (5.13)
         xi_dot = qd[i] - rv[i] - v_i                                           # (5.14)
-        v = rv[i] - c.lam[i] * xi                                              # (5.17)
-        v_dot = ra[i] - c.lam[i] * xi_dot                                      # (5.18)
-        r[i] = xi_dot + c.lam[i] * xi                                          # (5.19)
+        v = rv[i] - c[CL.lam + i] * xi                                              # (5.17)
+        v_dot = ra[i] - c[CL.lam + i] * xi_dot                                      # (5.18)
+        r[i] = xi_dot + c[CL.lam + i] * xi                                          # (5.19)
         a[i] = v_dot + qt_dd
         b[i] = v + v_i
         out[XI * n + i], out[XI_DOT * n + i], out[R * n + i] = xi, xi_dot, r[i]
@@ -138,7 +147,7 @@ def control_errors(c: ControlConst, imp, q, qd, rp, rv, ra, tau, work, out) -> N
 
 
 @kernel
-def control_command(c: ControlConst, integral, q, qd, tau_p, adapt: bool, latched: bool,
+def control_command(c, integral, q, qd, tau_p, adapt: bool, latched: bool,
                     work, out) -> tuple[bool, bool]:
     """u of (5.16)/(6.7) from the estimator's feedforward (work[2]), the robust term and
     the integral, the safety checks of section 4.4.2 and the saturation; returns whether
@@ -150,28 +159,28 @@ def control_command(c: ControlConst, integral, q, qd, tau_p, adapt: bool, latche
     finite = True
     saturated = False
     for i in range(n):
-        tau_r = c.kr[i] * r[i] / (abs(r[i]) + c.eps[i])                        # (5.34), smoothed
-        u_raw = ff[i] - c.kp[i] * r[i] - c.ki[i] * integral[i] - tau_r + tau_p[i]   # (5.16)
+        tau_r = c[CL.kr + i] * r[i] / (abs(r[i]) + c[CL.eps + i])                        # (5.34), smoothed
+        u_raw = ff[i] - c[CL.kp + i] * r[i] - c[CL.ki + i] * integral[i] - tau_r + tau_p[i]   # (5.16)
         out[U_RAW * n + i] = u_raw
         finite = finite and math.isfinite(u_raw)
-        saturated = saturated or abs(u_raw) > c.torque_max[i]
+        saturated = saturated or abs(u_raw) > c[CL.torque_max + i]
     fault, joint = FAULT_NONE, 0
     if not latched:     # joint range, velocity, then the impedance reference
         for i in range(n):
-            if fault == FAULT_NONE and not (c.low[i] <= q[i] <= c.high[i]):
+            if fault == FAULT_NONE and not (c[CL.low + i] <= q[i] <= c[CL.high + i]):
                 fault, joint = FAULT_RANGE, i
         for i in range(n):
-            if fault == FAULT_NONE and abs(qd[i]) > c.velocity_max[i]:
+            if fault == FAULT_NONE and abs(qd[i]) > c[CL.velocity_max + i]:
                 fault, joint = FAULT_VELOCITY, i
         for i in range(n):
             q_imp = out[Q_IMP * n + i]
-            if fault == FAULT_NONE and not (c.low[i] <= q_imp <= c.high[i]):
+            if fault == FAULT_NONE and not (c[CL.low + i] <= q_imp <= c[CL.high + i]):
                 fault, joint = FAULT_REFERENCE, i
         if fault == FAULT_NONE and not finite:
             fault = FAULT_NONFINITE
     stopped = latched or fault != FAULT_NONE
     for i in range(n):
-        m = c.torque_max[i]
+        m = c[CL.torque_max + i]
         out[U * n + i] = 0.0 if stopped else min(max(out[U_RAW * n + i], -m), m)
     adapt = adapt and not stopped
     flags = 7 * n
@@ -183,41 +192,41 @@ def control_command(c: ControlConst, integral, q, qd, tau_p, adapt: bool, latche
 
 
 @kernel
-def control_advance(c: ControlConst, imp, integral, tau, dt: float, stopped: bool, work) -> None:
+def control_advance(c, imp, integral, tau, dt: float, stopped: bool, work) -> None:
     """The end of a control step: int r dt (unless a fault stopped the command) and the
     impedance model (5.5) advance by dt."""
     r = work[3]
-    h = min(dt, c.max_step)
+    h = min(dt, c[CL.max_step])
     if not stopped:
         # Anti-windup: the integral term alone never asks for more than the motor limit.
         for i in range(len(integral)):
-            integral[i] = min(max(integral[i] + r[i] * h, -c.windup[i]), c.windup[i])
-    impedance_advance(c.impedance, imp, tau, dt)
+            integral[i] = min(max(integral[i] + r[i] * h, -c[CL.windup + i]), c[CL.windup + i])
+    impedance_advance(c, CL.impedance, imp, tau, dt)
 
 
 # One control step is these kernels in this order, with the estimator's feedforward and
 # adaptation between them; one compiled call per estimator kind.
 @kernel
 def arii_control_step(c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau, dt,
-                      adapt, latched, work, out) -> None:
+                      adapt, latched, work, estimates, out) -> None:
     """A control step of ARII (5.16) with the Slotine-Li estimate (5.28), (5.44)."""
     control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out)
-    arii_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], work[4])
+    arii_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], estimates)
     adapting, stopped = control_command(c, integral, q, qd, tau_p, adapt, latched, work, out)
     if adapting:
-        arii_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c.max_step))
+        arii_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c[CL.max_step]))
     control_advance(c, imp, integral, tau, dt, stopped, work)
 
 
 @kernel
 def rbf_control_step(c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau, dt,
-                     adapt, latched, work, out) -> None:
+                     adapt, latched, work, estimates, out) -> None:
     """A control step of RBFNN-I (6.7) with the RBF networks (6.1)-(6.2), (6.35)-(6.36)."""
     control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out)
-    rbf_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], work[4])
+    rbf_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], estimates)
     adapting, stopped = control_command(c, integral, q, qd, tau_p, adapt, latched, work, out)
     if adapting:
-        rbf_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c.max_step))
+        rbf_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c[CL.max_step]))
     control_advance(c, imp, integral, tau, dt, stopped, work)
 
 
@@ -239,18 +248,19 @@ class AdaptiveImpedanceController:
         self.n = n = impedance.j.shape[0]
         self.fault = ""
         tol = limits.position_tolerance
-        self.const = ControlConst(
-            *(tuple(_per_joint(x, n)) for x in (gains.lam, gains.kp, gains.ki, gains.kr,
-                                                gains.eps, limits.torque_max)),
-            tuple(_per_joint(np.asarray(limits.position_min, dtype=float) - tol, n)),
-            tuple(_per_joint(np.asarray(limits.position_max, dtype=float) + tol, n)),
-            tuple(_per_joint(limits.velocity_max, n)),
-            tuple(_per_joint(np.asarray(limits.torque_max, dtype=float)
-                             / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12), n)),
-            self.max_step, impedance.const)
+        self.const = compiled.pack(
+            CL, CONTROL_SIZE, max_step=self.max_step, impedance=list(impedance.const),
+            **{name: _per_joint(x, n) for name, x in zip(_JOINT_BLOCKS[:6], (
+                gains.lam, gains.kp, gains.ki, gains.kr, gains.eps, limits.torque_max))},
+            low=_per_joint(np.asarray(limits.position_min, dtype=float) - tol, n),
+            high=_per_joint(np.asarray(limits.position_max, dtype=float) + tol, n),
+            velocity_max=_per_joint(limits.velocity_max, n),
+            windup=_per_joint(np.asarray(limits.torque_max, dtype=float)
+                              / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12), n))
         self._integral = compiled.vector(n)          # int r dt
         n_est = 2 * n * n if isinstance(estimator, RbfEstimator) else len(estimator.names)
-        self._work = (*(compiled.vector(n) for _ in range(4)), compiled.vector(n_est))
+        self._work = compiled.matrix(4, n)           # a, b, ff, r
+        self._estimates = compiled.vector(n_est)
         self._out = compiled.vector(7 * n + 4)
         self._step = rbf_control_step if isinstance(estimator, RbfEstimator) else arii_control_step
         self._prepare()
@@ -259,10 +269,10 @@ class AdaptiveImpedanceController:
         """Compile (or load) the step before the first sample, on scratch copies."""
         e, n = self.estimator, self.n
         z = compiled.vector(n)
-        compiled.prepare([(self._step, (
+        compiled.prepare(f"the {self.name.upper()} controller", [(self._step, (
             self.const, e.const, e.state.copy(), e.scratch.copy(),
             compiled.vector(2 * n), compiled.vector(n), z, z, z, z, z, z, z, 1e-3, True, False,
-            tuple(w.copy() for w in self._work), compiled.vector(7 * n + 4)))])
+            compiled.matrix(4, n), self._estimates.copy(), compiled.vector(7 * n + 4)))])
 
     def reset(self) -> None:
         for i in range(self.n):
@@ -275,11 +285,11 @@ class AdaptiveImpedanceController:
         if code == FAULT_NONFINITE:
             return "control law produced a non-finite command"
         if code == FAULT_VELOCITY:
-            vmax = self.const.velocity_max[i]
+            vmax = self.const[CL.velocity_max + i]
             return f"joint {i + 1} velocity {qd[i]:.2f} rad/s exceeds {vmax:.2f} rad/s"
         what, value = ("", q[i]) if code == FAULT_RANGE else (
             "impedance reference q_d,imp of ", self._out[Q_IMP * self.n + i])
-        low, high = self.const.low[i], self.const.high[i]
+        low, high = self.const[CL.low + i], self.const[CL.high + i]
         return (f"{what}joint {i + 1} at {np.degrees(value):.1f} deg left the software "
                 f"range [{np.degrees(low):.1f}, {np.degrees(high):.1f}] deg")
 
@@ -291,12 +301,12 @@ class AdaptiveImpedanceController:
         self._step(self.const, e.const, e.state, e.scratch, self.impedance.state,
                    self._integral, q, qd, arg(ref.position), arg(ref.velocity),
                    arg(ref.acceleration), arg(tau_p_meas), arg(tau_net), float(dt),
-                   bool(adapt), bool(self.fault), self._work, out)
+                   bool(adapt), bool(self.fault), self._work, self._estimates, out)
         flags = 7 * n
         if out[flags + 1] != FAULT_NONE:
             self.fault = self._fault_text(int(out[flags + 1]), int(out[flags + 2]), q, qd)
         v = np.array(out, dtype=float)
-        estimates = np.array(self._work[4], dtype=float)
+        estimates = np.array(self._estimates, dtype=float)
         if isinstance(e, RbfEstimator):
             e._estimates = estimates.copy()
         return ControlStep(v[0:n], v[n:2 * n], v[2 * n:3 * n], v[3 * n:4 * n], v[4 * n:5 * n],

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from telerehab_common import compiled
-from telerehab_common.compiled import kernel
+from telerehab_common.compiled import kernel, layout
 
 __all__ = ["QubeRegressor", "TwoLinkRegressor", "SlotineLiEstimator", "RbfEstimator",
            "gaussian_layer", "arii_rows", "arii_feedforward", "arii_adapt", "rbf_feedforward",
@@ -44,14 +44,10 @@ def arii_rows(q, qd, a, b, y) -> None:
         two_link_regressor(q, qd, a, b, y)
 
 
-class AriiConst(NamedTuple):
-    gamma_inv: tuple      # Gamma^-1 (Gamma is diagonal)
-
-
 @kernel
-def arii_feedforward(c: AriiConst, p, y, q, qd, a, b, ff, estimates) -> None:
+def arii_feedforward(c, p, y, q, qd, a, b, ff, estimates) -> None:
     """Y p^ = M^ a + C^ b, eq. (5.28), per joint; Y is left in y for the adaptation of
-    the same sample; the estimates used go to ``estimates``."""
+    the same sample; the estimates used go to ``estimates``. c is Gamma^-1 (diagonal)."""
     arii_rows(q, qd, a, b, y)
     m = len(p)
     for j in range(m):
@@ -64,14 +60,14 @@ def arii_feedforward(c: AriiConst, p, y, q, qd, a, b, ff, estimates) -> None:
 
 
 @kernel
-def arii_adapt(c: AriiConst, p, y, q, qd, a, b, r, dt: float) -> None:
+def arii_adapt(c, p, y, q, qd, a, b, r, dt: float) -> None:
     """p^ += -Gamma^-1 Y^T r dt, eq. (5.44), with the Y of this sample's feedforward."""
     m = len(p)
     for j in range(m):
         acc = 0.0
         for i in range(len(r)):
             acc += y[i * m + j] * r[i]
-        p[j] = p[j] - dt * c.gamma_inv[j] * acc
+        p[j] = p[j] - dt * c[j] * acc
 
 
 class QubeRegressor:
@@ -118,7 +114,7 @@ class SlotineLiEstimator:
         if p.shape != self.gamma_inv.shape:
             raise ValueError("gamma and initial estimates must have one entry per parameter")
         self.names = tuple(regressor.names)
-        self.const = AriiConst(tuple(self.gamma_inv.tolist()))
+        self.const = compiled.vector(self.gamma_inv)
         self.state = compiled.vector(p)
         self.n_joints = 1 if isinstance(regressor, QubeRegressor) else 2
         self.scratch = compiled.vector(self.n_joints * len(p))
@@ -152,44 +148,64 @@ def gaussian_layer(x: np.ndarray, centers: np.ndarray, width: float) -> np.ndarr
     (:func:`gaussian_into`, arrays in and out)."""
     centers = np.asarray(centers, dtype=float)
     out = compiled.vector(centers.shape[1])
-    gaussian_into(compiled.arg(x), compiled.arg(centers.ravel()), centers.shape[1], 0,
+    gaussian_into(compiled.arg(x), compiled.arg(centers.ravel()), 0, centers.shape[1], 0,
                   float(width), out)
     return np.array(out)
 
 
 @kernel
-def gaussian_into(x, centers, nodes: int, offset: int, width: float, out) -> None:
+def gaussian_into(x, centers, at: int, nodes: int, offset: int, width: float, out) -> None:
     """phi_k = exp(-||x - c_k||^2 / sigma^2), eq. (6.1), into out[offset:offset + nodes];
-    centers is flat, one row of ``nodes`` per input."""
+    the centers are flat in centers[at:], one row of ``nodes`` per input."""
     w2 = width ** 2
     for k in range(nodes):
         acc = 0.0
         for i in range(len(x)):
-            d = centers[i * nodes + k] - x[i]
+            d = centers[at + i * nodes + k] - x[i]
             acc += d * d
         out[offset + k] = math.exp(-acc / w2)
 
 
 class RbfConst(NamedTuple):
+    """The head of an RBF estimator's constant vector; behind it Gamma_M and Gamma_C
+    (``nodes`` each), the M network's centers (n rows of ``nodes``) and the C network's
+    (2 n rows, inputs z = [q, q'])."""
+
     nodes: int
-    m_centers: tuple     # n rows of ``nodes`` (flat)
-    c_centers: tuple     # 2 n rows of ``nodes`` (flat), inputs z = [q, q']
     width: float
-    gamma_m: tuple
-    gamma_c: tuple
+
+
+RL, RBF_HEAD = layout(RbfConst)
 
 
 @kernel
-def rbf_feedforward(c: RbfConst, w, s, q, qd, a, b, ff, estimates) -> None:
-    """M^ a + C^ b with M^_ij = W_M,ij^T phi_M(q), C^_ij = W_C,ij^T phi_C(q, q'), eq.
-    (6.1)-(6.2), (6.7). w = [W_M, W_C] flat (i, j, node); s keeps phi_M, phi_C for the
-    adaptation; the estimates are [M^, C^] (row-major)."""
-    n, nodes = len(q), c.nodes
+def rbf_blocks(c, n: int) -> tuple[int, int, int, int, int]:
+    """nodes and the offsets of Gamma_M, Gamma_C, the M centers and the C centers in c."""
+    nodes = int(c[RL.nodes])
+    gm = RBF_HEAD
+    return nodes, gm, gm + nodes, gm + 2 * nodes, gm + 2 * nodes + n * nodes
+
+
+@kernel
+def rbf_layers(c, s, q, qd) -> None:
+    """phi_M(q) and phi_C(q, q') of (6.1) into s[0:nodes] and s[nodes:2 nodes]."""
+    n = len(q)
+    nodes, _, _, mc, cc = rbf_blocks(c, n)
     z = np.empty(2 * n)
     for i in range(n):
         z[i], z[n + i] = q[i], qd[i]
-    gaussian_into(q, c.m_centers, nodes, 0, c.width, s)
-    gaussian_into(z, c.c_centers, nodes, nodes, c.width, s)
+    gaussian_into(q, c, mc, nodes, 0, c[RL.width], s)
+    gaussian_into(z, c, cc, nodes, nodes, c[RL.width], s)
+
+
+@kernel
+def rbf_feedforward(c, w, s, q, qd, a, b, ff, estimates) -> None:
+    """M^ a + C^ b with M^_ij = W_M,ij^T phi_M(q), C^_ij = W_C,ij^T phi_C(q, q'), eq.
+    (6.1)-(6.2), (6.7). w = [W_M, W_C] flat (i, j, node); s keeps phi_M, phi_C for the
+    adaptation; the estimates are [M^, C^] (row-major)."""
+    n = len(q)
+    nodes = int(c[RL.nodes])
+    rbf_layers(c, s, q, qd)
     half = n * n * nodes
     for i in range(n):
         acc_m, acc_c = 0.0, 0.0
@@ -206,18 +222,19 @@ def rbf_feedforward(c: RbfConst, w, s, q, qd, a, b, ff, estimates) -> None:
 
 
 @kernel
-def rbf_adapt(c: RbfConst, w, s, q, qd, a, b, r, dt: float) -> None:
+def rbf_adapt(c, w, s, q, qd, a, b, r, dt: float) -> None:
     """The weight laws W^_M,ij' = -Gamma_M phi_M a_j r_i, W^_C,ij' = -Gamma_C phi_C b_j r_i
     ((6.35)-(6.36) with the signs of the Lyapunov proof), with the phi of this sample's
     feedforward."""
-    n, nodes = len(q), c.nodes
+    n = len(q)
+    nodes, gm, gc, _, _ = rbf_blocks(c, n)
     half = n * n * nodes
     for i in range(n):
         for j in range(n):
             base = (i * n + j) * nodes
             for k in range(nodes):
-                w[base + k] -= dt * (r[i] * a[j] * (c.gamma_m[k] * s[k]))
-                w[half + base + k] -= dt * (r[i] * b[j] * (c.gamma_c[k] * s[nodes + k]))
+                w[base + k] -= dt * (r[i] * a[j] * (c[gm + k] * s[k]))
+                w[half + base + k] -= dt * (r[i] * b[j] * (c[gc + k] * s[nodes + k]))
 
 
 class RbfEstimator:
@@ -242,9 +259,9 @@ class RbfEstimator:
         self.width = float(width)
         self.gamma_m = np.broadcast_to(np.asarray(gamma_m, dtype=float), (nodes,)).copy()
         self.gamma_c = np.broadcast_to(np.asarray(gamma_c, dtype=float), (nodes,)).copy()
-        self.const = RbfConst(nodes, tuple(self.m_centers.ravel().tolist()),
-                              tuple(self.c_centers.ravel().tolist()), self.width,
-                              tuple(self.gamma_m.tolist()), tuple(self.gamma_c.tolist()))
+        self.const = compiled.vector([nodes, self.width, *self.gamma_m.tolist(),
+                                      *self.gamma_c.tolist(), *self.m_centers.ravel().tolist(),
+                                      *self.c_centers.ravel().tolist()])
         self.state = np.zeros(2 * n_joints * n_joints * nodes)
         half = n_joints * n_joints * nodes
         self.w_m = self.state[:half].reshape(n_joints, n_joints, nodes)
@@ -270,10 +287,7 @@ class RbfEstimator:
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
         """Weight laws (6.35)-(6.36) with the signs of the Lyapunov proof."""
         q, qd, a, b, r = (np.asarray(x, dtype=float) for x in (q, qd, a, b, r))
-        z = np.concatenate([q, qd])
-        c = self.const
-        gaussian_into(q, c.m_centers, c.nodes, 0, c.width, self.scratch)
-        gaussian_into(z, c.c_centers, c.nodes, c.nodes, c.width, self.scratch)
+        rbf_layers(self.const, self.scratch, q, qd)
         rbf_adapt(self.const, self.state, self.scratch, q, qd, a, b, r, float(dt))
 
     def values(self) -> np.ndarray:

@@ -7,9 +7,9 @@ from typing import NamedTuple
 import numpy as np
 
 from telerehab_common import compiled
-from telerehab_common.compiled import kernel
+from telerehab_common.compiled import kernel, layout, pack
 
-__all__ = ["ImpedanceModel", "ImpedanceConst", "damping_for_ratio", "impedance_acceleration",
+__all__ = ["ImpedanceModel", "ImpedanceConst", "IL", "IMPEDANCE_SIZE", "damping_for_ratio", "impedance_acceleration",
            "impedance_advance"]
 
 
@@ -19,12 +19,16 @@ def damping_for_ratio(inertia: np.ndarray, stiffness: np.ndarray, zeta: float) -
 
 
 class ImpedanceConst(NamedTuple):
-    """J, B, K per joint and the longest RK4 sub-step of :func:`impedance_advance`."""
+    """The fields of the impedance model's block of a law's constant vector: the longest
+    RK4 sub-step of :func:`impedance_advance` and J, B, K per joint."""
 
-    j: tuple
-    b: tuple
-    k: tuple
     max_step: float
+    j: float
+    b: float
+    k: float
+
+
+IL, IMPEDANCE_SIZE = layout(ImpedanceConst, j=2, b=2, k=2)
 
 
 @kernel
@@ -34,16 +38,16 @@ def impedance_acceleration(j: float, b: float, k: float, p: float, v: float, t: 
 
 
 @kernel
-def impedance_advance(c: ImpedanceConst, state, tau, dt: float) -> None:
+def impedance_advance(c, o: int, state, tau, dt: float) -> None:
     """Advance the state [q~ (n), q~' (n)] of (5.5) by dt with tau_net held, in RK4
-    sub-steps of at most c.max_step; the joints are independent."""
-    n = len(c.j)
-    steps = max(1, int(math.ceil(dt / c.max_step - 1e-9)))
+    sub-steps of at most max_step (the block at c[o:]); the joints are independent."""
+    n = len(tau)
+    steps = max(1, int(math.ceil(dt / c[o + IL.max_step] - 1e-9)))
     h = dt / steps
     half = 0.5 * h
     w = h / 6.0
     for i in range(n):
-        j, b, k, t = c.j[i], c.b[i], c.k[i], tau[i]
+        j, b, k, t = c[o + IL.j + i], c[o + IL.b + i], c[o + IL.k + i], tau[i]
         p0, v0 = state[i], state[n + i]
         for _ in range(steps):
             k1p, k1v = v0, impedance_acceleration(j, b, k, p0, v0, t)
@@ -81,8 +85,8 @@ class ImpedanceModel:
             raise ValueError("impedance J must be > 0 and B, K >= 0")
         self.n = self.j.shape[0]
         self.max_step = 0.5 / float(np.max(self.fastest_pole()))
-        self.const = ImpedanceConst(tuple(self.j.tolist()), tuple(self.b.tolist()),
-                                    tuple(self.k.tolist()), self.max_step)
+        self.const = pack(IL, IMPEDANCE_SIZE, max_step=self.max_step, j=self.j, b=self.b,
+                          k=self.k)
         self.state = compiled.vector(2 * self.n)
 
     @property
@@ -109,13 +113,13 @@ class ImpedanceModel:
     def acceleration(self, position, velocity, tau_net) -> np.ndarray:
         """q~'' of (5.5), arrays in and out."""
         return np.array([impedance_acceleration(j, b, k, p, v, t) for j, b, k, p, v, t in zip(
-            self.const.j, self.const.b, self.const.k, *(np.asarray(x, dtype=float).tolist()
-                                                        for x in (position, velocity, tau_net)))])
+            *(np.asarray(x, dtype=float).tolist() for x in (self.j, self.b, self.k, position,
+                                                            velocity, tau_net)))])
 
     def step(self, tau_net, dt: float) -> np.ndarray:
         """Advance by dt with tau_net held; returns q~'' at the start of the step."""
         first = self.acceleration(self.position, self.velocity, tau_net)
-        impedance_advance(self.const, self.state, compiled.arg(tau_net), float(dt))
+        impedance_advance(self.const, 0, self.state, compiled.arg(tau_net), float(dt))
         return first
 
     def reset(self) -> None:

@@ -30,11 +30,16 @@ Limits apply to the reflected torque (clipped to +-refl_max) and to tau_net (+-n
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["STRATEGIES", "SynthesisConfig", "TorqueSynthesis"]
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel, layout
+
+__all__ = ["STRATEGIES", "SynthesisConfig", "TorqueSynthesis", "synthesis_step"]
 
 STRATEGIES = ("direct", "scaled", "htr")
 
@@ -59,49 +64,111 @@ class SynthesisConfig:
                              "are required")
 
 
+class SynthesisConst(NamedTuple):
+    """The fields of the synthesis' constant vector (per-joint blocks of two joints)."""
+
+    strategy: int          # index in STRATEGIES
+    alpha: float
+    hysteresis: float
+    passthrough_hz: float
+    rate: float            # psi / psi_period per joint [1/s]
+    refl_max: float        # per joint
+    net_max: float
+
+
+SL, SYNTHESIS_SIZE = layout(SynthesisConst, rate=2, refl_max=2, net_max=2)
+
+
+# blocks of n of the synthesis state
+NET, LINEAR, INTEGRAL, SLOW_P = range(4)
+
+
+@kernel
+def htr_joint(c, state, n: int, i: int, tau_p: float, refl: float,
+              dt: float) -> float:
+    """(5.54) for joint i, with the entry/exit rule and the per-second psi of the module
+    docstring: the switching region gives tau_p, the linear region integrates
+    psi (tau_refl + tau_p) from what the master felt on entry."""
+    mag_p, mag_r = abs(tau_p), abs(refl)
+    was_linear = state[LINEAR * n + i] != 0.0
+    if was_linear:
+        linear = mag_r >= mag_p - c[SL.hysteresis]
+    else:
+        linear = mag_r >= mag_p and mag_r > 0.0    # a silent channel never enters
+    state[LINEAR * n + i] = 1.0 if linear else 0.0
+    base = state[INTEGRAL * n + i] if was_linear else tau_p
+    integral = base + c[SL.rate + i] * dt * (refl + tau_p) if linear else tau_p
+    state[INTEGRAL * n + i] = integral
+    fast = 0.0
+    if c[SL.passthrough_hz] > 0.0:
+        a = 1.0 - math.exp(-2.0 * math.pi * c[SL.passthrough_hz] * dt)
+        slow = state[SLOW_P * n + i]
+        slow = slow + a * (tau_p - slow) if was_linear else tau_p
+        state[SLOW_P * n + i] = slow
+        fast = tau_p - slow
+    return integral + fast if linear else tau_p                       # linear | switching
+
+
+@kernel
+def synthesis_step(c, state, tau_p, tau_refl, dt: float) -> None:
+    """tau_net of (5.52)-(5.54) into the first n entries of ``state``: tau_refl within
+    +-refl_max, tau_net within +-net_max."""
+    n = len(tau_p)
+    for i in range(n):
+        refl = min(max(tau_refl[i], -c[SL.refl_max + i]), c[SL.refl_max + i])
+        if c[SL.strategy] == 0:
+            net = tau_p[i] + refl                                          # (5.52)
+        elif c[SL.strategy] == 1:
+            net = tau_p[i] + c[SL.alpha] * refl                                # (5.53)
+        else:
+            net = htr_joint(c, state, n, i, tau_p[i], refl, dt)            # (5.54)
+        state[NET * n + i] = min(max(net, -c[SL.net_max + i]), c[SL.net_max + i])
+
+
 class TorqueSynthesis:
-    """Stateful tau_net law; call :meth:`update` once per sample."""
+    """Stateful tau_net law; call :meth:`update` once per sample (one call of the
+    :func:`synthesis_step` kernel)."""
 
     def __init__(self, config: SynthesisConfig, n_joints: int):
-        self.config = config
-        self.n = n_joints
-        self.reset()
+        self.config = c = config
+        self.n = n = n_joints
+
+        def per_joint(x):
+            return np.broadcast_to(np.asarray(x, dtype=float), (n,))
+
+        self.const = compiled.pack(
+            SL, SYNTHESIS_SIZE, strategy=STRATEGIES.index(c.strategy), alpha=c.alpha,
+            hysteresis=c.hysteresis, passthrough_hz=c.passthrough_hz,
+            rate=per_joint(np.asarray(c.psi, dtype=float) / c.psi_period),
+            refl_max=per_joint(c.refl_max), net_max=per_joint(c.net_max))
+        self.state = compiled.vector(4 * n)
+        z = compiled.vector(n)
+        compiled.prepare("the torque synthesis",
+                         [(synthesis_step, (self.const, compiled.vector(4 * n), z, z, 1e-3))])
 
     def reset(self) -> None:
-        self.tau_net = np.zeros(self.n)
-        self.linear = np.zeros(self.n, dtype=bool)     # HTR: joint is in the linear region
-        self.integral = np.zeros(self.n)               # HTR: the (5.54) part of tau_net
-        self.slow_p = np.zeros(self.n)                 # low-pass of tau_p (pass-through)
+        for i in range(4 * self.n):
+            self.state[i] = 0.0
+
+    def _block(self, k: int) -> np.ndarray:
+        return np.array(self.state[k * self.n:(k + 1) * self.n], dtype=float)
+
+    @property
+    def tau_net(self) -> np.ndarray:
+        return self._block(NET)
+
+    @property
+    def linear(self) -> np.ndarray:
+        """HTR: the joints in the linear region."""
+        return self._block(LINEAR) != 0.0
+
+    @property
+    def integral(self) -> np.ndarray:
+        """HTR: the (5.54) part of tau_net."""
+        return self._block(INTEGRAL)
 
     def update(self, tau_p, tau_refl, dt: float) -> np.ndarray:
         """tau_net for the measured patient torque and the reflected therapist torque."""
-        c = self.config
-        tau_p = np.asarray(tau_p, dtype=float)
-        refl = np.clip(np.asarray(tau_refl, dtype=float), -np.asarray(c.refl_max), c.refl_max)
-        if c.strategy == "direct":
-            net = tau_p + refl                                             # (5.52)
-        elif c.strategy == "scaled":
-            net = tau_p + c.alpha * refl                                   # (5.53)
-        else:
-            net = self._htr(tau_p, refl, dt)
-        self.tau_net = np.clip(net, -np.asarray(c.net_max), c.net_max)
-        return self.tau_net.copy()
-
-    def _htr(self, tau_p: np.ndarray, refl: np.ndarray, dt: float) -> np.ndarray:
-        """(5.54) per joint, with the entry/exit rule and the per-second psi above."""
-        c = self.config
-        mag_p, mag_r = np.abs(tau_p), np.abs(refl)
-        enter = (mag_r >= mag_p) & (mag_r > 0.0)   # a silent channel never enters
-        stay = mag_r >= mag_p - c.hysteresis
-        was_linear = self.linear
-        self.linear = np.where(was_linear, stay, enter)
-        # entering the linear region, the integration starts from what the master felt
-        base = np.where(was_linear, self.integral, tau_p)
-        rate = np.asarray(c.psi, dtype=float) / c.psi_period
-        self.integral = np.where(self.linear, base + rate * dt * (refl + tau_p), tau_p)
-        fast = np.zeros(self.n)
-        if c.passthrough_hz > 0.0:
-            a = 1.0 - np.exp(-2.0 * np.pi * c.passthrough_hz * dt)
-            self.slow_p = np.where(was_linear, self.slow_p + a * (tau_p - self.slow_p), tau_p)
-            fast = tau_p - self.slow_p
-        return np.where(self.linear, self.integral + fast, tau_p)        # linear | switching
+        synthesis_step(self.const, self.state, compiled.arg(tau_p), compiled.arg(tau_refl),
+                       float(dt))
+        return self._block(NET)

@@ -7,10 +7,11 @@ from functools import cached_property
 
 import numpy as np
 
+from telerehab_common import compiled
 from telerehab_common.compiled import kernel
 
 __all__ = ["KelvinVoigtPatient", "PhmiCoupling", "IntegralTherapist", "GatedIntegralTherapist",
-           "kelvin_voigt", "cuff_force", "cuff_joint_torques"]
+           "kelvin_voigt", "cuff_force", "cuff_joint_torques", "integral_therapist"]
 
 
 @kernel
@@ -112,6 +113,17 @@ class PhmiCoupling:
         return list(cuff_joint_torques(ls[0], ls[1], l1, q2, forces[0], forces[1]))
 
 
+@kernel
+def integral_therapist(gain, start, integral, t: float, q_desired, q_slave, dt: float,
+                       out) -> None:
+    """tau_t = -K_t int_{t_E}^t (q_desL - q_s) dt, (4.19) signed like tau_p, into out: each
+    joint integrates from its start of region E (before it the integrand is zero)."""
+    for i in range(len(integral)):
+        target = q_desired[i] if t >= start[i] else q_slave[i]
+        integral[i] = integral[i] + (target - q_slave[i]) * dt                      # (4.19)
+        out[i] = -(gain[i] * integral[i])
+
+
 @dataclass
 class IntegralTherapist:
     """Therapist as an integral controller, tau_t = K_t int(q_desL - q_s), eq. (4.19)."""
@@ -121,8 +133,17 @@ class IntegralTherapist:
 
     def update(self, q_desired: np.ndarray, q_slave: np.ndarray, dt: float) -> np.ndarray:
         """Advance the integral by one sample and return tau_t (4.19)."""
-        self.integral = self.integral + (q_desired - q_slave) * dt
-        return self.gain * self.integral
+        n = len(self.gain)
+        return -_integral_step(self, np.full(n, -np.inf), -np.inf, q_desired, q_slave, dt)
+
+
+def _integral_step(law: IntegralTherapist, start, t: float, q_desired, q_slave, dt: float):
+    """One :func:`integral_therapist` step of ``law`` (its integral kept as a float64 array)."""
+    law.integral = np.asarray(law.integral, dtype=float)
+    out = np.empty(len(law.integral))
+    integral_therapist(np.asarray(law.gain, dtype=float), start, law.integral, float(t),
+                       compiled.arg(q_desired), compiled.arg(q_slave), float(dt), out)
+    return out
 
 
 @dataclass
@@ -136,6 +157,12 @@ class GatedIntegralTherapist:
     law: IntegralTherapist
     start: np.ndarray
 
+    def __post_init__(self):
+        self.start = np.asarray(self.start, dtype=float)
+        z = np.zeros(len(self.law.gain))
+        compiled.prepare("the integral therapist", [(integral_therapist, (
+            z, z, z.copy(), 0.0, compiled.arg(z), compiled.arg(z), 1e-3, z.copy()))])
+
     @classmethod
     def of(cls, gain, start) -> "GatedIntegralTherapist":
         gain = np.asarray(gain, dtype=float)
@@ -143,4 +170,4 @@ class GatedIntegralTherapist:
 
     def update(self, t: float, q_desired: np.ndarray, q_slave: np.ndarray, dt: float) -> np.ndarray:
         """tau_t of the sample at time ``t`` [s since the epoch], one step of ``dt``."""
-        return -self.law.update(np.where(t >= self.start, q_desired, q_slave), q_slave, dt)
+        return _integral_step(self.law, self.start, t, q_desired, q_slave, dt)

@@ -14,14 +14,15 @@ from typing import NamedTuple
 import numpy as np
 
 from telerehab_common import compiled
-from telerehab_common.compiled import kernel
+from telerehab_common.compiled import kernel, layout, pack
 
-from .dynamics import (PlanarTwoLink, QubeConst, QubeModel, TwoLinkConst, TwoLinkParams,
-                       QubeParams, qube_acceleration, two_link_acceleration)
+from .dynamics import (QUBE_SIZE, TWO_LINK_SIZE, PlanarTwoLink, QubeConst, QubeModel,
+                       TwoLinkConst, TwoLinkParams, QubeParams, qube_acceleration,
+                       two_link_acceleration)
 from .humans import (KelvinVoigtPatient, PhmiCoupling, cuff_force, cuff_joint_torques,
                      kelvin_voigt)
 from .integrators import rk4_combine, rk4_stage
-from .sensor import NoisySensor, SensorNoise
+from .sensor import NoisySensor, SensorNoise, sensor_reading
 
 __all__ = ["JointLimits", "Measurement", "QubeMasterPlant", "ExoMasterPlant", "SlavePlant"]
 
@@ -88,111 +89,140 @@ QUBE_MASTER, EXO_MASTER, SLAVE_EXO, SLAVE_QUBE = range(4)     # PlantConst.kind
 
 
 class PlantConst(NamedTuple):
-    """Everything a plant kernel reads, for every plant kind (``kind`` says which; the
-    fields another kind needs are zeros). Per-joint values are law vectors."""
+    """The fields of a plant kernel's constant vector, for every plant kind (``kind`` says
+    which; what another kind needs is zero). Per-joint blocks hold two joints."""
 
     kind: int
+    l1_exo: float
+    l1_arm: float
+    stop_k: float              # the end stops' stiffness and damping
+    stop_d: float
     exo: TwoLinkConst          # the exoskeleton (master or slave)
     arm: TwoLinkConst          # the patient's arm (exoskeleton master)
     qube: QubeConst            # the QUBE (master or slave)
-    l1_exo: float
-    l1_arm: float
-    patient_k: object          # K_p, D_p, q_o of (4.3)
-    patient_d: object
-    patient_rest: object
-    cuff_kl: object            # k_i l_si and d_i l_si of (4.4)-(4.7)
-    cuff_dl: object
-    lever: object              # l_si
-    friction: object           # viscous friction per joint
-    stop_low: object           # the end stops
-    stop_high: object
-    stop_k: float
-    stop_d: float
+    patient_k: float           # K_p, D_p, q_o of (4.3), per joint
+    patient_d: float
+    patient_rest: float
+    cuff_kl: float             # k_i l_si and d_i l_si of (4.4)-(4.7), per cuff
+    cuff_dl: float
+    lever: float               # l_si
+    friction: float            # viscous friction per joint
+    stop_low: float            # the end stops' range per joint
+    stop_high: float
 
 
-NO_TWO_LINK = TwoLinkConst(1.0, 1.0, 0.0)
-NO_QUBE = QubeConst(1.0, 0.0, 0.0, 0.0, 1.0)
+_JOINT_BLOCKS = ("patient_k", "patient_d", "patient_rest", "cuff_kl", "cuff_dl", "lever",
+                 "friction", "stop_low", "stop_high")
+PL, PLANT_SIZE = layout(PlantConst, exo=TWO_LINK_SIZE, arm=TWO_LINK_SIZE, qube=QUBE_SIZE,
+                        **{name: 2 for name in _JOINT_BLOCKS})
 
 
-def plant_const(kind: int, limits: "JointLimits", n: int, *, exo=NO_TWO_LINK, arm=NO_TWO_LINK,
-                qube=NO_QUBE, l1_exo=0.0, l1_arm=0.0, patient=None, cuffs=None,
-                friction=None) -> PlantConst:
-    """The PlantConst of a plant of ``kind`` with n joints (zeros where unused)."""
-    zeros = [0.0] * n
-    k, d, rest = patient if patient is not None else (zeros, zeros, zeros)
-    kl, dl, lever = cuffs if cuffs is not None else (zeros, zeros, zeros)
+def plant_const(kind: int, limits: "JointLimits", **blocks):
+    """The constant vector of a plant of ``kind`` (telerehab_common.compiled.pack): the end
+    stops from ``limits``, the rest as given (a TwoLinkConst/QubeConst for exo, arm,
+    qube)."""
     low, high = zip(*limits._range)
-    v = compiled.vector
-    return PlantConst(kind, exo, arm, qube, float(l1_exo), float(l1_arm), v(k), v(d), v(rest),
-                      v(kl), v(dl), v(lever), v(friction if friction is not None else zeros),
-                      v(low), v(high), float(limits.stop_stiffness), float(limits.stop_damping))
+    given = {k: (list(v) if isinstance(v, tuple) else v) for k, v in blocks.items()}
+    return pack(PL, PLANT_SIZE, kind=kind, stop_k=limits.stop_stiffness,
+                stop_d=limits.stop_damping, stop_low=low, stop_high=high, **given)
 
 
 @kernel
-def joint_stop(c: PlantConst, i: int, q: float, qd: float) -> float:
+def joint_stop(c, i: int, q: float, qd: float) -> float:
     """The end-stop torque of joint i."""
-    return stop_torque(c.stop_low[i], c.stop_high[i], c.stop_k, c.stop_d, q, qd)
+    return stop_torque(c[PL.stop_low + i], c[PL.stop_high + i], c[PL.stop_k], c[PL.stop_d],
+                       q, qd)
 
 
 @kernel
-def qube_master_derivative(c: PlantConst, x, u, ext, out) -> None:
+def qube_master_derivative(c, x, u, ext, out) -> None:
     """QUBE (4.22) with the Kelvin-Voigt patient (4.3) on its disk and the end stops."""
     q, qd = x[0], x[1]
-    tau_p = kelvin_voigt(c.patient_k[0], c.patient_d[0], c.patient_rest[0], q, qd)   # (4.3)
+    tau_p = kelvin_voigt(c[PL.patient_k], c[PL.patient_d], c[PL.patient_rest], q, qd)   # (4.3)
     out[0] = qd
-    out[1] = qube_acceleration(c.qube, qd, u[0] - tau_p + joint_stop(c, 0, q, qd))   # (4.1)
+    out[1] = qube_acceleration(c, PL.qube, qd, u[0] - tau_p + joint_stop(c, 0, q, qd))  # (4.1)
 
 
 @kernel
-def exo_master_derivative(c: PlantConst, x, u, ext, out) -> None:
+def exo_master_derivative(c, x, u, ext, out) -> None:
     """Exoskeleton (3.6, 4.1) and patient arm (4.3) joined by the pHMI cuffs (4.4)-(4.18);
     state q_e, q_e', q_p, q_p'."""
     qe1, qe2, qde1, qde2 = x[0], x[1], x[2], x[3]
     qp1, qp2, qdp1, qdp2 = x[4], x[5], x[6], x[7]
-    f1 = cuff_force(c.cuff_kl[0], c.cuff_dl[0], qe1, qp1, qde1, qdp1)            # (4.4)-(4.7)
-    f2 = cuff_force(c.cuff_kl[1], c.cuff_dl[1], qe2, qp2, qde2, qdp2)
-    e1, e2 = cuff_joint_torques(c.lever[0], c.lever[1], c.l1_exo, qe2, f1, f2)   # (4.18)
-    a1, a2 = cuff_joint_torques(c.lever[0], c.lever[1], c.l1_arm, qp2, f1, f2)
-    t1 = u[0] - e1 - c.friction[0] * qde1 + joint_stop(c, 0, qe1, qde1)           # (4.1)
-    t2 = u[1] - e2 - c.friction[1] * qde2 + joint_stop(c, 1, qe2, qde2)
-    p1 = kelvin_voigt(c.patient_k[0], c.patient_d[0], c.patient_rest[0], qp1, qdp1)
-    p2 = kelvin_voigt(c.patient_k[1], c.patient_d[1], c.patient_rest[1], qp2, qdp2)
-    ae1, ae2 = two_link_acceleration(c.exo, qe2, qde1, qde2, t1, t2)
-    ap1, ap2 = two_link_acceleration(c.arm, qp2, qdp1, qdp2, a1 - p1, a2 - p2)    # (4.3)
+    f1 = cuff_force(c[PL.cuff_kl], c[PL.cuff_dl], qe1, qp1, qde1, qdp1)          # (4.4)-(4.7)
+    f2 = cuff_force(c[PL.cuff_kl + 1], c[PL.cuff_dl + 1], qe2, qp2, qde2, qdp2)
+    ls1, ls2 = c[PL.lever], c[PL.lever + 1]
+    e1, e2 = cuff_joint_torques(ls1, ls2, c[PL.l1_exo], qe2, f1, f2)             # (4.18)
+    a1, a2 = cuff_joint_torques(ls1, ls2, c[PL.l1_arm], qp2, f1, f2)
+    t1 = u[0] - e1 - c[PL.friction] * qde1 + joint_stop(c, 0, qe1, qde1)          # (4.1)
+    t2 = u[1] - e2 - c[PL.friction + 1] * qde2 + joint_stop(c, 1, qe2, qde2)
+    p1 = kelvin_voigt(c[PL.patient_k], c[PL.patient_d], c[PL.patient_rest], qp1, qdp1)
+    p2 = kelvin_voigt(c[PL.patient_k + 1], c[PL.patient_d + 1], c[PL.patient_rest + 1], qp2,
+                      qdp2)
+    ae1, ae2 = two_link_acceleration(c, PL.exo, qe2, qde1, qde2, t1, t2)
+    ap1, ap2 = two_link_acceleration(c, PL.arm, qp2, qdp1, qdp2, a1 - p1, a2 - p2)   # (4.3)
     out[0], out[1], out[2], out[3] = qde1, qde2, ae1, ae2
     out[4], out[5], out[6], out[7] = qdp1, qdp2, ap1, ap2
 
 
 @kernel
-def slave_exo_derivative(c: PlantConst, x, u, ext, out) -> None:
+def slave_exo_derivative(c, x, u, ext, out) -> None:
     """Therapist-side exoskeleton (4.2) with the held therapist torque ``ext``."""
     q1, q2, qd1, qd2 = x[0], x[1], x[2], x[3]
-    t1 = u[0] - ext[0] - c.friction[0] * qd1 + joint_stop(c, 0, q1, qd1)          # (4.2)
-    t2 = u[1] - ext[1] - c.friction[1] * qd2 + joint_stop(c, 1, q2, qd2)
-    a1, a2 = two_link_acceleration(c.exo, q2, qd1, qd2, t1, t2)
+    t1 = u[0] - ext[0] - c[PL.friction] * qd1 + joint_stop(c, 0, q1, qd1)          # (4.2)
+    t2 = u[1] - ext[1] - c[PL.friction + 1] * qd2 + joint_stop(c, 1, q2, qd2)
+    a1, a2 = two_link_acceleration(c, PL.exo, q2, qd1, qd2, t1, t2)
     out[0], out[1], out[2], out[3] = qd1, qd2, a1, a2
 
 
 @kernel
-def slave_qube_derivative(c: PlantConst, x, u, ext, out) -> None:
+def slave_qube_derivative(c, x, u, ext, out) -> None:
     """Therapist-side QUBE (4.2, 4.22) with the held therapist torque ``ext``."""
     q, qd = x[0], x[1]
-    torque = u[0] - ext[0] - c.friction[0] * qd + joint_stop(c, 0, q, qd)              # (4.2)
+    torque = u[0] - ext[0] - c[PL.friction] * qd + joint_stop(c, 0, q, qd)              # (4.2)
     out[0] = qd
-    out[1] = qube_acceleration(c.qube, qd, torque)
+    out[1] = qube_acceleration(c, PL.qube, qd, torque)
 
 
 @kernel
-def plant_derivative(c: PlantConst, x, u, ext, out) -> None:
-    """x' of the plant of kind c.kind for the motor torque u and the external torque ext."""
-    if c.kind == QUBE_MASTER:
+def plant_derivative(c, x, u, ext, out) -> None:
+    """x' of the plant of kind c[PL.kind] for the motor torque u and the external torque
+    ext."""
+    kind = c[PL.kind]
+    if kind == QUBE_MASTER:
         qube_master_derivative(c, x, u, ext, out)
-    elif c.kind == EXO_MASTER:
+    elif kind == EXO_MASTER:
         exo_master_derivative(c, x, u, ext, out)
-    elif c.kind == SLAVE_EXO:
+    elif kind == SLAVE_EXO:
         slave_exo_derivative(c, x, u, ext, out)
     else:
         slave_qube_derivative(c, x, u, ext, out)
+
+
+@kernel
+def plant_measure(c, x, ext, noise, enabled: bool, quantization: float, out) -> None:
+    """The torque sensing of section 4.4.1 into out = [true (n), reading (n)]: the patient
+    torque (4.3) on the QUBE, the cuff forces' joint torques (4.16)-(4.18) read through
+    the noisy cuff sensors on the exoskeleton, the held therapist torque on a slave."""
+    kind = c[PL.kind]
+    q = quantization
+    if kind == QUBE_MASTER:
+        tau = kelvin_voigt(c[PL.patient_k], c[PL.patient_d], c[PL.patient_rest], x[0], x[1])
+        out[0] = tau
+        out[1] = sensor_reading(tau, noise[0], q) if enabled else tau
+    elif kind == EXO_MASTER:
+        f1 = cuff_force(c[PL.cuff_kl], c[PL.cuff_dl], x[0], x[4], x[2], x[6])        # (4.4)-(4.7)
+        f2 = cuff_force(c[PL.cuff_kl + 1], c[PL.cuff_dl + 1], x[1], x[5], x[3], x[7])
+        ls1, ls2, l1 = c[PL.lever], c[PL.lever + 1], c[PL.l1_exo]
+        out[0], out[1] = cuff_joint_torques(ls1, ls2, l1, x[1], f1, f2)           # (4.18)
+        if enabled:
+            f1, f2 = sensor_reading(f1, noise[0], q), sensor_reading(f2, noise[1], q)
+        out[2], out[3] = cuff_joint_torques(ls1, ls2, l1, x[1], f1, f2)
+    else:
+        n = len(ext)
+        for i in range(n):
+            out[i] = ext[i]
+            out[n + i] = sensor_reading(ext[i], noise[i], q) if enabled else ext[i]
 
 
 @kernel
@@ -212,13 +242,13 @@ def saturate_command(command, torque_max, applied) -> None:
 
 
 @kernel
-def plant_step(c: PlantConst, x, command, ext, torque_max, applied, dt: float, substeps: int,
+def plant_step(c, x, command, ext, torque_max, applied, dt: float, substeps: int,
                work) -> None:
     """One control period: the saturated command held over ``substeps`` classical RK4
-    steps (integrators.rk4_stage / rk4_combine) of the plant's derivative; work holds k1,
-    k2, k3, k4 and the stage state."""
+    steps (integrators.rk4_stage / rk4_combine) of the plant's derivative; the rows of
+    ``work`` hold k1, k2, k3, k4 and the stage state."""
     saturate_command(command, torque_max, applied)
-    k1, k2, k3, k4, xt = work
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
     h = dt / substeps
     for _ in range(substeps):
         plant_derivative(c, x, applied, ext, k1)
@@ -261,22 +291,24 @@ class _Plant:
         self._torque_max = compiled.vector(np.broadcast_to(
             np.asarray(limits.torque_max, dtype=float), (self.n_joints,)))
         self.x = compiled.vector(self.initial_state())
-        self._work = tuple(compiled.vector(len(self.x)) for _ in range(5))
+        self._work = compiled.matrix(5, len(self.x))
+        self._sensed = compiled.vector(2 * self.n_joints)
         scratch = compiled.vector(self.x)
-        compiled.prepare([(plant_step, (self.constants(), scratch,
-                                        compiled.vector(self.n_joints), self._ext,
-                                        self._torque_max, compiled.vector(self.n_joints),
-                                        1e-3, 1, self._work))])
+        compiled.prepare(type(self).__name__, [(plant_step, (
+            self.constants(), scratch, compiled.vector(self.n_joints), self._ext,
+            self._torque_max, compiled.vector(self.n_joints), 1e-3, 1, self._work)),
+            (plant_measure, (self.constants(), scratch, self._ext, compiled.vector(self.n_joints),
+                             True, 0.01, compiled.vector(2 * self.n_joints)))])
 
     def initial_state(self) -> np.ndarray:
         raise NotImplementedError
 
-    def constants(self) -> PlantConst:
-        """The plant kernels' constants."""
+    def constants(self):
+        """The plant kernels' constant vector (layout PlantConst)."""
         raise NotImplementedError
 
     @cached_property
-    def _constants(self) -> PlantConst:
+    def _constants(self):
         return self.constants()
 
     @property
@@ -299,6 +331,15 @@ class _Plant:
         """Hold the saturated command for dt and integrate the plant."""
         plant_step(self._constants, self.x, compiled.arg(command),
                    self._ext, self._torque_max, self._applied, dt, self.substeps, self._work)
+
+    def _torques(self) -> tuple[np.ndarray, np.ndarray]:
+        """(true, measured) torque of this sample (:func:`plant_measure`)."""
+        n = self.n_joints
+        noise = self.sensor.draw(n)
+        plant_measure(self._constants, self.x, self._ext, noise, self.sensor.noise.enabled,
+                      float(self.sensor.noise.quantization), self._sensed)
+        both = np.array(self._sensed, dtype=float)
+        return both[:n], both[n:]
 
     def measure(self) -> Measurement:
         raise NotImplementedError
@@ -329,14 +370,15 @@ class QubeMasterPlant(_Plant):
     def initial_state(self) -> np.ndarray:
         return np.array([self.patient.rest[0], 0.0])
 
-    def constants(self) -> PlantConst:
-        return plant_const(QUBE_MASTER, self.limits, 1, qube=self.model.const,
-                           patient=self.patient._per_joint)
+    def constants(self):
+        k, d, rest = self.patient._per_joint
+        return plant_const(QUBE_MASTER, self.limits, qube=self.model.block, patient_k=k,
+                           patient_d=d, patient_rest=rest)
 
     def measure(self) -> Measurement:
-        q, qd = np.array(self.x[0:1], dtype=float), np.array(self.x[1:2], dtype=float)
-        tau_p = self.patient.torque(q, qd)
-        return Measurement(q, qd, self.applied.copy(), tau_p, self.sensor.measure(tau_p), q.copy())
+        x = np.array(self.x, dtype=float)
+        tau_p, tau_meas = self._torques()
+        return Measurement(x[0:1], x[1:2], self.applied, tau_p, tau_meas, x[0:1].copy())
 
 
 class ExoMasterPlant(_Plant):
@@ -368,11 +410,13 @@ class ExoMasterPlant(_Plant):
         rest = self.patient.rest
         return np.concatenate([rest, np.zeros(2), rest, np.zeros(2)])
 
-    def constants(self) -> PlantConst:
-        return plant_const(EXO_MASTER, self.limits, 2, exo=self.exo.const, arm=self.arm.const,
-                           l1_exo=self._l1_exo, l1_arm=self._l1_arm,
-                           patient=self.patient._per_joint,
-                           cuffs=(*self.phmi._gains, self.phmi._lever), friction=self._friction)
+    def constants(self):
+        k, d, rest = self.patient._per_joint
+        kl, dl = self.phmi._gains
+        return plant_const(EXO_MASTER, self.limits, exo=self.exo.block, arm=self.arm.block,
+                           l1_exo=self._l1_exo, l1_arm=self._l1_arm, patient_k=k, patient_d=d,
+                           patient_rest=rest, cuff_kl=kl, cuff_dl=dl, lever=self.phmi._lever,
+                           friction=self._friction)
 
     def _cuff_forces(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -380,11 +424,8 @@ class ExoMasterPlant(_Plant):
 
     def measure(self) -> Measurement:
         x = np.array(self.x, dtype=float)
-        qe = x[0:2].copy()
-        forces = self._cuff_forces(x)
-        tau_true = self.phmi.joint_torque(forces, qe, self.exo.params.l1)
-        tau_meas = self.phmi.joint_torque(self.sensor.measure(forces), qe, self.exo.params.l1)
-        return Measurement(qe, x[2:4].copy(), self.applied.copy(), tau_true, tau_meas, x[4:6].copy())
+        tau_true, tau_meas = self._torques()
+        return Measurement(x[0:2], x[2:4], self.applied, tau_true, tau_meas, x[4:6])
 
 
 class SlavePlant(_Plant):
@@ -433,15 +474,13 @@ class SlavePlant(_Plant):
             for i, v in enumerate(tau_t.tolist()):
                 self._ext[i] = v
 
-    def constants(self) -> PlantConst:
+    def constants(self):
         if self.exo is not None:
-            return plant_const(SLAVE_EXO, self.limits, 2, exo=self.exo.const,
-                               friction=self._friction)
-        return plant_const(SLAVE_QUBE, self.limits, 1, qube=self.qube.const,
-                           friction=self._friction)
+            return plant_const(SLAVE_EXO, self.limits, exo=self.exo.block, friction=self._friction)
+        return plant_const(SLAVE_QUBE, self.limits, qube=self.qube.block, friction=self._friction)
 
     def measure(self) -> Measurement:
         n = self.n_joints
-        q, qd = np.array(self.x[:n], dtype=float), np.array(self.x[n:], dtype=float)
-        return Measurement(q, qd, self.applied.copy(), self.tau_t.copy(),
-                           self.sensor.measure(self.tau_t))
+        x = np.array(self.x, dtype=float)
+        tau_t, tau_meas = self._torques()
+        return Measurement(x[:n], x[n:], self.applied, tau_t, tau_meas)

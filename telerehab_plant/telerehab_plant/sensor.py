@@ -5,7 +5,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SensorNoise", "NoisySensor"]
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel
+
+__all__ = ["SensorNoise", "NoisySensor", "sensor_reading"]
+
+
+@kernel
+def sensor_reading(true: float, noise: float, quantization: float) -> float:
+    """One reading Q(true + noise) of section 4.4.1, quantized to steps of ``quantization``
+    (none when 0; rounding half to even, as numpy's round)."""
+    value = true + noise
+    if quantization > 0.0:
+        value = np.rint(value / quantization) * quantization
+    return value
 
 
 @dataclass(frozen=True)
@@ -30,12 +43,18 @@ class NoisySensor:
         self.rng = rng
         self._std = noise.std * np.sqrt(noise.variance_scale)
 
+    def draw(self, n: int):
+        """The noise of one reading of n values, N(mean, std^2) (nothing drawn when the
+        noise is disabled), as a kernel argument."""
+        if not self.noise.enabled:
+            return compiled.vector(n)
+        return compiled.arg(self.rng.normal(self.noise.mean, self._std, size=n))
+
     def measure(self, true_value: np.ndarray) -> np.ndarray:
-        """One sample of reading = Q(true + N(mean, std^2))."""
-        n = self.noise
-        if not n.enabled:
-            return np.array(true_value, dtype=float)
-        value = true_value + self.rng.normal(n.mean, self._std, size=np.shape(true_value))
-        if n.quantization > 0.0:
-            value = np.round(value / n.quantization) * n.quantization
-        return value
+        """One sample of reading = Q(true + N(mean, std^2)) (:func:`sensor_reading`)."""
+        true = np.asarray(true_value, dtype=float)
+        if not self.noise.enabled:
+            return true.copy()
+        noise = self.draw(true.size)
+        return np.array([float(sensor_reading(t, e, self.noise.quantization))
+                         for t, e in zip(true.ravel().tolist(), noise)]).reshape(true.shape)

@@ -371,6 +371,22 @@ def _add_view_option(p, what: str) -> None:
                         "a taken port refuses the command before it starts")
 
 
+def _cmd_laws(args) -> int:
+    from .laws import main as laws_main
+    return laws_main()
+
+
+def _add_laws_parser(sub) -> None:
+    """``telerehab laws``: compile (or load) the laws, say which form they run in."""
+    p = sub.add_parser("laws", help="compile the control laws and plants with numba (or load "
+                       "them from its cache) and say whether they run compiled or interpreted")
+    p.set_defaults(func=_cmd_laws)
+
+
+# the commands that run laws: one line when they run interpreted (telerehab_common.compiled)
+_LAW_COMMANDS = ("run", "site", "sweep", "reproduce")
+
+
 def _add_scenarios_parser(sub) -> None:
     """``telerehab scenarios``: list the scenarios."""
     p = sub.add_parser("scenarios", help="list the scenarios, one line each")
@@ -608,7 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_scenarios_parser, _add_run_parser, _add_site_parser, _add_score_parser,
                 _add_repair_parser, _add_plot_parser, _add_replay_parser, _add_reproduce_parser,
-                _add_sweep_parser, _add_map_parser, _add_view_parser):
+                _add_sweep_parser, _add_map_parser, _add_view_parser, _add_laws_parser):
         add(sub)
     return parser
 
@@ -635,6 +651,10 @@ def main(argv=None) -> int:
                 if signal.getsignal(s) is not signal.SIG_IGN}     # (nohup, a background job)
     try:
         args = build_parser().parse_args(argv)
+        if args.command in _LAW_COMMANDS:
+            from .laws import notice
+            if notice():
+                print(notice(), file=sys.stderr, flush=True)
         return args.func(args)
     except KeyboardInterrupt:
         signum = signals.first or signal.SIGINT
