@@ -538,6 +538,10 @@ def main() -> int:
                     help="comma-separated sample periods [s] of the realtime runs (CPU per sample "
                          "against the period: what a wake-up costs)")
     ap.add_argument("--json", help="also write the results to this file")
+    ap.add_argument("--laws", action="store_true",
+                    help="also the in-process engine with the laws compiled and interpreted "
+                         "side by side, and the laws' own CPU per sample per core "
+                         "(scripts/laws_benchmark.py)")
     ap.add_argument("--no-wake-costs", action="store_true", help="skip the wake-up costs")
     ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep runs")
     ap.add_argument("--pingpong-only", action="store_true",
@@ -606,6 +610,10 @@ def main() -> int:
     if args.pingpong_only:
         _dump(args, results)
         return 0
+    if args.laws:
+        import laws_benchmark
+        results["laws"] = laws_benchmark.measure(scenarios, min(args.duration, 5.0))
+        laws_benchmark.print_tables(results["laws"])
     if results["lockstep"]:
         print(f"lockstep, {args.duration:g} s simulated (ceiling {ceiling:.0f} round trips/s):")
         for r in results["lockstep"]:
