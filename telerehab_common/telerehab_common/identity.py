@@ -14,10 +14,11 @@ make that a named fault instead of torque or a silently merged result:
 """
 from __future__ import annotations
 
-from typing import Iterable
+import time
+from typing import Callable, Iterable
 
 __all__ = ["LOOP_PUBLISHERS", "PUBLISHERS", "PUBLISHED_WITH", "publisher_fault", "StartCheck",
-           "topics_of"]
+           "SoleSource", "topics_of"]
 
 _UNKNOWN = "_NODE_NAME_UNKNOWN_"
 
@@ -117,3 +118,45 @@ class StartCheck:
             return (f"a second /telerehab/start (run id '{run_id or '-'}', epoch {epoch_ns} ns) "
                     f"after run '{self.accepted[1] or '-'}': two runs on this ROS_DOMAIN_ID")
         return None
+
+
+class SoleSource:
+    """Whether a message of an input device topic (the therapist's Joy) may command torque.
+
+    The graph guard's publisher check runs twice a second and may wait for a publisher's
+    name; a device topic commands torque on a person, so each message is checked as it
+    comes: it is taken only while its subscription has exactly one matched publisher (a
+    writer is matched before any of its samples arrive, so a second source never gets one
+    through) and, with ``expected``, the graph names that one publisher ``expected``.
+    ``names()`` asks the graph for the topic's publisher names; it is asked again when the
+    matched count changes, and at most every ``recheck`` seconds while the answer is unclear.
+    :meth:`fault` returns None or one line why not.
+    """
+
+    def __init__(self, topic: str, expected: str | None, names: Callable[[], list[str]],
+                 recheck: float = 0.1, clock: Callable[[], float] = time.monotonic):
+        self.topic, self.expected, self.names = topic, expected, names
+        self.recheck, self.clock = recheck, clock
+        self._asked: tuple[float, str | None] | None = None   # (when, verdict) of one publisher
+
+    def fault(self, matched: int) -> str | None:
+        if matched != 1:
+            self._asked = None            # asked again once one is left
+            return f"{matched} publishers on {self.topic} (exactly one source expected)"
+        if not self.expected:
+            return None
+        now = self.clock()
+        if self._asked is not None and (self._asked[1] is None
+                                        or now - self._asked[0] < self.recheck):
+            return self._asked[1]
+        verdict = self._verdict(self.names())
+        self._asked = (now, verdict)
+        return verdict
+
+    def _verdict(self, names: list[str]) -> str | None:
+        known = [n for n in names if _UNKNOWN not in n]
+        if len(names) == 1 and len(known) == 1 and publisher_fault(
+                self.topic, known, self.expected) is None:
+            return None
+        return (publisher_fault(self.topic, names, self.expected)
+                or f"the publisher of {self.topic} is not known as {self.expected} yet")

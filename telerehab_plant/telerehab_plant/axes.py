@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["AxisMap", "axis_torques", "clip_torque"]
+__all__ = ["AxisMap", "axis_torques", "clip_torque", "out_of_range"]
 
 
 @dataclass(frozen=True)
@@ -26,14 +26,19 @@ class AxisMap:
     def with_range(self, minimum: float, maximum: float) -> "AxisMap":
         return replace(self, minimum=float(minimum), maximum=float(maximum))
 
+    def accepts(self, raw) -> bool:
+        """Whether ``raw`` is a deflection: a finite value within [minimum, maximum]. Outside
+        the device's range (1e30 on a Joy axis) it is refused like NaN, never full gain."""
+        x = float(raw)
+        return math.isfinite(x) and self.minimum <= x <= self.maximum
+
     def deflection(self, raw) -> float:
         """Deflection in [-1, 1]: zero inside the dead zone, rescaled outside so that it is
-        continuous and reaches +-1 at the range ends; zero for a missing or non-finite value."""
-        if raw is None:
+        continuous and reaches +-1 at the range ends; zero for a missing, non-finite or
+        out-of-range value (:meth:`accepts`)."""
+        if raw is None or self.maximum <= self.minimum or not self.accepts(raw):
             return 0.0
         x = float(raw)
-        if not math.isfinite(x) or self.maximum <= self.minimum:
-            return 0.0
         u = min(1.0, max(-1.0, 2.0 * (x - self.minimum) / (self.maximum - self.minimum) - 1.0))
         a = abs(u)
         if a <= self.dead_zone:
@@ -49,6 +54,11 @@ class AxisMap:
 def axis_torques(maps: Sequence[AxisMap], raw: Sequence) -> np.ndarray:
     """Torque per joint of the raw axis values (None: no value yet -> 0)."""
     return np.array([m.torque(v) for m, v in zip(maps, raw)], dtype=float)
+
+
+def out_of_range(maps: Sequence[AxisMap], raw: Sequence) -> list[int]:
+    """Indices of the raw values (not None) that ``maps`` refuse (AxisMap.accepts)."""
+    return [i for i, (m, v) in enumerate(zip(maps, raw)) if v is not None and not m.accepts(v)]
 
 
 def clip_torque(tau, torque_max) -> np.ndarray:

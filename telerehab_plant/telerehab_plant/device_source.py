@@ -13,7 +13,7 @@ import numpy as np
 from telerehab_common.checks import InputError
 from telerehab_common.core import Host
 
-from .axes import axis_torques
+from .axes import axis_torques, out_of_range
 from .evdev_input import EvdevReader
 from .force_feedback import ConstantForce
 from .therapist_config import TherapistConfig
@@ -30,7 +30,7 @@ class EvdevSource:
         self.p, self.cfg, self.host = values, cfg, host
         self.reader = reader or EvdevReader(values["device"], cfg.codes, cfg.axis_maps(),
                                             values["reconnect_period"], info=host.info,
-                                            error=host.error)
+                                            error=host.error, rejected=host.rejected)
         self.ff = ConstantForce(cfg.ff_scale) if values["force_feedback"] else None
         self.ff_checked, self.ff_ok = None, False   # the device whose FF support was checked
         self.feedback, self.feedback_wall = 0.0, -math.inf
@@ -75,8 +75,11 @@ class EvdevSource:
 
 
 class JoySource:
-    """sensor_msgs/Joy axes ``joy_axes`` mapped to torques (each axis in [-1, 1]); zero
-    torque after ``joy_timeout`` without a message, said once, and once when they are back."""
+    """sensor_msgs/Joy axes ``joy_axes`` mapped to torques (each axis in the device's range
+    [-1, 1]; a value outside it, NaN or inf is refused: zero for that joint, one throttled
+    line); zero torque after ``joy_timeout`` without a message, said once, and once when
+    they are back. A message the node says is not from the one configured publisher
+    (``source_fault``) gives zero torque on every joint."""
 
     def __init__(self, values: dict, cfg: TherapistConfig, host: Host):
         self.p, self.cfg, self.host = values, cfg, host
@@ -85,19 +88,31 @@ class JoySource:
         self.wall = host.wall()
         self.stale = False
 
-    def axes(self, axes) -> None:
-        """A Joy message's axes; a missing index is refused (that joint: zero torque)."""
-        values = []
-        for i in self.cfg.joy_axes:
-            if i < len(axes):
-                values.append(axes[i])
-                continue
-            self.host.rejected("Joy:index", f"rejected Joy: {len(axes)} axes, no index {i}")
-            values.append(None)
+    def axes(self, axes, source_fault: str | None = None) -> None:
+        """A Joy message's axes; a missing index or a value out of [-1, 1] is refused (that
+        joint: zero torque); with ``source_fault`` (one line why) the whole message is."""
+        topic = self.p["joy_topic"]
+        if source_fault is not None:
+            self.host.rejected("Joy:source", f"rejected Joy on {topic}: {source_fault}; "
+                                             "zero torque")
+            values = [None] * len(self.cfg.joy_axes)
+        else:
+            values = []
+            for i in self.cfg.joy_axes:
+                if i < len(axes):
+                    values.append(axes[i])
+                    continue
+                self.host.rejected("Joy:index", f"rejected Joy: {len(axes)} axes, no index {i}")
+                values.append(None)
+            for j in out_of_range(self.maps, values):
+                self.host.rejected("Joy:range", f"rejected Joy on {topic}: axis "
+                                   f"{self.cfg.joy_axes[j]} = {float(values[j]):g} is not a deflection "
+                                   "in [-1, 1]; zero torque for that joint")
+                values[j] = None
         self.values, self.wall = values, self.host.wall()
         if self.stale:
             self.stale = False
-            self.host.info(f"Joy messages on {self.p['joy_topic']} are back")
+            self.host.info(f"Joy messages on {topic} are back")
 
     def _timed_out(self) -> bool:
         return self.host.wall() - self.wall > self.p["joy_timeout"]

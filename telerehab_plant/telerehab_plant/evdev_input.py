@@ -25,10 +25,10 @@ from evdev import InputEvent, ecodes
 
 from telerehab_common.spec import ParamError
 
-from .axes import AxisMap, axis_torques
+from .axes import AxisMap, axis_torques, out_of_range
 
 __all__ = ["EVENT_FORMAT", "axis_code", "pack_events", "RawEventFile", "open_event_source",
-           "EvdevReader"]
+           "EvdevReader", "device_identity"]
 
 EVENT_FORMAT = "llHHi"                    # struct input_event on 64-bit Linux (see above)
 _EVENT = struct.Struct(EVENT_FORMAT)
@@ -114,6 +114,20 @@ def open_event_source(path: str):
     raise OSError(errno.ENODEV, f"not an input device, file or FIFO: {path}")
 
 
+def device_identity(device) -> tuple:
+    """What tells one input device from another at the same path: (name, bustype, vendor,
+    product, version, unique id); a raw event file has only its name."""
+    info = getattr(device, "info", None)
+    ids = tuple(getattr(info, k, None) for k in ("bustype", "vendor", "product", "version"))
+    return (getattr(device, "name", None), *ids, getattr(device, "uniq", None))
+
+
+def _describe(ident: tuple) -> str:
+    name, _bus, vendor, product, _version, uniq = ident
+    ids = "" if vendor is None else f" {vendor:04x}:{product:04x}"
+    return f"'{name}'{ids}{f' ({uniq})' if uniq else ''}"
+
+
 def _abs_range(device, code: int):
     """(min, max, value) of an axis from the device's AbsInfo, or None."""
     try:
@@ -134,19 +148,29 @@ class EvdevReader:
     frame protocol); after SYN_DROPPED the frame is discarded and the values re-read from
     AbsInfo. A read error or loss means zero torque at once, one ``error`` line, and a new
     attempt every ``reconnect_period``; a (re)connection is one ``info`` line.
+
+    Exactly the configured source: the device connected first (its name, bus, vendor,
+    product, version and unique id) is the only one taken; another device found at the path
+    later (an event node reassigned after an unplug) is refused, zero torque, one ``error``
+    line, and tried again every period. An axis value outside the axis range (AbsInfo, or
+    ``axis_min``/``axis_max``) is no deflection: that joint gives zero, one ``rejected`` line
+    (throttled by the caller's key).
     """
 
     def __init__(self, path: str, codes: Sequence[int], maps: Sequence[AxisMap],
                  reconnect_period: float, info: Callable[[str], None] = lambda s: None,
                  error: Callable[[str], None] = lambda s: None, opener=open_event_source,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic,
+                 rejected: Callable[[str, str], None] = lambda key, s: None):
         self.path = path
         self.codes = list(codes)
         self._index = {c: i for i, c in enumerate(self.codes)}
         self.template = list(maps)
         self.maps = list(maps)
         self.reconnect_period = reconnect_period
-        self.info, self.error = info, error
+        self.info, self.error, self.rejected = info, error, rejected
+        self.identity = None              # the device connected first (device_identity)
+        self._refused = None              # the other device last refused at the path
         self.opener, self.clock = opener, clock
         self.device = None
         self.connected = False
@@ -178,6 +202,7 @@ class EvdevReader:
         if not self.connected and getattr(self.device, "ready", True):
             self.connected = True
             self._quiet = False
+            self._refused = None
             self.info(f"therapist device {self.path} connected "
                       f"({getattr(self.device, 'name', '?')}), axis ranges "
                       f"{[(m.minimum, m.maximum) for m in self.maps]}")
@@ -186,7 +211,7 @@ class EvdevReader:
         """Torque per joint of the latest axis values; zero while not connected."""
         if not self.connected:
             return np.zeros(len(self.codes))
-        return axis_torques(self.maps, self.values)
+        return axis_torques(self.maps, self._in_range(self.values))
 
     def close(self) -> None:
         if self.device is not None:
@@ -198,6 +223,20 @@ class EvdevReader:
         self.connected = False
 
     # -- internals -----------------------------------------------------------------
+    def _in_range(self, values: list) -> list:
+        """``values`` with those outside their axis range refused (None), said (throttled)."""
+        bad = out_of_range(self.maps, values)
+        if not bad:
+            return values
+        values = list(values)
+        for i in bad:
+            m = self.maps[i]
+            self.rejected("evdev:range", f"rejected {self.path}: axis {self.codes[i]} = "
+                          f"{values[i]} is outside its range [{m.minimum:g}, {m.maximum:g}]; "
+                          "zero torque for that joint")
+            values[i] = None
+        return values
+
     def _open(self) -> None:
         try:
             dev = self.opener(self.path)
@@ -206,6 +245,20 @@ class EvdevReader:
                 self._quiet = True
                 self.error(f"therapist device {self.path} not available: {exc}; zero torque, "
                            f"retrying every {self.reconnect_period:g} s")
+            return
+        ident = device_identity(dev)
+        if self.identity is None:
+            self.identity = ident
+        elif ident != self.identity:
+            try:
+                dev.close()
+            except OSError:
+                pass
+            if ident != self._refused:    # once per device found there
+                self._refused, self._quiet = ident, True
+                self.error(f"therapist device {self.path} is now {_describe(ident)}, not the "
+                           f"{_describe(self.identity)} this run started with: refused, zero "
+                           f"torque, retrying every {self.reconnect_period:g} s")
             return
         self.device = dev
         self.values = [None] * len(self.codes)

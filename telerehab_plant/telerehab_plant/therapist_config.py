@@ -49,6 +49,10 @@ THERAPIST_PARAMS = COMMON_PARAMS + (
     ParamSpec("axis_max", [32767, 32767], "evdev: raw axis maximum per joint, used when the "
               "device gives no AbsInfo (raw files)", *_S32),
     ParamSpec("joy_topic", "/joy", "joy: sensor_msgs/Joy topic"),
+    ParamSpec("joy_publisher", "joy_node", "joy: the node (its name) that must be the one "
+              "publisher on joy_topic, e.g. joy_node of the ROS joy package; a message while "
+              "another or a second publisher is there gives zero torque, and with graph_check "
+              "the run ends on a graph fault naming it"),
     ParamSpec("joy_axes", [0, 1], "joy: index into Joy.axes per joint (integers)", 0, 255),
     ParamSpec("joy_timeout", 0.5, "joy: zero torque when no Joy message came for this long [s]",
               0.01, 60.0),

@@ -9,6 +9,10 @@ epoch), and per ``source``:
 - ``evdev``: a Linux input device or raw event file/FIFO (evdev_input.EvdevReader);
   with ``force_feedback``, ``feedback_topic`` (JointTorque) is rendered on the device.
 - ``joy``: sensor_msgs/Joy on ``joy_topic``; zero torque after ``joy_timeout`` without one.
+  The topic is under the graph identity like the loop topics (``graph_topics``): its one
+  publisher is ``joy_publisher``; each message is taken only while exactly that one
+  publisher is there (identity.SoleSource), and the graph guard ends the run on a second
+  one, naming it. With ``force_feedback`` the ``feedback_topic`` is the channel's alone.
 
 Decode, core, encode: the integral source's sequencing (lockstep join, the realtime
 newest master motion and its reference_timeout) is therapist_core.TherapistCore; a device
@@ -25,7 +29,9 @@ from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Header
 
 from telerehab_common.checks import InputError, stamp_ns, vector_or_error
+from telerehab_common.identity import LOOP_PUBLISHERS, SoleSource
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
+from telerehab_common.ros.graph_guard import publisher_names
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, LOOP_QOS_REALTIME, SAMPLE_QOS, loop_qos
 from telerehab_common.ros.ros_params import declare_params
@@ -55,13 +61,22 @@ class TherapistNode(Node):
         subscription(self, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
         self.core = TherapistCore(p, cfg, cfg.integral(), host)
         self.device = None if cfg.source == "integral" else device_source(p, cfg, host)
+        self.graph_topics: dict[str, str] = {}     # beyond the loop topics (graph_guard)
         if cfg.source == "integral":
             subscription(self, SiteMotion, "/slave/reference", self.on_reference, loop)
         elif cfg.source == "joy":   # best effort matches reliable and best-effort publishers
-            subscription(self, Joy, p["joy_topic"], self.on_joy, qos_profile_sensor_data)
+            topic = p["joy_topic"]
+            self.joy_sub = subscription(self, Joy, topic, self.on_joy, qos_profile_sensor_data)
+            expected = p["joy_publisher"] if p["graph_check"] else None
+            if expected:
+                self.graph_topics[self.joy_sub.topic_name] = expected
+            self.joy_source = SoleSource(self.joy_sub.topic_name, expected,
+                                         lambda: publisher_names(self, self.joy_sub.topic_name))
         elif p["force_feedback"]:
-            subscription(self, JointTorque, p["feedback_topic"], self.on_feedback,
-                         LOOP_QOS_REALTIME)
+            sub = subscription(self, JointTorque, p["feedback_topic"], self.on_feedback,
+                               LOOP_QOS_REALTIME)
+            if p["graph_check"]:
+                self.graph_topics[sub.topic_name] = LOOP_PUBLISHERS["/slave/feedback_torque"]
         if self.device is not None:
             self.create_timer(min(0.05, p["reconnect_period"]), self.device.poll,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -93,7 +108,7 @@ class TherapistNode(Node):
             self._publish(self.core.state(ns, q))
 
     def on_joy(self, msg: Joy) -> None:
-        self.device.axes(msg.axes)
+        self.device.axes(msg.axes, self.joy_source.fault(self.joy_sub.get_publisher_count()))
 
     def on_feedback(self, msg: JointTorque) -> None:
         self.device.feedback_torque(

@@ -4,6 +4,7 @@ from __future__ import annotations
 import errno
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from evdev import ecodes
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from harness import NodeProcess, PeerNode
+from harness import ChildProcess, NodeProcess, PeerNode, node_env
 from telerehab_common.checks import set_stamp, stamp_ns
 from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS
 from telerehab_common.timing import SampleGrid
@@ -263,4 +264,105 @@ def test_realtime_integral_uses_the_newest_reference(domain_id):
     finally:
         t.close()
         node.stop()
+    assert "Traceback" not in node.output
+
+
+# a Joy publisher in its own process: node name, axis value, messages every 10 ms until killed
+JOY_PUBLISHER = r"""
+import sys
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from sensor_msgs.msg import Joy
+rclpy.init()
+node = rclpy.create_node(sys.argv[1])
+pub = node.create_publisher(Joy, "/joy", 10)
+value = float(sys.argv[2])
+node.create_timer(0.01, lambda: pub.publish(Joy(axes=[value])))
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+"""
+
+
+def _joy_publisher(domain_id, name, value):
+    return ChildProcess([sys.executable, "-c", JOY_PUBLISHER, name, repr(value)],
+                        node_env(domain_id))
+
+
+def _joy_therapist(domain_id, graph_check):
+    return NodeProcess("telerehab_plant", "therapist", domain_id,
+                       [*QUBE, "-p", "mode:=realtime", "-p", "source:=joy",
+                        "-p", "joy_axes:=[0]", "-p", "gain:=[2.0]", "-p", "sign:=[1]",
+                        "-p", "dead_zone:=0.0", "-p", "joy_timeout:=5.0"],
+                       graph_check=graph_check)
+
+
+def _slave_samples(t: PeerNode):
+    """The therapist's torques and a function that publishes the next slave sample."""
+    out = t.collect(JointTorque, "/slave/therapist_torque", SAMPLE_QOS)
+    js, = t.connect((JointState, "/slave/joint_states", SAMPLE_QOS))
+    grid, k = SampleGrid.of(0, 0.001), [0]
+
+    def step():
+        js.publish(JointState(header=_header(grid, k[0]), name=NAMES, position=[0.0],
+                              velocity=[0.0], effort=[0.0]))
+        k[0] += 1
+        return out[-1].torque[0] if out else None
+    return out, step
+
+
+def test_a_second_joy_publisher_is_a_graph_fault_naming_it(domain_id):
+    """Issue #33 item 1: with joy_node publishing +0.5 and a second process publishing -0.5
+    on /joy, tau_t flipped between them with no fault. Now no torque of the second one ever
+    comes out (a message is taken only while one publisher is matched) and the therapist
+    ends on a graph fault naming the second publisher."""
+    node = _joy_therapist(domain_id, graph_check=True)
+    t = PeerNode(domain_id, name="slave_plant")       # plays the one expected publisher
+    good = _joy_publisher(domain_id, "joy_node", 0.5)
+    rogue = None
+    try:
+        out, step = _slave_samples(t)
+        t.spin_until(lambda: step() == 1.0, 30, "tau_t of joy_node's +0.5 (gain 2)")
+        n = len(out)
+        rogue = _joy_publisher(domain_id, "rogue_joy", -0.5)
+        t.spin_until(lambda: step() is not None and node.proc.poll() is not None, 60,
+                     "the therapist to end on the second publisher")
+        assert all(m.torque[0] in (1.0, 0.0) for m in out[n:])   # never the rogue's -1.0
+    finally:
+        t.close()
+        good.stop()
+        if rogue is not None:
+            rogue.stop()
+        node.stop()
+    assert node.proc.returncode == 1, node.output[-2000:]
+    fault = [line for line in node.lines if "graph fault" in line]
+    assert fault and "/joy" in fault[0] and "rogue_joy" in fault[0], node.output[-2000:]
+    assert "Traceback" not in node.output
+
+
+def test_a_joy_axis_outside_its_range_gives_zero_torque_and_a_line(domain_id):
+    """Issue #33 item 2: Joy.axes = [1e30] gave the full gain (2 N m) silently; it is no
+    deflection: zero torque, a rate-limited line."""
+    node = _joy_therapist(domain_id, graph_check=False)
+    t = PeerNode(domain_id)
+    joy = _joy_publisher(domain_id, "joy_node", 1e30)
+    try:
+        out, step = _slave_samples(t)
+        t.spin_until(lambda: step() is not None and "not a deflection" in node.output, 30,
+                     "the refused axis")
+        n = len(out)
+        t.spin_until(lambda: step() is not None and len(out) > n + 200, 30, "more samples")
+        assert all(m.torque[0] == 0.0 for m in out)
+        assert node.proc.poll() is None
+    finally:
+        t.close()
+        joy.stop()
+        node.stop()
+    said = [line for line in node.lines if "not a deflection" in line]
+    assert said and "axis 0 = 1e+30" in said[0] and "zero torque" in said[0]
+    assert len(said) < 50     # rate-limited: 100 messages a second, one line a second
     assert "Traceback" not in node.output

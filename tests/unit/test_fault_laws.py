@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from telerehab_common.identity import (LOOP_PUBLISHERS, PUBLISHED_WITH, StartCheck,
-                                       publisher_fault, topics_of)
+from telerehab_common.identity import (LOOP_PUBLISHERS, PUBLISHED_WITH, SoleSource,
+                                       StartCheck, publisher_fault, topics_of)
 from telerehab_control.impedance import ImpedanceModel
 from telerehab_eval.metrics import BAD, RunScore, SampleJoin, TelepresenceScore
 from telerehab_plant.plants import JointLimits, SlavePlant
@@ -49,6 +49,34 @@ def test_a_publisher_not_yet_discovered_is_counted_not_named():
     assert "2 publishers, 1 of them named master_plant" in publisher_fault(
         "/clock", ["/master_plant", unknown])
     assert publisher_fault("/clock", ["/master_plant", unknown], wait_for_names=True) is None
+
+
+def test_a_device_topic_message_counts_only_from_its_one_named_source():
+    """Issue #33 item 1: a Joy message commands torque only while exactly one publisher is
+    matched and the graph names it the configured node; the graph is asked again when the
+    count changes and, while unclear, at most every ``recheck`` s."""
+    graph, asked, now = [["/joy_node"]], [], [0.0]
+
+    def names():
+        asked.append(now[0])
+        return graph[0]
+
+    src = SoleSource("/joy", "joy_node", names, recheck=0.1, clock=lambda: now[0])
+    assert src.fault(1) is None and src.fault(1) is None and len(asked) == 1
+    assert "2 publishers on /joy" in src.fault(2)
+    graph[0] = ["/rogue"]
+    assert "not joy_node: node 'rogue'" in src.fault(1)           # count changed: asked
+    graph[0] = ["/_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_"]
+    now[0] = 0.05
+    assert "not joy_node" in src.fault(1)                          # unclear: cached
+    now[0] = 0.2
+    assert "not known as joy_node yet" in src.fault(1)
+    graph[0] = ["/joy_node"]
+    now[0] = 0.35
+    assert src.fault(1) is None
+    assert "0 publishers" in src.fault(0)
+    assert SoleSource("/joy", None, names).fault(1) is None        # no name: count only
+    assert "2 publishers" in SoleSource("/joy", None, names).fault(2)
 
 
 def test_every_loop_topic_has_one_publisher_node():

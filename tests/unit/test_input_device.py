@@ -15,7 +15,7 @@ from telerehab_common.checks import InputError
 from telerehab_common.spec import ParamError, resolve
 from telerehab_common.timing import SampleGrid
 from telerehab_plant.humans import GatedIntegralTherapist, IntegralTherapist
-from telerehab_plant.axes import AxisMap, clip_torque
+from telerehab_plant.axes import AxisMap, clip_torque, out_of_range
 from telerehab_plant.evdev_input import EvdevReader, RawEventFile, pack_events
 from telerehab_plant.force_feedback import ConstantForce
 from telerehab_plant.therapist_config import THERAPIST_PARAMS, therapist_config
@@ -24,15 +24,18 @@ ABS, SYN = ecodes.EV_ABS, ecodes.EV_SYN
 
 
 def _expected(raw, lo, hi, dz, sign, gain, tmax):
-    """The mapping written out independently of AxisMap."""
-    u = np.clip((raw - lo) / (hi - lo) * 2.0 - 1.0, -1.0, 1.0)
+    """The mapping written out independently of AxisMap (outside [lo, hi]: no deflection)."""
+    if not lo <= raw <= hi:
+        return 0.0
+    u = (raw - lo) / (hi - lo) * 2.0 - 1.0
     d = 0.0 if abs(u) <= dz else np.sign(u) * (abs(u) - dz) / (1.0 - dz)
     return float(np.clip(sign * gain * d, -tmax, tmax))
 
 
 # -- AxisMap --------------------------------------------------------------------------
 
-@pytest.mark.parametrize("raw", [-1000.0, -700.0, -101.0, -100.0, 0.0, 99.0, 250.0, 1000.0, 5e4])
+@pytest.mark.parametrize("raw", [-1000.0, -700.0, -101.0, -100.0, 0.0, 99.0, 250.0, 1000.0, 5e4,
+                                 -1000.5])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_axis_map_follows_the_written_out_mapping(raw, sign):
     """Range -> [-1, 1], dead zone, sign, gain and clip, value by value."""
@@ -66,13 +69,24 @@ def test_axis_map_sign_gain_clip_and_bad_values():
         [0.0, 2.0, -2.0, 0.3]
 
 
+def test_a_value_outside_the_device_range_is_no_deflection():
+    """Issue #33 item 2: 1e30 on a [-1, 1] axis gave the full gain; outside the range is
+    refused like NaN (zero), the range ends themselves are full deflection."""
+    m = AxisMap(gain=2.0, torque_max=5.0, sign=-1.0)
+    assert m.torque(1.0) == -2.0 and m.torque(-1.0) == 2.0
+    for bad in (1e30, -1e30, 1.0 + 1e-9, -1.5, math.nan):
+        assert not m.accepts(bad) and m.torque(bad) == 0.0
+    assert out_of_range([m, m, m], [0.5, 1e30, None]) == [1]
+
+
 # -- raw event sources ---------------------------------------------------------------
 
 def _reader(path, logs, **kw):
     maps = [AxisMap(gain=2.0, torque_max=1.5, sign=-1.0, dead_zone=0.1, minimum=-1000, maximum=1000)]
     return EvdevReader(str(path), [ecodes.ABS_X], maps, reconnect_period=1.0,
                        info=lambda s: logs.append(("info", s)),
-                       error=lambda s: logs.append(("error", s)), **kw)
+                       error=lambda s: logs.append(("error", s)),
+                       rejected=lambda key, s: logs.append(("rejected", s)), **kw)
 
 
 def _abs_x(value):
@@ -253,6 +267,53 @@ def test_device_syn_dropped_resyncs_from_absinfo():
     assert r.torque()[0] == pytest.approx(_expected(700, 0, 1000, 0.1, -1.0, 2.0, 1.5))
 
 
+def test_device_value_outside_its_absinfo_range_gives_zero_and_a_line():
+    """Issue #33 item 2 on the evdev path: a value beyond AbsInfo's max is no deflection."""
+    info = {ecodes.ABS_X: SimpleNamespace(value=0, min=-1000, max=1000, fuzz=0, flat=0,
+                                          resolution=0)}
+    dev = FakeDevice([[_ev(ABS, ecodes.ABS_X, 900), _ev(SYN, ecodes.SYN_REPORT, 0)]], absinfo=info)
+    logs = []
+    r = _reader("/dev/input/event7", logs, opener=lambda path: dev)
+    r.poll(now=0.0)
+    assert r.torque()[0] == pytest.approx(_expected(900, -1000, 1000, 0.1, -1.0, 2.0, 1.5))
+    dev.batches.append([_ev(ABS, ecodes.ABS_X, 2**31 - 1), _ev(SYN, ecodes.SYN_REPORT, 0)])
+    r.poll(now=0.1)
+    assert r.torque().tolist() == [0.0]
+    said = [s for lvl, s in logs if lvl == "rejected"]
+    assert said and "outside its range [-1000, 1000]" in said[0] and "event7" in said[0]
+
+
+def test_another_device_at_the_path_after_a_loss_is_refused():
+    """Exactly the configured source: after an unplug the event node may name another
+    device (a keyboard, a second wheel); it is refused with one line, zero torque, and the
+    first device is taken again when it is back."""
+    info = {ecodes.ABS_X: SimpleNamespace(value=600, min=-1000, max=1000, fuzz=0, flat=0,
+                                          resolution=0)}
+    wheel = FakeDevice([], absinfo=info)
+    wheel.info = SimpleNamespace(bustype=3, vendor=0x046D, product=0xC24F, version=0x111)
+    other = FakeDevice([], absinfo=info)
+    other.name = "usb keyboard"
+    other.info = SimpleNamespace(bustype=3, vendor=0x1234, product=0x5678, version=1)
+    again = FakeDevice([], absinfo=info)
+    again.info = wheel.info
+    devices = [wheel, other, other, again]
+    logs = []
+    r = _reader("/dev/input/event7", logs, opener=lambda path: devices.pop(0))
+    r.poll(now=0.0)
+    assert r.connected and r.torque()[0] != 0.0
+    wheel.batches.append(OSError(errno.ENODEV, "No such device"))
+    r.poll(now=0.1)                                   # ENODEV: lost
+    r.poll(now=1.2)                                   # the keyboard at the path: refused
+    assert not r.connected and r.device is None and r.torque().tolist() == [0.0]
+    assert ("close",) in other.calls
+    r.poll(now=2.3)                                   # still the keyboard: no new line
+    refused = [s for lvl, s in logs if lvl == "error" and "refused" in s]
+    assert len(refused) == 1 and "'usb keyboard' 1234:5678" in refused[0]
+    assert "'fake wheel' 046d:c24f" in refused[0]
+    r.poll(now=3.4)                                   # the wheel is back
+    assert r.connected and r.device is again and r.torque()[0] != 0.0
+
+
 def test_missing_device_is_reported_once_and_retried_every_period():
     """An absent device: one line, then silent attempts every reconnect_period."""
     attempts, logs = [], []
@@ -364,6 +425,28 @@ def test_joy_source_refuses_a_missing_axis_and_zeroes_a_stale_joystick():
     assert len(stale) == 1                                            # said once
     src.axes([0.5, 0.0, 0.0, -0.5])
     assert src.torque()[1] != 0.0 and any("are back" in text for _, text in host.lines)
+
+
+def test_joy_source_refuses_out_of_range_axes_and_a_foreign_source():
+    """Issue #33 items 1-2: an axis outside [-1, 1] (1e30) gave the full gain; it gives
+    zero for its joint and a line (the node's KeyedThrottle rate-limits it), the other
+    joint goes on. A message the node says is not from its one source is zero on all."""
+    from telerehab_plant.device_source import JoySource
+    host = _host([0.0])
+    values = resolve(THERAPIST_PARAMS, {"testbed": "exo", "joint_names": ["e", "w"],
+                                        "source": "joy", "joy_axes": [0, 1], "gain": [2.0, 2.0]})
+    src = JoySource(values, therapist_config(values), host)
+    src.axes([1e30, 0.5])
+    tau = src.torque()
+    assert tau[0] == 0.0 and tau[1] != 0.0
+    assert any("axis 0 = 1e+30 is not a deflection" in t for k, t in host.lines if k == "rejected")
+    src.axes([float("-inf"), -1e30])
+    assert src.torque().tolist() == [0.0, 0.0]
+    src.axes([0.5, 0.5], source_fault="2 publishers on /joy (exactly one source expected)")
+    assert src.torque().tolist() == [0.0, 0.0]
+    assert any("rejected Joy on /joy: 2 publishers" in t for _, t in host.lines)
+    src.axes([0.5, 0.5])
+    assert all(src.torque() != 0.0)
 
 
 def test_evdev_source_renders_the_feedback_torque_and_zero_once_it_is_stale():

@@ -4,7 +4,9 @@
 launcher's composed process alike) a subscription to ``/telerehab/start`` checked with
 :class:`~telerehab_common.identity.StartCheck` against the node's ``run_id``, and a
 ``period`` timer on the steady clock that compares the publishers of every loop topic the
-node subscribes with :data:`~telerehab_common.identity.LOOP_PUBLISHERS`. A violation is
+node subscribes with :data:`~telerehab_common.identity.LOOP_PUBLISHERS`, and of the topics
+a node names in its ``graph_topics`` (topic -> its one publisher node: the therapist's
+input device topic, whose name is a parameter). A violation is
 logged with the offending node's name and ends the node (NodeExit 1, one line): the plant
 stops (no torque), the launcher names the node and the cause.
 
@@ -29,7 +31,7 @@ from .node_main import NodeExit
 from .qos import LATCHED_QOS
 
 __all__ = ["install_graph_guard", "GraphGuard", "GRAPH_FAULT", "HAND_OVER_SIGNAL",
-           "hand_over_start", "is_graph_fault"]
+           "hand_over_start", "is_graph_fault", "publisher_names"]
 
 GRAPH_FAULT = "graph fault: "     # how every reason of a GraphGuard begins
 # the launcher's "stop: a graph fault" to its node processes (they hand over the start first)
@@ -49,10 +51,15 @@ def _publisher_names(node, topic: str, now: float) -> list[str]:
     hit = _answers.get(key)
     if hit is not None and now - hit[0] < SHARED_FOR:
         return hit[1]
-    infos = node.get_publishers_info_by_topic(topic)
-    names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+    names = publisher_names(node, topic)
     _answers[key] = (now, names)
     return names
+
+
+def publisher_names(node, topic: str) -> list[str]:
+    """The fully qualified node names of ``topic``'s publishers, one per publisher."""
+    return [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in node.get_publishers_info_by_topic(topic)]
 
 
 class GraphGuard:
@@ -60,6 +67,8 @@ class GraphGuard:
                  topics: list[str] | None = None):
         self.node = node
         self.topics = topics      # None: the loop topics the node subscribes
+        # topic -> the one node that may publish it, beyond LOOP_PUBLISHERS (e.g. /joy)
+        self.expected: dict[str, str] = dict(getattr(node, "graph_topics", None) or {})
         self.start = StartCheck(run_id)
         self.unnamed_since: dict[str, float] = {}
         subscription(node, Header, "/telerehab/start", self.on_start, LATCHED_QOS)
@@ -75,22 +84,24 @@ class GraphGuard:
             self._fail(reason)
 
     def loop_topics(self) -> list[str]:
-        """The topics checked: those given, else the loop topics this node subscribes."""
+        """The topics checked: those given, else the loop topics this node subscribes and
+        its ``graph_topics``."""
         if self.topics is not None:
             return self.topics
         return sorted({s.topic_name for s in self.node.subscriptions
-                       if s.topic_name in LOOP_PUBLISHERS})
+                       if s.topic_name in LOOP_PUBLISHERS} | set(self.expected))
 
     def check_publishers(self) -> None:
         now = time.monotonic()
         for topic in self.loop_topics():
             names = _publisher_names(self.node, topic, now)
-            reason = publisher_fault(topic, names, wait_for_names=True)
-            if reason is None and publisher_fault(topic, names) is not None:
+            want = self.expected.get(topic)
+            reason = publisher_fault(topic, names, want, wait_for_names=True)
+            if reason is None and publisher_fault(topic, names, want) is not None:
                 # an extra publisher seen before its node's name: wait up to NAME_GRACE so
                 # that the fault can name it
                 if now - self.unnamed_since.setdefault(topic, now) >= NAME_GRACE:
-                    reason = publisher_fault(topic, names)
+                    reason = publisher_fault(topic, names, want)
             else:
                 self.unnamed_since.pop(topic, None)
             if reason:
