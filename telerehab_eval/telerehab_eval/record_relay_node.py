@@ -19,26 +19,14 @@ from telerehab_common.ros.endpoints import publisher
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import RELAY_QOS
 from telerehab_common.ros.ros_params import declare_params
-from telerehab_common.run_params import COMMON_PARAMS
-from telerehab_common.spec import ParamError, ParamSpec
+from telerehab_common.spec import ParamError
 from telerehab_common.wire import maker, stamped_header
 from telerehab_msgs.msg import RecordBatch
 
 from .recorder_topics import GRAPH_TYPES, message_class, start_qos
-from .relay_core import RelayBuffer, relay_topic
+from .relay_core import RELAY_PARAMS, RelayBuffer
 
 __all__ = ["RELAY_PARAMS", "RecordRelayNode"]
-
-RELAY_PARAMS = COMMON_PARAMS + (
-    ParamSpec("topics", [""], "Topics to forward to the recorder (absolute names of the "
-              "graph's topic map, docs/topics.md)"),
-    ParamSpec("relay_topic", relay_topic("slave"), "Topic of the batches "
-              "(telerehab_msgs/RecordBatch)"),
-    ParamSpec("batch_period", 0.05, "A batch is sent this often [s] (steady clock)",
-              0.001, 10.0),
-    ParamSpec("queue_depth", 10000, "Reader cache of each subscription [messages]",
-              low=1, high=1_000_000),
-)
 
 _BATCH = maker(RecordBatch)
 

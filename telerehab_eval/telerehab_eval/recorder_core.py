@@ -30,7 +30,7 @@ from telerehab_common.identity import LOOP_PUBLISHERS
 from telerehab_common.run_params import COMMON_PARAMS
 from telerehab_common.spec import ParamError, ParamSpec
 
-from .recorder_topics import DEFAULT_TOPICS, GRAPH_TYPES
+from .graph_types import DEFAULT_TOPICS, GRAPH_TYPES
 
 __all__ = ["RECORDER_PARAMS", "Found", "TopicPlan", "receive_time", "checked_params",
            "wait_quiet", "summary", "RunFilter", "STAMPED_STREAMS", "cdr_stamp",

@@ -23,6 +23,7 @@ from telerehab_common.ros.qos import (CLOCK_QOS, LATCHED_QOS, REFERENCE_QOS, SAM
                                       STATUS_QOS)
 
 from .bag import make_qos
+from .graph_types import DEFAULT_TOPICS, GRAPH_TYPES
 
 __all__ = ["CLOCK_SUB_QOS", "GRAPH_QOS", "OFFERED_QOS", "GRAPH_TYPES", "DEFAULT_TOPICS",
            "OTHER_QOS", "subscription_qos", "offered_record", "start_qos", "found_qos",
@@ -52,31 +53,6 @@ GRAPH_QOS: dict[str, QoSProfile] = {
 }
 # what the graph's publishers offer (the plant publishes /clock reliable, depth 1)
 OFFERED_QOS: dict[str, QoSProfile] = {**GRAPH_QOS, "/clock": CLOCK_QOS}
-_JOINT_TORQUE = "telerehab_msgs/msg/JointTorque"
-_CONTROLLER_STATE = "telerehab_msgs/msg/ControllerState"
-# type of each topic of the table (docs/topics.md): subscribed at start-up
-GRAPH_TYPES: dict[str, str] = {
-    "/master/joint_states": "sensor_msgs/msg/JointState",
-    "/master/human_torque": _JOINT_TORQUE,
-    "/master/command": _JOINT_TORQUE,
-    "/master/controller_state": _CONTROLLER_STATE,
-    "/master/tau_net": _JOINT_TORQUE,
-    "/master/tau_refl": _JOINT_TORQUE,
-    "/slave/joint_states": "sensor_msgs/msg/JointState",
-    "/slave/human_torque": _JOINT_TORQUE,
-    "/slave/command": _JOINT_TORQUE,
-    "/slave/controller_state": _CONTROLLER_STATE,
-    "/slave/therapist_torque": _JOINT_TORQUE,
-    "/slave/reference": "telerehab_msgs/msg/SiteMotion",
-    "/slave/feedback_torque": _JOINT_TORQUE,
-    "/master/reference": "trajectory_msgs/msg/JointTrajectory",
-    "/telerehab/start": "std_msgs/msg/Header",
-    "/eval/score": "telerehab_msgs/msg/Score",
-    "/channel/stats": "telerehab_msgs/msg/ChannelStats",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/clock": "rosgraph_msgs/msg/Clock",
-}
-DEFAULT_TOPICS = list(GRAPH_QOS)
 # profile of a listed topic that is not part of the graph's table
 OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,

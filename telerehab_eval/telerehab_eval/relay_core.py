@@ -15,8 +15,11 @@ from __future__ import annotations
 from collections import Counter
 from typing import Callable, Iterable, Iterator
 
+from telerehab_common.run_params import COMMON_PARAMS
+from telerehab_common.spec import ParamSpec
+
 __all__ = ["RelayBuffer", "unpack_batch", "BatchError", "BatchReader", "RELAY_TOPIC_PREFIX",
-           "relay_topic"]
+           "relay_topic", "RELAY_PARAMS"]
 
 RELAY_TOPIC_PREFIX = "/telerehab/record/"
 
@@ -24,6 +27,19 @@ RELAY_TOPIC_PREFIX = "/telerehab/record/"
 def relay_topic(site: str) -> str:
     """The topic of the batches relayed from ``site`` (master | slave)."""
     return RELAY_TOPIC_PREFIX + site
+
+# the record relay node's parameters (record_relay_node), here without ROS: the launcher
+# checks a scenario's names against every node's table in a process that may have no rclpy
+RELAY_PARAMS = COMMON_PARAMS + (
+    ParamSpec("topics", [""], "Topics to forward to the recorder (absolute names of the "
+              "graph's topic map, docs/topics.md)"),
+    ParamSpec("relay_topic", relay_topic("slave"), "Topic of the batches "
+              "(telerehab_msgs/RecordBatch)"),
+    ParamSpec("batch_period", 0.05, "A batch is sent this often [s] (steady clock)",
+              0.001, 10.0),
+    ParamSpec("queue_depth", 10000, "Reader cache of each subscription [messages]",
+              low=1, high=1_000_000),
+)
 
 
 class BatchError(ValueError):

@@ -3,8 +3,10 @@ node's own streams, every source parameter honoured or refused with one line. Th
 equal the graph is tests/integration/test_bilateral_graph.py."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,6 +41,25 @@ def test_engines_run_with_rclpy_unimportable():
             "print('no ROS')\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and res.stdout.strip() == "no ROS", res.stderr[-2000:]
+
+
+def test_sweep_command_runs_with_rclpy_unimportable(tmp_path):
+    """Issue #33 item 20: the sweep's parameter-name check (registry.specs_of) imported the
+    node modules, so `telerehab sweep` failed with ImportError where rclpy is missing. The
+    command itself, with an rclpy package first on the path that cannot be imported."""
+    shim = tmp_path / "shim" / "rclpy"
+    shim.mkdir(parents=True)
+    (shim / "__init__.py").write_text("raise ImportError('rclpy is not importable here')\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(shim.parent), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    res = subprocess.run([str(Path(sys.prefix) / "bin" / "telerehab"), "sweep", "qube-tele",
+                          "delay", "0.1", "--duration", "5", "--no-progress",
+                          "--out", str(tmp_path / "sweep")],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "Traceback" not in res.stderr
+    rows = (tmp_path / "sweep" / "sweep.jsonl").read_text().splitlines()
+    assert len(rows) == 1 and '"delay": 0.1' in rows[0]
 
 
 @pytest.mark.parametrize("delay, samples", [(0.0125, 13), (0.1, 100), (0.0004, 1)])

@@ -3,6 +3,8 @@ parameter table, a builder and a console script that exist. No DDS."""
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from importlib import import_module
 from pathlib import Path
 
@@ -29,11 +31,26 @@ def test_node_kind_resolves(name):
     assert cls.__name__ == kind.cls and cls.__module__ == kind.module
     assert kind.module == f"{kind.package}.{kind.executable}_node"
     specs = specs_of(name)
+    assert specs is getattr(import_module(kind.module), kind.params.split(":")[1], specs)
     assert isinstance(specs, tuple) and specs and all(isinstance(s, ParamSpec) for s in specs)
     if kind.builder:
         module, func = kind.builder.split(":")
         assert module == f"{kind.package}.config" and callable(getattr(import_module(module), func))
     assert _console_scripts(kind.package)[kind.executable] == f"{kind.module}:main"
+
+
+def test_every_parameter_table_imports_without_rclpy():
+    """The tables the launcher checks names against are in ROS-free modules (issue #33
+    item 20): every kind's table, with rclpy unimportable."""
+    code = ("import sys\n"
+            "for m in ('rclpy', 'rclpy.node', 'rosidl_runtime_py'): sys.modules[m] = None\n"
+            "from telerehab_launch.registry import NODES, specs_of\n"
+            "print(sum(len(specs_of(n)) > 0 for n in NODES), len(NODES))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    done, total = res.stdout.split()
+    assert done == total
 
 
 def test_the_table_of_kinds():

@@ -1,4 +1,9 @@
-"""Node kinds the launcher can start: package, executable, class and parameter table."""
+"""Node kinds the launcher can start: package, executable, class and parameter table.
+
+The parameter tables live in ROS-free modules (``params``: "module:ATTRIBUTE"), so that
+:func:`specs_of`, :func:`check_names` and :func:`validate` run where rclpy is not
+importable (the in-process engine and a sweep's workers); only :func:`node_class` imports a
+node module."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -17,7 +22,7 @@ class NodeKind:
     executable: str
     module: str
     cls: str
-    params: str          # attribute of ``module`` holding the ParamSpec tuple
+    params: str          # "module:ATTRIBUTE" of the ParamSpec tuple, in a ROS-free module
     sim_time: bool = True  # takes /clock in lockstep (the plant publishes it)
     builder: str = ""      # "module:function" that builds the node's law from its values
 
@@ -25,15 +30,18 @@ class NodeKind:
 def _kind(package: str, executable: str, params: str, builder: str = "",
           sim_time: bool = True) -> NodeKind:
     """The kind of executable ``executable`` of ``package``: its class ``<Executable>Node``
-    in module ``<package>.<executable>_node``; ``builder`` a function of
-    ``<package>.config``."""
+    in module ``<package>.<executable>_node``; ``params`` "module:ATTRIBUTE" below
+    ``package`` (default module ``config``); ``builder`` a function of ``<package>.config``."""
     cls = "".join(word.title() for word in executable.split("_")) + "Node"
-    return NodeKind(package, executable, f"{package}.{executable}_node", cls, params,
+    module, _, attr = params.rpartition(":")
+    return NodeKind(package, executable, f"{package}.{executable}_node", cls,
+                    f"{package}.{module or 'config'}:{attr}",
                     sim_time=sim_time, builder=builder and f"{package}.config:{builder}")
 
 
-_PLANT = dict(params="NODE_PARAMS", builder="build_master_plant", sim_time=False)
+_PLANT = dict(params="PLANT_NODE_PARAMS", builder="build_master_plant", sim_time=False)
 _CONTROLLER = _kind("telerehab_control", "controller", "CONTROLLER_PARAMS", "build_controller")
+_RELAY = dict(params="relay_core:RELAY_PARAMS", sim_time=False)
 
 NODES = {
     "master_plant": _kind("telerehab_plant", "master_plant", **_PLANT),
@@ -46,17 +54,19 @@ NODES = {
     "slave_plant": _kind("telerehab_plant", "slave_plant", **_PLANT),
     "slave_controller": _CONTROLLER,
     # recording (issue #4): added by the launcher to every run unless --no-record
-    "recorder": _kind("telerehab_eval", "recorder", "RECORDER_PARAMS", sim_time=False),
+    "recorder": _kind("telerehab_eval", "recorder", "recorder_core:RECORDER_PARAMS",
+                      sim_time=False),
     # the sites' relays of their recorded topics (issue #20): added by the launcher
-    "record_relay": _kind("telerehab_eval", "record_relay", "RELAY_PARAMS", sim_time=False),
-    "master_record_relay": _kind("telerehab_eval", "record_relay", "RELAY_PARAMS",
-                                 sim_time=False),
-    "therapist": _kind("telerehab_plant", "therapist", "THERAPIST_PARAMS"),
+    "record_relay": _kind("telerehab_eval", "record_relay", **_RELAY),
+    "master_record_relay": _kind("telerehab_eval", "record_relay", **_RELAY),
+    "therapist": _kind("telerehab_plant", "therapist", "therapist_config:THERAPIST_PARAMS"),
 }
 
+
 def specs_of(name: str):
-    kind = NODES[name]
-    return getattr(import_module(kind.module), kind.params)
+    """The ParamSpec table of node ``name``, from its ROS-free module."""
+    module, attr = NODES[name].params.split(":")
+    return getattr(import_module(module), attr)
 
 
 def check_buildable(name: str, values: dict) -> None:
