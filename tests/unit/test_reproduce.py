@@ -178,3 +178,85 @@ def test_case3_rise_is_two_sided():
                                             "runs": 2, "wall_s": 1.0, "cpus": 2,
                                             "rows_passed": 1})
     assert "case 3 rise ✗" in md and "**case 3 rise**" in md
+
+
+# -- output folder and interruption (issue #33 items 3, 5) --------------------------------
+@pytest.fixture
+def fake_rows(monkeypatch):
+    """reproduce with a run_job that returns at once, on a pool of one thread; the job
+    ``interrupt_at`` waits until the rows before it are logged, then Ctrl-C comes (to the
+    command's thread, as from the terminal). The checks are not this test's."""
+    import os
+    import signal
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    from contextlib import contextmanager
+    from types import SimpleNamespace
+
+    import telerehab_launch.reproduce as rp
+    state = {"calls": [], "interrupt_at": None}
+    logged = threading.Semaphore(0)
+
+    class Log(rp.RowLog):
+        def add(self, row):
+            super().add(row)
+            logged.release()
+
+    def run_job(task):
+        job = task[0]
+        state["calls"].append(job.name)
+        if len(state["calls"]) == state["interrupt_at"]:
+            for _ in range(state["interrupt_at"] - 1):
+                logged.acquire()
+            os.kill(os.getpid(), signal.SIGINT)     # the command's thread is waiting
+        return {"job": job.__dict__, "name": job.name, "table": job.table(), "value": 1.5}
+
+    @contextmanager
+    def one_thread(_kind, _jobs, _scheduler):
+        pool = ThreadPoolExecutor(1)
+        try:
+            yield SimpleNamespace(executor=pool, workers=1, kind="local")
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    monkeypatch.setattr(rp, "run_job", run_job)
+    monkeypatch.setattr(rp, "RowLog", Log)
+    monkeypatch.setattr(rp, "open_pool", one_thread)
+    monkeypatch.setattr(rp, "evaluate", lambda rows: [r.setdefault("checks", {}) for r in rows])
+    monkeypatch.setattr(rp, "format_md", lambda rows, meta: "md")
+    return state
+
+
+def test_an_interrupted_reproduce_keeps_its_finished_rows_and_resumes(tmp_path, fake_rows):
+    """Item 5: an interrupted reproduce --quick left an empty folder. Its finished rows are
+    in reproduce.jsonl, marked partial; --resume runs only the others; the folder of a
+    finished reproduce is refused without --force (item 3)."""
+    out = tmp_path / "R"
+    fake_rows["interrupt_at"] = 3
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(out, quick=True, jobs=1, progress=False)
+    kept = [json.loads(line) for line in (out / "reproduce.jsonl").read_text().splitlines()]
+    assert len(kept) == 2 and all(r["partial"] is True for r in kept)
+    assert not (out / "reproduce.json").exists()
+    first = fake_rows["calls"][:2]
+    fake_rows.update(calls=[], interrupt_at=None)
+    doc = reproduce(out, quick=True, jobs=1, progress=False, resume=True)
+    assert not set(first) & set(fake_rows["calls"])            # not run again
+    assert [r["name"] for r in doc["rows"]] == [j.name for j in jobs_for(quick=True)]
+    assert all("partial" not in r for r in doc["rows"])
+    assert sorted(p.name for p in out.iterdir()) == ["reproduce.json", "reproduce.md"]
+    with pytest.raises(ValueError, match="never written twice.*--force"):
+        reproduce(out, quick=True, jobs=1, progress=False)
+    with pytest.raises(ValueError, match="finished; nothing to resume"):
+        (out / "reproduce.jsonl").write_text(json.dumps(doc["rows"][0]) + "\n")
+        reproduce(out, quick=True, jobs=1, progress=False, resume=True)
+    (out / "reproduce.jsonl").unlink()
+    assert reproduce(out, quick=True, jobs=1, progress=False, force=True)["meta"]["runs"] == \
+        len(jobs_for(quick=True))
+
+
+def test_a_reproduce_out_beside_others_files_is_refused_before_any_run(tmp_path, fake_rows):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="holds notes.txt, which no reproduce writes"):
+        reproduce(tmp_path, quick=True, jobs=1, progress=False, force=True)
+    assert fake_rows["calls"] == [] and (tmp_path / "notes.txt").read_text() == "mine"

@@ -3,6 +3,10 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -164,3 +168,134 @@ def test_counts_and_timeouts_that_must_be_positive_are_one_line(capsys, argv, li
         cli.build_parser().parse_args(argv)
     err = capsys.readouterr().err
     assert done.value.code == 2 and line in err and len(err.strip().splitlines()) == 1
+
+
+# -- the one output rule, rows as they finish (issue #33 items 3-5, 14) -------------------
+KP = ["sweep", "qube-single", "master_controller.arii.kp"]
+
+
+def _sweep(out, *values, extra=()):
+    return cli.main([*KP, *values, "--duration", "1", "--jobs", "1", "--no-progress",
+                     "--out", str(out), *extra])
+
+
+def test_a_sweep_into_an_earlier_sweeps_folder_is_refused_without_force(tmp_path, capsys):
+    """Item 3: the same --out with fewer values went from 3 rows to 1, exit 0."""
+    out = tmp_path / "D"
+    assert _sweep(out, "4", "8", "16") == 0
+    before = (out / "sweep.jsonl").read_text()
+    capsys.readouterr()
+    assert _sweep(out, "4") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"telerehab: error: {out} holds an earlier output (sweep.csv, sweep.jsonl, "
+                   "sweep.txt); a sweep folder is never written twice: choose another --out, "
+                   "or --force to replace it whole"]
+    assert (out / "sweep.jsonl").read_text() == before
+    assert _sweep(out, "4", extra=["--force"]) == 0
+    assert len((out / "sweep.jsonl").read_text().splitlines()) == 1
+
+
+@pytest.mark.parametrize("held", ["notes.txt", "file"])
+def test_a_sweep_out_holding_others_files_or_naming_a_file_is_refused(tmp_path, capsys, held):
+    """Items 3-4: beside someone's notes.txt, or into a file: refused before any run (the
+    file case ran the whole sweep, then a FileExistsError traceback, exit 1)."""
+    if held == "file":
+        out = tmp_path / "D"
+        out.write_text("mine")
+        line = f"--out {out} is a file, not a folder"
+    else:
+        out = tmp_path / "D"
+        out.mkdir()
+        (out / held).write_text("mine")
+        line = f"{out} holds notes.txt, which no sweep writes"
+    assert _sweep(out, "4", extra=["--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and line in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["D"]
+    assert (out if held == "file" else out / held).read_text() == "mine"
+
+
+def test_an_unwritable_out_is_refused_before_any_run(tmp_path, capsys, monkeypatch):
+    """Item 4, a read-only folder (as root every folder is writable, so the check is what
+    is tested here): refused before any run, one line."""
+    from telerehab_launch import outdir
+    monkeypatch.setattr(outdir.os, "access", lambda path, mode: False)
+    ran = []
+    monkeypatch.setattr("telerehab_launch.sweep.open_pool", lambda *a, **k: ran.append(a))
+    assert _sweep(tmp_path / "D", "4") == 2
+    assert "cannot write into output folder" in capsys.readouterr().err and not ran
+
+
+SWEEP_8 = [sys.executable, "-m", "telerehab_launch.cli", *KP, *(str(v) for v in range(1, 9)),
+           "--duration", "3", "--jobs", "1", "--no-progress", "--out"]
+
+
+def test_an_interrupted_sweep_keeps_its_rows_marked_partial_and_resumes(tmp_path):
+    """Item 5: Ctrl-C after 2 of 8 rows left no folder. Now the finished rows are in
+    DIR/sweep.jsonl, marked partial (exit 130, one line saying so); --resume runs only the
+    missing points, and the result equals an uninterrupted sweep's, row for row."""
+    out = tmp_path / "D"
+    proc = subprocess.Popen([*SWEEP_8, str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    rows = out / "sweep.jsonl"
+    while proc.poll() is None and (not rows.exists() or len(rows.read_text().splitlines()) < 2):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    kept = [json.loads(line) for line in rows.read_text().splitlines()]
+    assert 2 <= len(kept) < 8 and all(r["partial"] is True for r in kept)
+    assert f"{len(kept)} of 8 rows kept in {rows}, marked partial" in err
+    assert "Traceback" not in err
+    assert not (out / "sweep.txt").exists()
+    resumed = subprocess.run([*SWEEP_8, str(out), "--resume"], capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"0/{8 - len(kept)}" not in resumed.stderr
+    whole = subprocess.run([*SWEEP_8, str(tmp_path / "whole")], capture_output=True,
+                           text=True, timeout=300)
+    assert whole.returncode == 0
+    assert rows.read_text() == (tmp_path / "whole" / "sweep.jsonl").read_text()
+    assert (out / "sweep.txt").read_text() == (tmp_path / "whole" / "sweep.txt").read_text()
+    again = subprocess.run([*SWEEP_8, str(out), "--resume"], capture_output=True, text=True,
+                           timeout=60)
+    assert again.returncode == 2 and "finished; nothing to resume" in again.stderr
+
+
+def test_resume_refuses_rows_of_another_sweep(tmp_path, capsys):
+    """A partial row of another point (here another --duration) is not taken for this one."""
+    from telerehab_launch.sweep_data import sweep_log
+    rows = run_sweep("qube-single", "master_controller.arii.kp", [4.0], ["/**.duration:=1.0"],
+                     jobs=1, progress=False)
+    (tmp_path / "D").mkdir()
+    sweep_log(tmp_path / "D").add(rows[0].record)
+    assert cli.main([*KP, "4", "--duration", "2", "--no-progress", "--out",
+                     str(tmp_path / "D"), "--resume"]) == 2
+    assert "the earlier row master_controller.arii.kp 4 is not a point of this sweep" in \
+        capsys.readouterr().err
+
+
+def test_map_out_is_a_png_file_and_a_missing_metric_is_refused(grid_sweep, tmp_path, capsys):
+    """Item 14: --out DIR/ wrote DIR.png beside the folder, --out name wrote name.png and
+    printed name; tp_rmse of a single-system sweep drew an empty map on a 0-1 scale; a
+    binary file gave a codec error naming no file."""
+    out, argv = grid_sweep
+    if not (out / "sweep.jsonl").exists():
+        assert cli.main(argv) == 0
+    capsys.readouterr()
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    assert cli.main(["map", str(out), "--out", f"{folder}/"]) == 2
+    assert f"{folder}/ is a folder; name the map's PNG file" in capsys.readouterr().err
+    assert cli.main(["map", str(out), "--out", str(tmp_path / "name")]) == 2
+    assert "a map is a PNG file; name it name.png" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["maps"]
+    single = run_sweep("qube-single", "master_controller.arii.kp", [4.0], ["/**.duration:=1.0"],
+                       jobs=1, progress=False, by=("master_controller.arii.ki", [0.1]))
+    write_sweep(tmp_path / "single", single, "table")
+    assert cli.main(["map", str(tmp_path / "single"), "--metric", "tp_rmse"]) == 2
+    assert "no run of this sweep has TP_RMSE" in capsys.readouterr().err
+    assert not (tmp_path / "single" / "sweep.png").exists()
+    (tmp_path / "binary.jsonl").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    assert cli.main(["map", str(tmp_path / "binary.jsonl")]) == 2
+    assert f"{tmp_path / 'binary.jsonl'}: not a sweep file (not UTF-8" in capsys.readouterr().err

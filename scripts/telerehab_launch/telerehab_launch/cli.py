@@ -204,29 +204,53 @@ def _sweep_sets(args) -> list[str]:
 def _cmd_sweep(args) -> int:
     import tempfile
 
+    from .outdir import check_png, claim_folder
     from .pools import PoolError
     from .scenario import ScenarioError
     from .sweep import format_grid, format_sweep, run_sweep
+    from .sweep_data import SWEEP_OUTPUT, SweepFileError, read_partial, sweep_log, write_sweep
     if args.map and not args.by:
         return _error("--map draws a two-parameter sweep: add --by PARAM VALUE ...", 2)
+    if args.resume and not args.out:
+        return _error("--resume finishes the interrupted sweep of an --out folder: add --out DIR", 2)
+    if args.resume and args.force:
+        return _error("--resume keeps the earlier rows, --force removes them: give one", 2)
     engine = "graph" if args.graph else "inprocess"
+    log: dict = {}            # the rows' log and the point count, once every point is checked
+
+    def start(points: int) -> None:
+        """Every point checked: claim --out (the one output rule) and open its log."""
+        if args.out:
+            claim_folder(args.out, SWEEP_OUTPUT, "sweep", force=args.force, keep=args.resume)
+            log.update(rows=sweep_log(args.out, keep=args.resume), points=points)
+
     with tempfile.TemporaryDirectory(prefix="telerehab-sweep-") as tmp:
         runs = (os.path.join(args.out, "runs") if args.out else tmp) if args.graph else None
         try:
+            if args.map:
+                check_png(args.map)
+            done = read_partial(args.out) if args.resume else []
             rows = run_sweep(args.scenario, args.param, args.values, _sweep_sets(args),
                              jobs=args.jobs, xi_bound_deg=args.xi_bound, lockup_s=args.lockup,
                              progress=not args.no_progress, by=args.by, pool=args.pool,
                              scheduler=args.scheduler, engine=engine, runs_dir=runs,
-                             base_domain=1 + os.getpid() % 100)
+                             base_domain=1 + os.getpid() % 100, done=done, on_start=start,
+                             on_row=lambda row: log["rows"].add(row.record) if log else None)
         except PoolError as exc:
             return _error(exc, 1)
-        except (ScenarioError, ValueError) as exc:       # refused before any run
-            return _error(exc, 2)
+        except (ScenarioError, SweepFileError, ValueError) as exc:
+            return _error(exc, 2)                # refused before any run (OutputError too)
+        except KeyboardInterrupt:
+            if log:
+                kept = len(done) + log["rows"].rows
+                print(f"telerehab: sweep: {kept} of {log['points']} rows kept in "
+                      f"{os.path.join(args.out, 'sweep.jsonl')}, marked partial; the same "
+                      "command with --resume runs the rest", file=sys.stderr, flush=True)
+            raise
     table = (format_grid(args.param, args.by[0], rows, args.metric) if args.by
              else format_sweep(args.param, rows))
     print(table)
     if args.out:
-        from .sweep_data import write_sweep
         paths = write_sweep(args.out, rows, table)
         print(f"sweep: {paths['jsonl']}, {paths['csv']}, {paths['table']}")
     if args.map:
@@ -236,19 +260,24 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_map(args) -> int:
-    from .sweep_data import SweepFileError, read_sweep
+    from .outdir import OutputError, check_png
+    from .sweep_data import PARTIAL, SweepFileError, read_sweep
     from .sweep_map import draw_map
     try:
         axes, rows = read_sweep(args.file)
         if len(axes) != 2:
             return _error(f"{args.file}: a map needs a two-parameter sweep (this one sweeps "
                           f"{', '.join(axes)})", 2)
-        out = args.out or os.path.splitext(
-            os.path.join(args.file, "sweep") if os.path.isdir(args.file) else args.file)[0] + ".png"
+        out = check_png(args.out or os.path.splitext(
+            os.path.join(args.file, "sweep") if os.path.isdir(args.file) else args.file)[0]
+            + ".png")
         path = draw_map(axes[0], axes[1], rows, out, args.metric, title=args.title or "",
                         cmap=args.cmap, vmin=args.vmin, vmax=args.vmax)
-    except (SweepFileError, ValueError) as exc:
+    except (SweepFileError, OutputError, ValueError) as exc:
         return _error(exc, 2)
+    if any(r.record.get(PARTIAL) for r in rows):
+        print(f"telerehab: map: warning: {args.file} is an interrupted sweep's ({len(rows)} "
+              "rows, marked partial); cells without a row are empty", file=sys.stderr)
     print(f"map: {path}")
     return 0
 
@@ -315,16 +344,27 @@ def _cmd_reproduce(args) -> int:
     from .pools import PoolError
     from .reproduce import reproduce
     from .scenario import ScenarioError
+    if args.resume and args.force:
+        return _error("--resume keeps the earlier rows, --force removes them: give one", 2)
     try:
         doc = reproduce(args.out, quick=args.quick, engine="graph" if args.graph else "inprocess",
                         jobs=args.jobs, progress=not args.no_progress, pool=args.pool,
-                        scheduler=args.scheduler)
+                        scheduler=args.scheduler, force=args.force, resume=args.resume)
     except PoolError as exc:
         return _error(exc, 1)
-    except (ScenarioError, ValueError) as exc:       # refused before any run
+    except (ScenarioError, ValueError) as exc:       # refused before any run (OutputError too)
         return _error(exc, 2)
     except OSError as exc:
         return _error(f"{args.out}: {exc.strerror}", 1)
+    except KeyboardInterrupt:
+        rows = os.path.join(args.out, "reproduce.jsonl")
+        if os.path.exists(rows):
+            with open(rows, encoding="utf-8") as f:
+                kept = sum(1 for line in f if line.strip())
+            print(f"telerehab: reproduce: {kept} finished rows kept in {rows}, marked "
+                  "partial; the same command with --resume runs the rest", file=sys.stderr,
+                  flush=True)
+        raise
     meta = doc["meta"]
     print(f"{meta['runs']} runs in {meta['wall_s'] / 60:.1f} min; checks hold in "
           f"{meta['rows_passed']} of {meta['runs']} rows; {args.out}/reproduce.md, "
@@ -536,7 +576,13 @@ def _add_reproduce_parser(sub) -> None:
                    help="a short subset on compressed timelines (CI)")
     p.add_argument("--graph", action="store_true", help="run each row as a node graph on its "
                    "own ROS_DOMAIN_ID (same numbers as in-process, ~10x slower)")
-    p.add_argument("--out", default="reproduce", help="output folder (default reproduce/)")
+    p.add_argument("--out", default="reproduce", help="output folder, new or empty (default "
+                   "reproduce/); each row in DIR/reproduce.jsonl as it finishes, marked partial, "
+                   "until DIR/reproduce.json and DIR/reproduce.md are written")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that "
+                   "holds an earlier reproduce's output, whole")
+    p.add_argument("--resume", action="store_true", help="finish the interrupted reproduce "
+                   "in --out: run only the rows missing in its reproduce.jsonl")
     p.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="parallel runs (>= 1)")
     _add_pool_options(p)
@@ -564,9 +610,15 @@ def _add_sweep_parser(sub) -> None:
     p.add_argument("--graph", action="store_true", help="run each point as a node graph on "
                    "its own ROS_DOMAIN_ID (same rows as in-process, slower); with --out its "
                    "runs are kept in DIR/runs")
-    p.add_argument("--out", metavar="DIR", help="write every run's metrics, grid values and "
-                   "verdict to DIR/sweep.jsonl, with DIR/sweep.csv and the table in "
-                   "DIR/sweep.txt ('telerehab map DIR/sweep.jsonl' redraws the map)")
+    p.add_argument("--out", metavar="DIR", help="new or empty folder: every run's metrics, "
+                   "grid values and verdict in DIR/sweep.jsonl (each row as it finishes, "
+                   "marked partial until the sweep is done), with DIR/sweep.csv and the "
+                   "table in DIR/sweep.txt ('telerehab map DIR/sweep.jsonl' redraws the map)")
+    p.add_argument("--force", action="store_true", help="replace an --out folder that "
+                   "holds an earlier sweep's output, whole")
+    p.add_argument("--resume", action="store_true", help="finish the interrupted sweep in "
+                   "--out (its rows marked partial): run only the points it has no row of; "
+                   "the same scenario, parameters, values and options")
     p.add_argument("--strategy", choices=("direct", "scaled", "htr"))
     p.add_argument("--controller", choices=("arii", "rbfnn"))
     p.add_argument("--duration", type=_seconds, help="simulated seconds per run")
@@ -588,7 +640,8 @@ def _add_map_parser(sub) -> None:
     p = sub.add_parser("map", help="draw the stability map of a two-parameter sweep from its "
                        "sweep.jsonl (telerehab sweep --out DIR), without running anything")
     p.add_argument("file", help="a sweep's sweep.jsonl, or the folder holding it")
-    p.add_argument("--out", metavar="FILE.png", help="the PNG (default: FILE with .png)")
+    p.add_argument("--out", metavar="FILE.png", help="the PNG, a file name ending in .png "
+                   "(default: FILE with .png)")
     p.add_argument("--metric", choices=tuple(METRICS), default="xi_max",
                    help="what a stable cell shows (default xi_max)")
     p.add_argument("--cmap", default="viridis",

@@ -33,6 +33,7 @@ from telerehab_eval.regions import reference_timing
 from telerehab_eval.relay_core import relay_topic
 
 from .container import container_argv
+from .outdir import OutputError, claim_folder
 from .registry import NODES, node_class, ros_args, validate
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
@@ -320,9 +321,9 @@ RUN_OUTPUT = frozenset({"params.yaml", "metrics.json", "site.json", "logs", "bag
 
 def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
     """The run's output folder, created empty: a folder is never written twice. ``out``
-    (--out) holding anything is refused, or with ``force`` replaced whole (said once) when
-    it holds only what a run writes (RUN_OUTPUT); None takes ``default``, made unique with
-    a ``-2``, ``-3``... suffix. RunInputError (one line) otherwise."""
+    (--out) follows the one rule of every command (outdir.claim_folder: what a run writes
+    is RUN_OUTPUT); None takes ``default``, made unique with a ``-2``, ``-3``... suffix.
+    RunInputError (one line) otherwise."""
     if out is None:
         for n in range(1, 1000):
             path = default if n == 1 else default.with_name(f"{default.name}-{n}")
@@ -335,24 +336,11 @@ def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
             (path / "logs").mkdir()
             return path
         raise RunInputError(f"cannot find a free output folder name like {default}")
-    if out.is_dir() and any(out.iterdir()):
-        held = sorted(p.name for p in out.iterdir())
-        if not force:
-            raise RunInputError(f"{out} holds an earlier output ({', '.join(held)}); a run "
-                                "folder is never written twice: choose another --out, or "
-                                "--force to replace it whole")
-        foreign = [name for name in held if name not in RUN_OUTPUT]
-        if foreign:
-            raise RunInputError(f"--force: {out} holds {foreign[0]}, which no run writes; "
-                                "not replacing it (choose another --out)")
-        import shutil
-        try:
-            shutil.rmtree(out)
-        except OSError as exc:
-            raise RunInputError(f"--force: cannot remove {out}: {exc.strerror}") from None
-        _say(f"--force: replacing {out} (its earlier output is removed)")
     try:
-        (out / "logs").mkdir(parents=True, exist_ok=True)
+        claim_folder(out, RUN_OUTPUT, "run", force)
+        (out / "logs").mkdir(exist_ok=True)
+    except OutputError as exc:
+        raise RunInputError(str(exc)) from None
     except OSError as exc:
         raise RunInputError(f"cannot create output folder {out}: {exc.strerror}") from None
     return out

@@ -22,11 +22,13 @@ import os
 import subprocess
 import sys
 import time
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from telerehab_common.process import die_with_parent
 
+from .outdir import PARTIAL, OutputError, RowLog, claim_folder, read_rows
 from .pools import open_pool
 from .scenario import load, parse_set
 
@@ -370,29 +372,57 @@ def format_md(results: list[dict], meta: dict) -> str:
     return "\n".join(lines)
 
 
+# what reproduce writes into its --out folder (outdir.claim_folder)
+REPRODUCE_OUTPUT = frozenset({"reproduce.json", "reproduce.md", "reproduce.jsonl", "runs"})
+ROWS = "reproduce.jsonl"     # the rows of a running reproduce, each as it finishes
+
+
+def _row_key(row: dict) -> str:
+    """What a row's result depends on: the job, quick and the engine (resume)."""
+    return json.dumps([row["job"], row.get("quick"), row.get("engine")], sort_keys=True)
+
+
 def reproduce(out: str | Path, quick: bool = False, engine: str = "inprocess",
               jobs: int | None = None, progress: bool = True, base_domain: int = 1,
-              pool: str = "local", scheduler: str | None = None) -> dict:
+              pool: str = "local", scheduler: str | None = None, force: bool = False,
+              resume: bool = False) -> dict:
     """Run the rows on the pool ``pool`` (``jobs`` local processes, or the Dask scheduler at
     ``scheduler``), write ``reproduce.json`` and ``reproduce.md`` into ``out``; returns the
-    JSON document."""
+    JSON document. Every row is checked and ``out`` claimed (outdir.claim_folder: an
+    earlier reproduce's folder only with ``force``) before any run; each row goes to
+    ``out``/reproduce.jsonl as it finishes, marked partial (an interrupted reproduce leaves
+    them; ``resume`` runs only the rows missing there), replaced by the two files at the end."""
     from tqdm import tqdm
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     todo = jobs_for(quick)
     for job in todo:          # the graph's parameter check, before any run (as run, sweep)
         check_job(job, quick)
+    earlier = read_rows(out / ROWS, "reproduce") if resume else []
+    claim_folder(out, REPRODUCE_OUTPUT, "reproduce", force=force, keep=resume)
+    log = RowLog(out / ROWS, keep=resume)
+    keys = {_row_key({"job": j.__dict__, "quick": quick, "engine": engine}): i
+            for i, j in enumerate(todo)}
+    done: dict[int, dict] = {}
+    for row in earlier:
+        if _row_key(row) not in keys:
+            raise OutputError(f"--resume: the earlier row {row.get('name', '?')} is not a row "
+                              "of this reproduce (another --quick or engine): choose another --out")
+        done[keys[_row_key(row)]] = {k: v for k, v in row.items() if k != PARTIAL}
     workers = max(1, jobs or os.cpu_count() or 1)
     # the longest runs first, so that the last ones left to a pool of few workers are short
     # (the rows keep their order)
-    order = sorted(range(len(todo)), key=lambda i: _longest_first(todo[i]))
-    tasks = [(todo[i], quick, engine, str(out), base_domain + i % 200) for i in order]
+    order = sorted((i for i in range(len(todo)) if i not in done),
+                   key=lambda i: _longest_first(todo[i]))
     t0 = time.monotonic()
     with open_pool(pool, workers, scheduler) as runners:
-        done = list(tqdm(runners.executor.map(run_job, tasks), total=len(tasks), unit="run",
-                         disable=not progress, desc="reproduce"))
+        futures = {runners.executor.submit(run_job, (todo[i], quick, engine, str(out),
+                                                     base_domain + i % 200)): i for i in order}
+        for future in tqdm(as_completed(futures), total=len(todo), initial=len(done),
+                           unit="run", disable=not progress, desc="reproduce"):
+            row = done[futures[future]] = {**future.result(), "quick": quick, "engine": engine}
+            log.add(row)
         workers, pool = runners.workers, runners.kind
-    results = [r for _, r in sorted(zip(order, done), key=lambda pair: pair[0])]
+    results = [done[i] for i in range(len(todo))]
     evaluate(results)
     meta = {"quick": quick, "engine": engine, "pool": pool, "jobs": workers, "runs": len(results),
             "cpus": os.cpu_count(), "wall_s": time.monotonic() - t0,
@@ -400,4 +430,5 @@ def reproduce(out: str | Path, quick: bool = False, engine: str = "inprocess",
     doc = {"meta": meta, "checks": CHECKS, "rows": results}
     (out / "reproduce.json").write_text(json.dumps(doc, indent=1, ensure_ascii=False))
     (out / "reproduce.md").write_text(format_md(results, meta))
+    (out / ROWS).unlink()                # every row is in reproduce.json now
     return doc

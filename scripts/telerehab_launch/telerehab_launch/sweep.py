@@ -20,15 +20,17 @@ A run is **stable** when all of these hold
 from __future__ import annotations
 
 import itertools
+import json
 import math
+from concurrent.futures import as_completed
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional, Sequence
 
 from .pools import open_pool
 from .scenario import load, parse_set
 
 __all__ = ["SWEEPS", "GE_P_BAD_TO_GOOD", "SweepRow", "Axis", "sweep_sets", "grid_points",
-           "point_sets", "row_of", "run_sweep", "format_sweep", "format_grid", "ge_p_good_to_bad",
+           "point_sets", "row_of", "point_run", "run_sweep", "format_sweep", "format_grid", "ge_p_good_to_bad",
            "METRICS"]
 
 # ge_loss: the pure Gilbert model (no loss in the good state, every sample lost in the bad
@@ -218,6 +220,15 @@ def row_of(record: dict, axes: list[str]) -> SweepRow:
                     by=record["grid"][axes[1]] if len(axes) > 1 else None, record=record)
 
 
+def point_run(job) -> dict:
+    """What a row's result depends on (its record's ``run``; and its ``engine``): the
+    scenario, every --set line of the point and the verdict's bounds. A resumed sweep takes
+    an earlier row only when these are equal."""
+    scenario, sets, _point, xi_bound, lockup, *_ = job
+    return {"scenario": scenario, "sets": list(sets), "xi_bound_deg": xi_bound,
+            "lockup_s": lockup}
+
+
 def _one(job) -> SweepRow:
     """One grid point (a picklable pool task): ``(scenario, sets, point, xi_bound, lockup,
     parameter names, engine, run folder, domain id)``."""
@@ -227,7 +238,7 @@ def _one(job) -> SweepRow:
     r = point_result(sc, scenario, sets, engine, out, domain)
     stable, reason = _classify(r, xi_bound, lockup)
     record = {"grid": dict(zip(names, point)), **record_fields(sc, r, engine),
-              "engine": engine, "stable": stable, "reason": reason}
+              "engine": engine, "stable": stable, "reason": reason, "run": point_run(job)}
     return row_of(record, names)
 
 
@@ -235,12 +246,20 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
               jobs: int = 2, xi_bound_deg: float = 10.0, lockup_s: float = 1.0,
               progress: bool = True, by: Optional[tuple[str, list[float]]] = None,
               pool: str = "local", scheduler: Optional[str] = None,
-              engine: str = "inprocess", runs_dir=None, base_domain: int = 1) -> list[SweepRow]:
+              engine: str = "inprocess", runs_dir=None, base_domain: int = 1,
+              on_row: Optional[Callable[[SweepRow], None]] = None,
+              done: Sequence[SweepRow] = (), on_start: Optional[Callable[[int], None]] = None
+              ) -> list[SweepRow]:
     """One run per value of ``param``, or per point of ``param`` x ``by`` (``(PARAM,
     values)``, a map: rows in the order of grid_points), on the pool ``pool`` (``jobs``
     local processes, or the Dask scheduler at ``scheduler``). ``engine`` ``graph`` runs
     each point as a node graph in ``runs_dir``/NNN on ROS_DOMAIN_ID ``base_domain`` + NNN
-    (wrapping after 232)."""
+    (wrapping after 232).
+
+    Every point is checked before any runs (``on_start(points)`` is told then); each row
+    goes to ``on_row`` as it finishes, in the order they finish. ``done``: the rows of an
+    earlier, interrupted sweep; a point whose ``run`` (point_run) equals one of them is not
+    run again, and an earlier row of no point of this sweep is a ValueError."""
     from pathlib import Path
 
     from .sweep_runs import ENGINES
@@ -260,14 +279,37 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
             for i, p in enumerate(grid_points(axes))]
     for sets, point in ((w[1], w[2]) for w in work):
         _check_point(scenario, sets, axes, point)
-    rows: list[SweepRow] = []
+    rows: dict[int, SweepRow] = _resumed(work, done)
+    if on_start is not None:
+        on_start(len(work))
+    todo = [i for i in range(len(work)) if i not in rows]
     with open_pool(pool, jobs, scheduler) as workers:
-        it = workers.executor.map(_one, work)
+        futures = {workers.executor.submit(_one, work[i]): i for i in todo}
+        it = as_completed(futures)
         if progress:
             from tqdm import tqdm
-            it = tqdm(it, total=len(work), unit="run",
+            it = tqdm(it, total=len(work), initial=len(rows), unit="run",
                       desc=f"sweep {' x '.join(a.param for a in axes)}")
-        rows.extend(it)
+        for future in it:
+            row = rows[futures[future]] = future.result()
+            if on_row is not None:
+                on_row(row)
+    return [rows[i] for i in range(len(work))]
+
+
+def _resumed(work: list, done: Sequence[SweepRow]) -> dict[int, SweepRow]:
+    """Index -> the earlier row of each point of ``work`` that ``done`` has."""
+    index = {json.dumps([point_run(w), w[6]], sort_keys=True): i for i, w in enumerate(work)}
+    rows = {}
+    for row in done:
+        record = row.record or {}
+        key = json.dumps([record.get("run"), record.get("engine")], sort_keys=True)
+        if key not in index:
+            grid = ", ".join(f"{k} {v:g}" for k, v in record.get("grid", {}).items())
+            raise ValueError(f"--resume: the earlier row {grid or '?'} is not a point of this "
+                             "sweep (another scenario, --set, value, bound or engine): run the "
+                             "sweep that was interrupted, or choose another --out")
+        rows[index[key]] = row
     return rows
 
 

@@ -62,13 +62,16 @@ def draw_map(param: str, by: str, rows: list[SweepRow], path, metric: str = "xi_
     if cmap not in colormaps:
         raise ValueError(f"unknown colour scale '{cmap}' (a matplotlib colormap name, "
                          "e.g. viridis, magma, cividis)")
-    field, _label, spec = METRICS[metric]
+    field, label, spec = METRICS[metric]
     values = list(dict.fromkeys(r.value for r in rows))
     columns = list(dict.fromkeys(r.by for r in rows))
     grid = np.full((len(values), len(columns)), math.nan)
     for r in rows:
         if r.stable:
             grid[values.index(r.value), columns.index(r.by)] = _worst(getattr(r, field))
+    if any(r.stable for r in rows) and not np.isfinite(grid).any():
+        raise ValueError(f"no run of this sweep has {label} (a single-system scenario has "
+                         "no telepresence): choose another --metric")
     low, high = _colour_range(grid[np.isfinite(grid)], spec)
     low, high = (low if vmin is None else vmin), (high if vmax is None else vmax)
     if not low < high:

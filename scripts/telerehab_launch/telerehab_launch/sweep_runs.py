@@ -87,7 +87,8 @@ def _graph(scenario_name: str, sets: list[str], out: Path, domain_id: int) -> di
 
     from .reproduce import _final_states
     args = [sys.executable, "-m", "telerehab_launch.cli", "run", scenario_name, "--out",
-            str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress", "--no-plot"]
+            str(out), "--domain-id", str(domain_id), "--quiet", "--no-progress", "--no-plot",
+            "--force"]     # (a point's folder left by an interrupted sweep, on --resume)
     args += [a for text in sets for a in ("--set", text)]
     res = subprocess.run(args, capture_output=True, text=True)
     if res.returncode != 0:
