@@ -9,13 +9,12 @@ error is a one-line ``ParamError``.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
-from telerehab_common.spec import ParamError, ParamSpec, check_value
+from telerehab_common.spec import ParamError, ParamSpec, check_topic, check_value
 
 from .passivity import PASSIVITY_MODES, PASSIVITY_PORTS
 from .laws import (DELAY_KINDS, LOSS_MODELS, POLICIES, BoundedDelay, ChannelConfigError, LossModel,
@@ -124,7 +123,6 @@ def reconfigured(changes, owner: str = "") -> dict:
     return checked
 
 
-_TOPIC = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
 
 
 @dataclass
@@ -200,8 +198,6 @@ def build_streams(values: dict) -> dict[str, StreamModel]:
         raise ParamError(f"joint_names: testbed '{values['testbed']}' has {n} joint(s), "
                          f"got {len(values['joint_names'])} names")
     for key in TOPICS:
-        name = values[f"topics.{key}"]
-        if not _TOPIC.match(name):
-            raise ParamError(f"topics.{key}: '{name}' is not an absolute topic name")
+        check_topic(values[f"topics.{key}"], f"topics.{key}")
     rngs = stream_rngs(values["seed"])
     return {prefix: build_stream(values, prefix, rngs[prefix]) for prefix in STREAMS}

@@ -14,7 +14,8 @@ the structure and its own rule for each scalar, in this order:
 PyYAML's YAML 1.1 resolver differs in places (``1e-3`` is a string, ``1_000`` and ``1:30``
 integers, ``null`` None, ``017`` 15), so the launcher's in-process engines and ``telerehab
 score`` would read another value than the nodes. ``read_param_file`` gives rcl's value,
-and refuses what rcl refuses, with the file and line: an empty value, a sequence whose
+and refuses what rcl refuses, with the file and line: a file that is not UTF-8 text, a key
+given twice in one mapping (rcl would take the last one silently), an empty value, a sequence whose
 items are of different types (``[1, 2.5]``), a sequence inside a sequence or a mapping
 inside one, an alias (``*name``), a non-scalar key. An empty sequence (no type) is refused
 as well: rcl leaves such a parameter without a value, which a node cannot declare.
@@ -138,12 +139,17 @@ class _Reader:
         return items
 
     def mapping(self, node):
-        out = {}
+        out, lines = {}, {}
         for key, value in node.value:
             if not isinstance(key, yaml.ScalarNode):
                 self.fail(key, "a key must be a plain name")
             if key.style is None and key.value == "":
                 self.fail(key, "no key")
+            if key.value in lines:
+                self.fail(key, f"'{key.value}' is given twice in one section (lines "
+                               f"{lines[key.value]} and {key.start_mark.line + 1}); rcl would "
+                               "silently take the last: keep one")
+            lines[key.value] = key.start_mark.line + 1
             out[key.value] = self.value(value)
         return out
 
@@ -172,7 +178,14 @@ def read_param_file(path) -> object:
     """The document of the parameter file at ``path`` as rcl types it; OSError if it
     cannot be read, ParamFileError if rcl would refuse it."""
     path = Path(path)
-    return parse_params(path.read_text(), str(path))
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParamFileError(f"{path}: not a parameter file: not UTF-8 text (byte "
+                             f"{data[exc.start]:#04x} at offset {exc.start}; a binary file, or "
+                             "another encoding such as Latin-1: save it as UTF-8)") from None
+    return parse_params(text, str(path))
 
 
 class _Dumper(yaml.SafeDumper):

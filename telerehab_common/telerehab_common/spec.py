@@ -8,10 +8,12 @@ against the same table before it starts a process, so a bad value is one clear l
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
-__all__ = ["ParamSpec", "ParamError", "check_value", "resolve", "flatten", "joint_vector"]
+__all__ = ["ParamSpec", "ParamError", "check_value", "check_topic", "resolve", "flatten",
+           "joint_vector"]
 
 
 class ParamError(ValueError):
@@ -20,7 +22,8 @@ class ParamError(ValueError):
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: ``kind`` is float, int, bool, str, float[] or str[].
+    """One parameter: ``kind`` is float, int, bool, str, float[], int[] or str[] (the type
+    rcl gives the default, as the node declares it: a list of integers is int[]).
 
     ``low``/``high`` bound every element of numeric values; ``length`` fixes the array
     length (None: any, checked later against the joint count); ``choices`` restricts
@@ -50,6 +53,8 @@ class ParamSpec:
         if isinstance(d, (list, tuple)):
             if d and all(isinstance(x, str) for x in d):
                 return "str[]"
+            if d and all(isinstance(x, int) and not isinstance(x, bool) for x in d):
+                return "int[]"
             return "float[]"
         raise TypeError(f"parameter {self.name}: unsupported default {d!r}")
 
@@ -77,8 +82,20 @@ def _number(spec: ParamSpec, x: Any, where: str) -> float:
     return x
 
 
+def _integer(spec: ParamSpec, x: Any, where: str) -> int:
+    if isinstance(x, float) and math.isfinite(x):
+        raise ParamError(f"{where}: expected an integer, got {x!r} (an integer parameter: "
+                         f"write it without a decimal point{f', {int(x)}' if x.is_integer() else ''})")
+    if isinstance(x, bool) or not isinstance(x, int):
+        raise ParamError(f"{where}: expected an integer, got {x!r}")
+    _number(spec, x, where)
+    return int(x)
+
+
 def check_value(spec: ParamSpec, value: Any, owner: str = "") -> Any:
-    """Return ``value`` converted to the spec's kind, or raise :class:`ParamError`."""
+    """Return ``value`` converted to the spec's kind, or raise :class:`ParamError`: an
+    integer given for a double is the double it means (2 -> 2.0, what the node is then
+    given: registry.validate), a double given for an integer is refused."""
     where = f"{owner}.{spec.name}" if owner else spec.name
     kind = spec.kind
     if kind == "bool":
@@ -86,10 +103,7 @@ def check_value(spec: ParamSpec, value: Any, owner: str = "") -> Any:
             raise ParamError(f"{where}: expected true/false, got {value!r}")
         return value
     if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParamError(f"{where}: expected an integer, got {value!r}")
-        _number(spec, value, where)
-        return int(value)
+        return _integer(spec, value, where)
     if kind == "float":
         return _number(spec, value, where)
     if kind == "str":
@@ -106,6 +120,8 @@ def check_value(spec: ParamSpec, value: Any, owner: str = "") -> Any:
         if not all(isinstance(x, str) for x in value):
             raise ParamError(f"{where}: expected a list of strings")
         return [str(x) for x in value]
+    if kind == "int[]":
+        return [_integer(spec, x, f"{where}[{i}]") for i, x in enumerate(value)]
     return [_number(spec, x, f"{where}[{i}]") for i, x in enumerate(value)]
 
 
@@ -138,6 +154,18 @@ def resolve(specs: Iterable[ParamSpec], values: dict, owner: str = "",
         raw = values.get(name, spec.default)
         out[name] = check_value(spec, raw, owner)
     return out
+
+
+_TOPIC = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+
+
+def check_topic(name: str, where: str) -> str:
+    """``name`` if it is an absolute ROS topic name (/a/b_2), else :class:`ParamError`
+    naming ``where`` (what rcl would refuse later, with a traceback in the node)."""
+    if not isinstance(name, str) or not _TOPIC.match(name):
+        raise ParamError(f"{where}: '{name}' is not an absolute topic name (/name/of_it: "
+                         "letters, digits and _, each part not starting with a digit)")
+    return name
 
 
 def joint_vector(values: dict, name: str, n: int):

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
-from telerehab_common.spec import ParamError, ParamSpec
+from telerehab_common.spec import ParamError, ParamSpec, check_topic
 
 from .axes import AxisMap
 from .evdev_input import axis_code
@@ -125,12 +125,12 @@ def therapist_config(values: dict) -> TherapistConfig:
     if n != n_joints_of(values["testbed"]):
         raise ParamError(f"joint_names: testbed '{values['testbed']}' has "
                          f"{n_joints_of(values['testbed'])} joint(s), got {n} names")
+    for name in ("joy_topic", "feedback_topic"):
+        check_topic(values[name], name)
     sign = _first(values, "sign", n)
     if any(abs(s) != 1.0 for s in sign):
         raise ParamError(f"sign: expected +1 or -1 per joint, got {sign}")
     joy = _first(values, "joy_axes", n)
-    if any(float(i) != int(i) for i in joy):
-        raise ParamError(f"joy_axes: expected integer indices, got {joy}")
     ranges = list(zip(_first(values, "axis_min", n), _first(values, "axis_max", n)))
     if any(lo >= hi for lo, hi in ranges):
         raise ParamError(f"axis_min must be below axis_max, got {ranges}")

@@ -110,6 +110,18 @@ def test_bad_cli_input_is_one_clear_line(args, message, tmp_path, domain_id):
     assert len([l for l in res.stderr.splitlines() if l.strip()]) == 1, res.stderr
 
 
+def test_integers_given_for_doubles_reach_the_nodes_as_doubles(tmp_path, domain_id):
+    """Issue #33 item 6: `--set /**.duration:=1` and `kp:=[4]` (integers for DOUBLE
+    parameters) started the nodes, which then refused them (InvalidParameterTypeException,
+    exit 1); the graph now runs with them as 1.0 and [4.0]."""
+    res = telerehab("run", "qube-single", "--set", "/**.duration:=1", "--set",
+                    "master_controller.arii.kp:=[4]", "--no-record", "--no-plot", "--quiet",
+                    "--no-progress", "--out", str(tmp_path / "R"), "--domain-id", str(domain_id))
+    assert res.returncode == 0, res.stderr[-2000:]
+    metrics = json.loads((tmp_path / "R" / "metrics.json").read_text())
+    assert metrics["duration_s"] == 1.0
+
+
 def test_unknown_controller_is_refused(tmp_path):
     res = telerehab("run", "qube-single", "--controller", "pid")
     assert res.returncode != 0 and "invalid choice: 'pid'" in res.stderr

@@ -377,3 +377,110 @@ def test_a_stopped_local_pool_leaves_no_worker():
             raise KeyboardInterrupt
     assert not any(w.is_alive() for w in workers)
     assert all(f.done() for f in futures)
+
+
+# -- every parameter typed before any node starts (issue #33 items 6-9) -------------------
+def test_an_integer_given_for_a_double_is_written_as_the_double_it_means():
+    """Item 6: `--set /**.duration:=2`, `kp:=[1]`: the spec took them, rcl typed them
+    INTEGER and the nodes' DOUBLE declarations failed after the start. The file the nodes
+    load now has 2.0 and [1.0] (what rcl types DOUBLE); an integer parameter stays one."""
+    from telerehab_common.param_file import parse_params
+    from telerehab_launch.registry import validate
+    from telerehab_launch.scenario import load, parse_set
+    sc = load("qube-tele")
+    for text in ("/**.duration:=2", "master_controller.arii.kp:=[1]", "master_plant.seed:=3",
+                 "therapist.joy_axes:=[1]"):
+        sc.set(*parse_set(text))
+    values = validate(sc)
+    assert values["master_plant"]["duration"] == 2.0
+    doc = parse_params(sc.to_yaml())
+    assert doc["/**"]["ros__parameters"]["duration"] == 2.0
+    assert isinstance(doc["/**"]["ros__parameters"]["duration"], float)
+    kp = doc["master_controller"]["ros__parameters"]["arii"]["kp"]
+    assert kp == [1.0] and isinstance(kp[0], float)
+    seed = doc["master_plant"]["ros__parameters"]["seed"]
+    assert seed == 3 and isinstance(seed, int)
+    assert doc["therapist"]["ros__parameters"]["joy_axes"] == [1]
+
+
+SHORT_RUN = ["run", "qube-tele", "--duration", "1", "--no-progress", "--no-record"]
+
+
+@pytest.mark.parametrize("sets, line", [
+    (["therapist.joy_axes:=[0.5]"], "therapist.joy_axes[0]: expected an integer, got 0.5 "
+                                    "(an integer parameter: write it without a decimal point)"),
+    (["therapist.sign:=[1.0]"], "therapist.sign[0]: expected an integer, got 1.0 (an integer "
+                                "parameter: write it without a decimal point, 1)"),
+    (["therapist.sign:=[0]"], "therapist.sign: expected +1 or -1 per joint, got [0]"),
+    (["therapist.joy_topic:=not a topic"], "therapist.joy_topic: 'not a topic' is not an "
+                                           "absolute topic name"),
+    (["master_plant.seed:=one"], "master_plant.seed: expected an integer, got 'one'"),
+    (["master_plant.seed:="], "master_plant.seed: expected an integer, got ''"),
+])
+def test_a_mistyped_parameter_is_refused_before_any_node_starts(sets, line, capsys, tmp_path):
+    """Item 6-7: these started the nodes, then `node graph exited with code 2: ...
+    InvalidParameterTypeException`, a node traceback, or a ValueError traceback (exit 1).
+    Now one line naming the parameter, exit 2, and no run folder."""
+    argv = SHORT_RUN + ["--out", str(tmp_path / "R")]
+    for text in sets:
+        argv += ["--set", text]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"telerehab: error: {line}"), err
+    assert not (tmp_path / "R").exists()
+
+
+def _scenario_file(tmp_path, edit) -> str:
+    from telerehab_launch.scenario import available
+    path = tmp_path / "mine.yaml"
+    path.write_bytes(edit(available()["qube-single"].read_bytes()))
+    return str(path)
+
+
+@pytest.mark.parametrize("edit, line", [
+    (lambda b: b.replace(b"    seed: ", b"    seed: 'one' #", 1),
+     "master_plant.seed: expected an integer, got 'one'"),
+    (lambda b: b.replace(b"    seed: ", b"    seed: 2\n    seed: ", 1), "is given twice"),
+    (lambda b: b + "# r\xe9sum\xe9\n".encode("latin-1"), "not UTF-8 text (byte 0xe9"),
+    (lambda b: b"\x89PNG\r\n\x1a\n\x00\xff" + b, "not UTF-8 text (byte 0x89"),
+])
+def test_a_bad_scenario_file_is_one_line_naming_it(edit, line, tmp_path, capsys):
+    """Items 7-8: `seed: "one"` (ValueError traceback), a repeated key (ran with the last,
+    exit 0), a Latin-1 or binary file (UnicodeDecodeError traceback)."""
+    path = _scenario_file(tmp_path, edit)
+    assert cli.main(["run", path, "--duration", "1", "--no-progress", "--no-record",
+                     "--out", str(tmp_path / "R")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and line in err[0], err
+    if "twice" in line:
+        number = next(i for i, text in enumerate(open(path), 1) if "seed: 2" in text)
+        assert f"{path}:{number + 1}: 'seed' is given twice in one section (lines {number} " \
+               f"and {number + 1})" in err[0]
+    assert not (tmp_path / "R").exists()
+
+
+def test_score_with_a_binary_parameter_file_is_one_line(tmp_path, capsys):
+    """Item 7: `score BAG --params FILE` of a binary file (UnicodeDecodeError traceback)."""
+    params = tmp_path / "params.yaml"
+    params.write_bytes(b"\x00\x01\xfe binary")
+    assert cli.main(["score", str(tmp_path), "--params", str(params)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{params}: not a parameter file: not UTF-8 text" in err[0]
+
+
+def test_a_sweep_over_a_seed_runs_with_integer_seeds(tmp_path, capsys):
+    """Item 9: `--by master_plant.seed 1 2` was refused ("expected an integer"): sweep
+    values are typed as the parameter is; 1.5 for a seed is refused before any run."""
+    import json
+    out = tmp_path / "S"
+    assert cli.main(["sweep", "qube-single", "master_controller.arii.kp", "4", "--by",
+                     "master_plant.seed", "1", "2", "--duration", "1", "--jobs", "1",
+                     "--no-progress", "--out", str(out)]) == 0
+    records = [json.loads(line) for line in (out / "sweep.jsonl").read_text().splitlines()]
+    assert [r["grid"]["master_plant.seed"] for r in records] == [1, 2]
+    assert [r["seed"] for r in records] == [1, 2]
+    capsys.readouterr()
+    assert cli.main(["sweep", "qube-single", "master_plant.seed", "1.5", "--duration", "1",
+                     "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip() == \
+        "telerehab: error: master_plant.seed is an integer parameter: 1.5 is not an integer"

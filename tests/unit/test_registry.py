@@ -35,7 +35,7 @@ def test_node_kind_resolves(name):
     assert isinstance(specs, tuple) and specs and all(isinstance(s, ParamSpec) for s in specs)
     if kind.builder:
         module, func = kind.builder.split(":")
-        assert module == f"{kind.package}.config" and callable(getattr(import_module(module), func))
+        assert module.startswith(f"{kind.package}.") and callable(getattr(import_module(module), func))
     assert _console_scripts(kind.package)[kind.executable] == f"{kind.module}:main"
 
 
@@ -62,7 +62,7 @@ def test_the_table_of_kinds():
                                                                "recorder", "record_relay",
                                                                "master_record_relay"}
     assert {n for n, k in NODES.items() if not k.builder} == {
-        "evaluator", "recorder", "therapist", "record_relay", "master_record_relay"}
+        "evaluator", "recorder", "record_relay", "master_record_relay"}
     assert NODES["master_record_relay"] == NODES["record_relay"]
     assert ros_args("channel", "p.yaml", "lockstep")[-2:] == ["-p", "use_sim_time:=true"]
     assert "use_sim_time:=true" not in ros_args("master_plant", "p.yaml", "lockstep")

@@ -182,7 +182,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set("evaluator", "controller", sc.get("master_controller", "controller", "arii"))
         sc.set("evaluator", "strategy", sc.get("synthesis", "strategy", "none") if bilateral
                else "none")
-        sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
+        sc.set("evaluator", "seed", _checked(sc, "master_plant", "seed"))
         # the regions A-D of the reference's motion (telerehab_eval.regions)
         for name, value in reference_timing(sc.values_for("reference")).items():
             # (a copy: a list shared by two sections would be a YAML alias, which rcl refuses)
@@ -344,6 +344,15 @@ def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
     except OSError as exc:
         raise RunInputError(f"cannot create output folder {out}: {exc.strerror}") from None
     return out
+
+
+def _checked(sc, node: str, name: str):
+    """``node.name`` of the scenario checked against its spec (validate's line, naming the
+    parameter given, not the node it is copied to)."""
+    from telerehab_common.spec import check_value
+    from .registry import specs_of
+    spec = next(s for s in specs_of(node) if s.name == name)
+    return check_value(spec, sc.get(node, name, spec.default), node)
 
 
 def _free_domain_id() -> int:

@@ -31,12 +31,14 @@ def _kind(package: str, executable: str, params: str, builder: str = "",
           sim_time: bool = True) -> NodeKind:
     """The kind of executable ``executable`` of ``package``: its class ``<Executable>Node``
     in module ``<package>.<executable>_node``; ``params`` "module:ATTRIBUTE" below
-    ``package`` (default module ``config``); ``builder`` a function of ``<package>.config``."""
+    ``package`` (default module ``config``); ``builder`` "[module:]function" likewise."""
     cls = "".join(word.title() for word in executable.split("_")) + "Node"
-    module, _, attr = params.rpartition(":")
-    return NodeKind(package, executable, f"{package}.{executable}_node", cls,
-                    f"{package}.{module or 'config'}:{attr}",
-                    sim_time=sim_time, builder=builder and f"{package}.config:{builder}")
+
+    def below(name: str) -> str:        # "[module:]NAME" -> "<package>.<module>:NAME"
+        module, _, attr = name.rpartition(":")
+        return f"{package}.{module or 'config'}:{attr}"
+    return NodeKind(package, executable, f"{package}.{executable}_node", cls, below(params),
+                    sim_time=sim_time, builder=builder and below(builder))
 
 
 _PLANT = dict(params="PLANT_NODE_PARAMS", builder="build_master_plant", sim_time=False)
@@ -59,7 +61,8 @@ NODES = {
     # the sites' relays of their recorded topics (issue #20): added by the launcher
     "record_relay": _kind("telerehab_eval", "record_relay", **_RELAY),
     "master_record_relay": _kind("telerehab_eval", "record_relay", **_RELAY),
-    "therapist": _kind("telerehab_plant", "therapist", "therapist_config:THERAPIST_PARAMS"),
+    "therapist": _kind("telerehab_plant", "therapist", "therapist_config:THERAPIST_PARAMS",
+                       "therapist_config:therapist_config"),
 }
 
 
@@ -99,9 +102,10 @@ def validate(sc) -> dict[str, dict]:
     sweep, reproduce): each node of the loaded scenario ``sc`` known, its parameters against
     its ParamSpec table (an unknown NODE.PARAM is refused, naming the known ones) and its
     law built once. Returns the resolved values per node; raises ScenarioError or
-    ParamError (one line)."""
+    ParamError (one line). The scenario's values are retyped as checked (Scenario.retype)."""
     check_names(sc)
     values = sc.validate({n: specs_of(n) for n in sc.nodes})
+    sc.retype(values)        # the nodes load each value in the type they declare
     for name in sc.nodes:
         try:
             check_buildable(name, values[name])

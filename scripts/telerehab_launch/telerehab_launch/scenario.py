@@ -96,6 +96,24 @@ class Scenario:
             out[node] = resolve(table, values, owner=node, strict=True)
         return out
 
+    def retype(self, typed: dict[str, dict]) -> None:
+        """Write the checked values ``typed`` (node -> resolved values, validate's) back
+        over what was given, so that the file the nodes load has each value in the type
+        they declare (an integer given for a double: ``2`` is written ``2.0``; rcl would
+        type it INTEGER and the node's DOUBLE declaration would refuse it). A /** value is
+        retyped when every node that reads it reads it alike."""
+        for node, section in self.params.items():
+            for name in section:
+                if name in typed.get(node, {}):
+                    section[name] = typed[node][name]
+        for name in self.shared:
+            seen = {repr(values[name]) for node, values in typed.items()
+                    if name in values and name not in self.params.get(node, {})}
+            if len(seen) == 1:
+                self.shared[name] = next(values[name] for node, values in typed.items()
+                                         if name in values
+                                         and name not in self.params.get(node, {}))
+
     def to_yaml(self) -> str:
         doc = {LAUNCHER: {"ros__parameters": copy.deepcopy(self.launcher)},
                GLOBAL: {"ros__parameters": _unflatten(self.shared)}}

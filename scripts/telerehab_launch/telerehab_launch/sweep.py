@@ -78,9 +78,39 @@ class Axis:
     values: tuple
 
     def __post_init__(self):
-        object.__setattr__(self, "values", tuple(float(v) for v in self.values))
+        object.__setattr__(self, "values", tuple(
+            v if isinstance(v, int) and not isinstance(v, bool) else float(v)
+            for v in self.values))
         if not self.values:
             raise ValueError(f"sweep parameter '{self.param}' has no values")
+
+    def typed(self) -> "Axis":
+        """The axis with its values in the type of its parameter (a NODE.PARAM's spec):
+        an integer parameter (a seed) takes integers (4.0 -> 4), and refuses 1.5 before
+        any run; every other parameter floats."""
+        kind = _param_kind(self.param)
+        if kind not in ("int", "int[]"):
+            return Axis(self.param, tuple(float(v) for v in self.values))
+        bad = [v for v in self.values if not float(v).is_integer()]
+        if bad:
+            raise ValueError(f"{self.param} is an integer parameter: {bad[0]:g} is not an "
+                             "integer")
+        return Axis(self.param, tuple(int(v) for v in self.values))
+
+
+def _param_kind(param: str) -> str | None:
+    """The ParamSpec kind of a swept NODE.PARAM (/**.NAME: of the first node table that
+    has it), None for a shortcut or an unknown name (refused later, with run's line)."""
+    from .registry import NODES, specs_of
+    node, _, name = param.partition(".")
+    nodes = list(NODES) if node == "/**" else [node] if node in NODES else []
+    if node == "/**":
+        name = param[len("/**."):]
+    for n in nodes:
+        for spec in specs_of(n):
+            if spec.name == name:
+                return spec.kind
+    return None
 
 
 def ge_p_good_to_bad(rate: float) -> float:
@@ -267,7 +297,7 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
         raise ValueError(f"unknown sweep engine '{engine}' (use {' or '.join(ENGINES)})")
     if engine == "graph" and runs_dir is None:
         raise ValueError("a graph sweep needs a folder for its runs")
-    axes = [Axis(param, values)] + ([Axis(by[0], by[1])] if by else [])
+    axes = [Axis(param, values).typed()] + ([Axis(by[0], by[1]).typed()] if by else [])
     sc = _loaded(scenario, base_sets)
     n = len(sc.get("master_plant", "joint_names", []) or [None])
     names = [a.param for a in axes]
