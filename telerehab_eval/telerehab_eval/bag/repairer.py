@@ -124,12 +124,22 @@ def repair(path: str | Path, out: str | Path | None = None) -> RepairResult:
     else:
         bag_dir = path if path.is_dir() else path.parent / path.stem
         tmp_root = bag_dir.parent / f".{bag_dir.name}.repairing"
-        if tmp_root.exists():
-            shutil.rmtree(tmp_root)
-        tmp_root.mkdir()
+        try:
+            if tmp_root.exists():
+                shutil.rmtree(tmp_root)
+            tmp_root.mkdir()
+        except OSError as exc:
+            raise BagError(f"{path}: cannot repair it in place: cannot write into "
+                           f"{bag_dir.parent} ({exc.strerror}); give --out DIR somewhere "
+                           "writable") from None
         build = tmp_root / bag_dir.name
     store = get_typestore(Stores.EMPTY)
-    sink = BagSink(build, store)
+    try:
+        sink = BagSink(build, store)
+    except OSError as exc:
+        if tmp_root is not None:
+            shutil.rmtree(tmp_root, ignore_errors=True)
+        raise BagError(f"{build}: cannot create the repaired bag ({exc.strerror})") from None
     truncated, reason = False, ""
     try:
         for f in files:
