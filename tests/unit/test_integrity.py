@@ -484,3 +484,22 @@ def test_a_sweep_over_a_seed_runs_with_integer_seeds(tmp_path, capsys):
                      "--no-progress"]) == 2
     assert capsys.readouterr().err.strip() == \
         "telerehab: error: master_plant.seed is an integer parameter: 1.5 is not an integer"
+
+
+# -- messages that name the real cause (issue #33 item 17) ---------------------------------
+@pytest.mark.parametrize("argv, line", [
+    (["sweep", "qube-single", "delay", "0.1"],
+     "sweep parameter 'delay' sets channel.m2s.mean: node 'channel' is not part of scenario "
+     "'qube-single'"),
+    (["sweep", "qube-tele", "delay", "0.1", "0.2", "--set", "channel.s2m.kind:=trace"],
+     "channel.s2m: delay law 'trace' needs trace_file"),
+    (["sweep", "qube-tele", "delay", "0.05", "0.2", "--set", "channel.m2s.kind:=uniform",
+      "--set", "channel.m2s.jitter:=0.15"],
+     "delay 0.05: channel.m2s: uniform half_width 0.15 > mean 0.05"),
+])
+def test_a_sweep_refusal_names_its_real_cause(argv, line, capsys):
+    """A channel shortcut on a single system was blamed on a `--set` nobody gave, a bad
+    --set on the swept value; a point the --set makes impossible still names the point."""
+    assert cli.main(argv + ["--duration", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"telerehab: error: {line}"), err

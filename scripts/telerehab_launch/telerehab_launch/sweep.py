@@ -197,11 +197,26 @@ def _loaded(scenario: str, sets: list[str]):
     return sc
 
 
-def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple) -> None:
+def _check_axes(sc, axes: list[Axis], n_joints: int) -> None:
+    """Refuse a swept parameter that sets a node the scenario does not have (a channel
+    shortcut on a single system), naming the sweep parameter, not a --set."""
+    from .scenario import GLOBAL, ScenarioError
+    for axis in axes:
+        for line in sweep_sets(axis.param, axis.values[0], n_joints):
+            node = line.split(":=", 1)[0].split(".", 1)[0]
+            if not line.startswith(GLOBAL) and node not in sc.nodes:
+                raise ScenarioError(f"sweep parameter '{axis.param}' sets {line.split(':=')[0]}: "
+                                    f"node '{node}' is not part of scenario '{sc.name}' "
+                                    f"(nodes: {', '.join(sc.nodes)})")
+
+
+def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple,
+                 base_sets: list[str] | None = None) -> None:
     """Refuse a point whose parameters the runs would refuse before any run starts, with
     the graph's own check (registry.validate): an unknown NODE.PARAM with the line ``run``
     gives; a value the nodes or the channel's streams refuse (out of range, a jitter wider
-    than the delay) naming the point."""
+    than the delay) naming the point, unless the --set lines alone (``base_sets``, without
+    the swept values) are refused the same way: then the line does not blame the point."""
     from telerehab_channel.config import build_streams
 
     from .bilateral_sim import resolve_bilateral
@@ -222,7 +237,13 @@ def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple)
         else:
             resolve_single(sc)
     except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        if where and base_sets is not None:
+            try:
+                _check_point(scenario, base_sets, [], ())
+            except ValueError as alone:
+                if str(alone) == str(exc):
+                    raise alone from None
+        raise (ValueError(f"{where}: {exc}") if where else exc) from None
 
 
 def beyond_maximum(channel: dict) -> str | None:
@@ -301,6 +322,7 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
     sc = _loaded(scenario, base_sets)
     n = len(sc.get("master_plant", "joint_names", []) or [None])
     names = [a.param for a in axes]
+    _check_axes(sc, axes, n)
     from .sweep_runs import list_widths
     widths = list_widths(sc, [a.param for a in axes if a.param not in SWEEPS])
     work = [(scenario, list(base_sets) + point_sets(axes, p, n, widths), p, xi_bound_deg, lockup_s,
@@ -308,7 +330,7 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
              1 + (base_domain - 1 + i) % 232 if engine == "graph" else 1)
             for i, p in enumerate(grid_points(axes))]
     for sets, point in ((w[1], w[2]) for w in work):
-        _check_point(scenario, sets, axes, point)
+        _check_point(scenario, sets, axes, point, list(base_sets))
     rows: dict[int, SweepRow] = _resumed(work, done)
     if on_start is not None:
         on_start(len(work))
