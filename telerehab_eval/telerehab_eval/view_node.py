@@ -6,7 +6,8 @@ listed topics once they appear (recorder_core.TopicPlan, with the recorder's typ
 QoS), takes the messages raw (CDR bytes, never deserialized) and forwards each with its
 receive time to the topic's Foxglove channel (view_core.ViewServer). It only reads: it
 publishes nothing and takes no part in the graph's identity checks. A port already taken
-is one line and exit code 1; SIGINT closes the channels and stops the server.
+is one line and exit code 2 (refused before it serves); SIGINT closes the channels and
+stops the server.
 """
 from __future__ import annotations
 
@@ -42,8 +43,8 @@ class ViewNode(Node):
         try:
             self.server = ViewServer(f"telerehab {self.get_fully_qualified_name()}",
                                      p["host"], p["port"], p["backlog"])
-        except ViewError as exc:
-            raise NodeExit(1, f"view: {exc}") from None
+        except ViewError as exc:           # refused before it serves (README exit codes)
+            raise NodeExit(2, f"view: {exc}") from None
         self.subs: dict[str, object] = {}      # topic -> rclpy subscription
         for topic, msgtype in self.plan.at_start():
             self._serve(topic, msgtype, start_qos(topic, 0)[0])
@@ -93,9 +94,10 @@ class ViewStartError(Exception):
         self.reason = reason
 
 
-def serve(args=None) -> int:
+def serve(args=None, signals: list | None = None) -> int:
     """``telerehab view``: :func:`main`, but a view that cannot start raises
-    ViewStartError, for the command's own one line (``telerehab: error: ...``)."""
+    ViewStartError, for the command's own one line (``telerehab: error: ...``);
+    ``signals`` gets the signal(s) that stopped it."""
     def make():
         try:
             return ViewNode()
@@ -103,7 +105,7 @@ def serve(args=None) -> int:
             raise ViewStartError(2, str(exc)) from None
         except NodeExit as done:
             raise ViewStartError(done.code, done.reason) from None
-    return run_nodes([("view", make)], args=args)
+    return run_nodes([("view", make)], args=args, signals=signals)
 
 
 if __name__ == "__main__":

@@ -171,7 +171,8 @@ def test_a_signal_at_any_moment_is_one_line_and_a_defined_exit_code(tmp_path, do
 
 
 def test_view_errors_have_the_commands_prefix(domain_id):
-    """`telerehab view` on a taken port: one line with the prefix of every subcommand."""
+    """`telerehab view` on a taken port: one line with the prefix of every subcommand, exit
+    2 (refused before the start, README exit codes)."""
     import socket
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
@@ -179,7 +180,7 @@ def test_view_errors_have_the_commands_prefix(domain_id):
         port = taken.getsockname()[1]
         res = telerehab("view", "--port", str(port), "--domain-id", str(domain_id))
     lines = [line for line in res.stderr.splitlines() if "error" in line.lower()]
-    assert res.returncode == 1, res.stderr
+    assert res.returncode == 2, res.stderr
     assert len(lines) == 1 and lines[0].startswith(
         f"telerehab: error: view: cannot serve on 127.0.0.1:{port}: "), res.stderr
 
@@ -202,3 +203,4 @@ def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_i
         "another" in err or "two runs" in err), err[-2000:]
     assert all(r < 20.0 for r in _rtfs(err)), err[-2000:]
     assert "progress:" not in err, err[-2000:]
+

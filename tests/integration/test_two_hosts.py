@@ -196,11 +196,13 @@ def test_realtime_link_cut_falls_back_and_recovers(hosts, sites, domain_id, tmp_
     (["--mode", "realtime"], "time mode mismatch"),
 ])
 def test_mismatch_is_refused_on_both_sides(sites, domain_id, tmp_path, extra, message):
+    """Refused before any node starts: exit 2 on both sites (README exit codes; issue #33
+    item 10: it was 1)."""
     m = Site("master", _args(domain_id, tmp_path / "m", [], "--no-progress"))
     sites.append(m)
     s = Site("slave", _args(domain_id, tmp_path / "s", [], "--no-progress", *extra))
     sites.append(s)
-    assert m.wait(90) == 1 and s.wait(90) == 1
+    assert m.wait(90) == 2 and s.wait(90) == 2
     for site in (m, s):
         last = site.lines[-1]
         assert last.startswith("telerehab: error: refused:") and message in last, site.output
@@ -212,7 +214,7 @@ def test_other_scenario_is_refused(sites, domain_id, tmp_path):
     sites.append(m)
     s = Site("slave", ["exo-tele", "--domain-id", str(domain_id), "--out", str(tmp_path / "s")])
     sites.append(s)
-    assert m.wait(90) == 1 and s.wait(90) == 1
+    assert m.wait(90) == 2 and s.wait(90) == 2
     assert "scenario mismatch" in m.lines[-1] and "'exo-tele'" in m.lines[-1]
     assert "scenario mismatch" in s.lines[-1]
 

@@ -120,7 +120,8 @@ def test_view_serves_published_samples_decoded(domain_id):
 
 
 def test_view_on_a_taken_port_is_one_line(domain_id):
-    """A second view on the first one's port ends with exit code 1 and one error line."""
+    """A second view on the first one's port ends with exit code 2 (refused before it
+    serves, README exit codes; issue #33 item 10: it was 1) and one error line."""
     first = View(domain_id)
     try:
         port = first.wait_serving()
@@ -130,7 +131,7 @@ def test_view_on_a_taken_port_is_one_line(domain_id):
     finally:
         first.stop()
     errors = [line for line in second.lines if "error" in line.lower()]
-    assert code == 1, second.output
+    assert code == 2, second.output
     assert len(errors) == 1, second.output
     assert errors[0].startswith(f"error: view: cannot serve on 127.0.0.1:{port}: ")
     assert "Address already in use" in errors[0] and errors[0].endswith("(--port)")

@@ -124,8 +124,9 @@ def test_replay_view_serves_the_replayed_bag(tmp_path, domain_id):
 
 @pytest.mark.parametrize("command", ["run", "replay"])
 def test_a_taken_port_refuses_the_command_before_it_starts(tmp_path, command):
-    """One line naming the port and the option, exit code 1, and nothing ran (no run
-    folder; the replay published nothing: it never opened the bag)."""
+    """One line naming the port and the option, exit code 2 (refused before the start,
+    README exit codes; issue #33 item 10: it was 1), and nothing ran (no run folder; the
+    replay published nothing: it never opened the bag)."""
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
@@ -134,10 +135,34 @@ def test_a_taken_port_refuses_the_command_before_it_starts(tmp_path, command):
                   if command == "run" else ["replay", str(tmp_path / "no-such-bag")])
         res = subprocess.run([TELEREHAB, *target, "--view", str(port)], capture_output=True,
                              text=True, timeout=120)
-    assert res.returncode == 1, res.stderr
+    assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1, res.stderr
     assert lines[0].startswith(f"telerehab: error: --view: cannot serve on 127.0.0.1:{port}: ")
     assert "Address already in use" in lines[0] and lines[0].endswith("(--view PORT)")
     assert res.stdout == ""
     assert not (tmp_path / "run").exists()
+
+
+def test_view_exit_codes_follow_the_readme_table(domain_id):
+    """Issue #33 item 10: `telerehab view --port` on a taken port gave 1 (the table says 2:
+    refused before the start), and SIGTERM ended it with 0 (the table says 143)."""
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        res = subprocess.run([TELEREHAB, "view", "--port", str(port), "--domain-id",
+                              str(domain_id)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().startswith(f"telerehab: error: view: cannot serve on 127.0.0.1:{port}")
+    cmd = Command(["view", "--port", "0", "--domain-id", str(domain_id)])
+    try:
+        cmd.wait_line("[INFO]")       # the node is up once it logs
+        os.kill(cmd.proc.pid, signal.SIGTERM)
+        code = cmd.proc.wait(timeout=60)
+        while (line := cmd._q.get(timeout=60)) is not None:
+            cmd.lines.append(line)
+    finally:
+        cmd.kill()
+    assert code == 143, cmd.lines
+    assert cmd.lines[-1] == "telerehab: error: interrupted (SIGTERM)", cmd.lines

@@ -101,7 +101,8 @@ def test_view_defaults_and_its_node_parameters(monkeypatch):
     args = cli.build_parser().parse_args(["view"])
     assert (args.port, args.host, args.topics, args.domain_id) == (8765, "127.0.0.1", None, None)
     seen = []
-    monkeypatch.setattr("telerehab_eval.view_node.serve", seen.append)
+    monkeypatch.setattr("telerehab_eval.view_node.serve",
+                        lambda args, signals=None: seen.append(args) or 0)
     monkeypatch.setenv("ROS_DOMAIN_ID", "3")
     cli.main(["view", "--port", "0", "--host", "0.0.0.0", "--domain-id", "17",
               "--topics", "/master/joint_states", "/channel/stats"])

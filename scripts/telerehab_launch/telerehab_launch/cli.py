@@ -112,7 +112,7 @@ def _cmd_scenarios(args) -> int:
 def _with_view(args, domain_id: int, command):
     """``command()`` with the live view served for ``domain_id`` when ``--view`` is given
     (telerehab_launch.live_view): its address printed once, ended with the command; a view
-    that cannot serve refuses the command with one line (exit 1) before it starts."""
+    that cannot serve refuses the command with one line (exit 2) before it starts."""
     if args.view is None:
         return command()
     from .live_view import LiveView, ViewStartError
@@ -121,8 +121,8 @@ def _with_view(args, domain_id: int, command):
             print(f"view: {view.url} (ROS_DOMAIN_ID {domain_id}; Foxglove app: Open "
                   "connection, Foxglove WebSocket)", flush=True)
             return command()
-    except ViewStartError as exc:
-        return _error(exc, 1)
+    except ViewStartError as exc:          # (a taken port) refused before the start
+        return _error(exc, 2)
 
 
 def _cmd_run(args) -> int:
@@ -334,10 +334,14 @@ def _cmd_view(args) -> int:
     ros = ["-p", f"port:={args.port}", "-p", f"host:={args.host}"]
     if args.topics:
         ros += ["-p", f"topics:=[{','.join(args.topics)}]"]
+    stopped: list[int] = []
     try:
-        return serve(["telerehab view", "--ros-args", *ros])   # until SIGINT/SIGTERM: 0
+        code = serve(["telerehab view", "--ros-args", *ros], signals=stopped)
     except ViewStartError as exc:
         return _error(exc.reason, exc.code)
+    if code == 0 and signal.SIGTERM in stopped:    # Ctrl-C is its way to stop: 0
+        return _error("interrupted (SIGTERM)", 128 + signal.SIGTERM)
+    return code
 
 
 def _cmd_reproduce(args) -> int:

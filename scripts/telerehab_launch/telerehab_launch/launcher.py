@@ -1016,7 +1016,8 @@ def _handshake(executor, link, site, scenario: str) -> None:
             end = time.monotonic() + 1.0
             while time.monotonic() < end:       # let the peer see our 'refused'
                 executor.spin_once(timeout_sec=0.05)
-            raise RunError(f"refused: {link.refusal}")
+            # (before any node started: a refusal, exit 2 on both sites, README)
+            raise RunInputError(f"refused: {link.refusal}")
         if time.monotonic() - t0 > site.peer_timeout:
             raise RunError(f"no {site.peer_role} site answered within {site.peer_timeout:g} s: "
                            f"start 'telerehab site {site.peer_role} {scenario}' with the same "

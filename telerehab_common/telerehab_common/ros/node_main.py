@@ -163,7 +163,7 @@ def run_node(make: Callable[[], object], args=None) -> int:
 
 
 def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
-              intra_process: bool = False) -> int:
+              intra_process: bool = False, signals: list | None = None) -> int:
     """Several nodes in this process on one executor (a site container; the recorder alone);
     returns the process exit code. ``intra_process``: the nodes hand each other their
     messages directly (telerehab_common.ros.intra; the waitset executor only).
@@ -180,7 +180,7 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
 
     from .intra import setup_process
 
-    stop: list[int] = []
+    stop: list[int] = signals if signals is not None else []   # the signals that came
     intra, why_not = setup_process(intra_process)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     from .graph_guard import HAND_OVER_SIGNAL, is_graph_fault
