@@ -141,3 +141,21 @@ def test_bag_errors_passes_other_results_and_errors_through():
     assert cli._bag_errors(lambda args: 130)(None) == 130
     with pytest.raises(KeyError):
         cli._bag_errors(lambda args: {}["x"])(None)
+
+
+def test_the_readme_lists_every_flag_of_every_command():
+    """Issue #33 item 19: run --quiet/--no-progress/--no-plot, sweep --xi-bound/--lockup,
+    map --title, replay --no-progress ... were in --help but not in the README."""
+    import argparse
+    import re
+    from pathlib import Path
+
+    from telerehab_launch.cli import build_parser
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    sub = next(a for a in build_parser()._actions
+               if isinstance(a, argparse._SubParsersAction))
+    missing = [f"{name} {flag}" for name, parser in sub.choices.items()
+               for action in parser._actions for flag in action.option_strings
+               if flag.startswith("--") and flag != "--help"
+               and not re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", readme)]
+    assert missing == []
