@@ -84,10 +84,14 @@ def load_params(path: str | Path) -> dict:
 
 def run_folder(bag: Path) -> Path:
     """The run folder of a bag: DIR of ``DIR/bag`` and of its file ``DIR/bag/bag.mcap``
-    (a .mcap inside a rosbag2 folder); the folder of a lone .mcap file."""
+    (a .mcap inside a rosbag2 folder, also one whose metadata.yaml a killed run never
+    wrote: DIR holds params.yaml, DIR/bag does not); the folder of a lone .mcap file."""
     bag = Path(bag)
     if bag.suffix == ".mcap" and not bag.is_dir():
-        return bag.parent.parent if (bag.parent / "metadata.yaml").exists() else bag.parent
+        folder = bag.parent
+        inside = (folder / "metadata.yaml").exists() or (
+            not (folder / "params.yaml").exists() and (folder.parent / "params.yaml").exists())
+        return folder.parent if inside else folder
     return bag.parent
 
 
@@ -162,7 +166,14 @@ def score_bag(path: str | Path, params: dict | None = None) -> dict:
     bilateral = p["telepresence"]
     topic_part = _topic_parts(bilateral)
     with bag:
-        _check_topics(path, bag, list(topic_part) + ([START] if bilateral else []), bilateral)
+        try:
+            _check_topics(path, bag, list(topic_part) + ([START] if bilateral else []),
+                          bilateral)
+        except BagError:
+            # a topic missing because the parameters are another scenario's (qube-tele's on
+            # a qube-single bag): say that, as the other way round does
+            _check_scenario(path, bag, given)
+            raise
         names = _joint_names(path, bag, list(p["joint_names"]) if "joint_names" in given else None)
         recorded = _joint_names(path, bag, None) if "joint_names" in given else names
         rec = _read_samples(bag, topic_part, len(names))
@@ -194,6 +205,18 @@ def _saturated_s(rec: _Recorded, grid: SampleGrid, expected: int) -> dict[str, f
     end = grid.stamp(expected)
     return {site: longest_run_s([flags[ns] for ns in sorted(flags) if ns < end], grid.period)
             for site, flags in rec.saturated.items() if flags}
+
+
+def _check_scenario(path: Path, bag: Bag, given: dict) -> None:
+    """check_match's scenario line when the bag's scores name another scenario."""
+    if not given.get("scenario") or SCORE not in bag.topics:
+        return
+    last = None
+    for _topic, _t, msg in bag.messages([SCORE], fields={SCORE: ("scenario",)}):
+        last = msg
+    if last is not None and last.scenario and last.scenario != given["scenario"]:
+        raise BagError(f"{path}: the parameters are not this bag's run: scenario "
+                       f"'{given['scenario']}', the bag's is '{last.scenario}'")
 
 
 def _topic_parts(bilateral: bool) -> dict[str, str]:

@@ -119,6 +119,13 @@ def test_score_refuses_another_runs_parameters_and_takes_the_mcap_file(tmp_path,
     assert exo.stderr.strip().splitlines() == [
         f"telerehab: error: {out / 'bag'}: the parameters are not this bag's run: scenario "
         "'exo-single', the bag's is 'qube-single'"]
+    # issue #33 item 15: a bilateral scenario's parameters said 'no messages on
+    # /master/tau_refl (telepresence is on)'; the scenario is named as the other way round
+    tele = telerehab("score", str(out / "bag"), "--params", str(available()["qube-tele"]))
+    assert tele.returncode == 2
+    assert tele.stderr.strip().splitlines() == [
+        f"telerehab: error: {out / 'bag'}: the parameters are not this bag's run: scenario "
+        "'qube-tele', the bag's is 'qube-single'"]
     doc = yaml.safe_load((out / "params.yaml").read_text())
     doc["/**"]["ros__parameters"]["duration"] = 2.0
     (tmp_path / "other.yaml").write_text(yaml.safe_dump(doc))

@@ -248,6 +248,10 @@ def test_the_run_folder_of_a_bag_and_of_its_mcap_file(tmp_path):
     assert run_folder(tmp_path / "bag") == tmp_path
     assert run_folder(tmp_path / "bag" / "bag.mcap") == tmp_path
     assert run_folder(tmp_path / "lone.mcap") == tmp_path
+    # issue #33 item 15: a killed run's bag has no metadata.yaml; DIR/params.yaml is its
+    (tmp_path / "bag" / "metadata.yaml").unlink()
+    (tmp_path / "params.yaml").write_text("x")
+    assert run_folder(tmp_path / "bag" / "bag.mcap") == tmp_path
 
 
 # -- the channel's maximum ------------------------------------------------------------------
