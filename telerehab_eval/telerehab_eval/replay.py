@@ -10,7 +10,8 @@ Choices:
 - Timing: message i goes out at wall ``t0 + (t_i - t_first) / rate``, ``t_i`` its log
   time (the recorder's receive time, system clock); ``rate`` 0 is as fast as possible.
 - /clock: a recorded /clock (lockstep runs: simulated time) is replayed like any topic,
-  also when ``topics`` does not list it. A bag without /clock gets a synthesised one:
+  also when ``topics`` does not list it (a /clock topic without messages, as a realtime
+  run's bag has, counts as none). A bag without /clock gets a synthesised one:
   the log time itself (so the recording's system clock, the stamps' time base of a
   realtime run) every ``CLOCK_PERIOD_NS`` of log time, with the plant's /clock QoS.
   ``clock=False`` publishes no /clock at all.
@@ -78,6 +79,14 @@ class ReplayStats:
         """Achieved rate: recorded time replayed per wall second."""
         return self.span_s / self.wall_s if self.wall_s > 0 else 0.0
 
+    def short_of(self, rate: float) -> str | None:
+        """A warning when the achieved speed fell short of ``rate`` (> 0) by more than 10 %
+        (publishing every message is the limit), else None."""
+        if rate > 0 and self.wall_s > 0 and self.speed < 0.9 * rate:
+            return (f"replay reached {self.speed:.2f}x recorded speed, not the {rate:g}x asked "
+                    f"(--rate): publishing {self.total} messages took {self.wall_s:.2f} s")
+        return None
+
     def summary(self) -> str:
         per_s = self.total / self.wall_s if self.wall_s > 0 else 0.0
         topics = ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items()))
@@ -137,7 +146,10 @@ def _select(summaries: dict[str, TopicSummary], topics: Iterable[str] | None, cl
         if CLOCK_TOPIC in asked and not clock:
             raise BagError(f"{CLOCK_TOPIC} asked for with --no-clock")
     names = list(summaries) if asked is None else list(asked)
-    if clock and CLOCK_TOPIC in summaries and CLOCK_TOPIC not in names:
+    empty_clock = CLOCK_TOPIC in summaries and summaries[CLOCK_TOPIC].count == 0
+    if empty_clock and CLOCK_TOPIC in names:
+        names.remove(CLOCK_TOPIC)            # (a realtime run's bag: the topic, no message)
+    if clock and CLOCK_TOPIC in summaries and CLOCK_TOPIC not in names and not empty_clock:
         names.append(CLOCK_TOPIC)            # a recorded /clock goes along with any selection
     if not clock and CLOCK_TOPIC in names:
         names.remove(CLOCK_TOPIC)

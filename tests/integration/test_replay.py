@@ -107,6 +107,25 @@ def test_unknown_types_skipped_unless_asked_for():
     assert set(classes) == {"/a"} and clock == "off"
 
 
+
+def test_a_clock_topic_without_messages_is_no_recorded_clock():
+    """Issue #33 item 18: a realtime run's bag lists /clock with no message; its replay said
+    `/clock recorded` beside `/clock 0`. It is synthesised, as for a bag without /clock."""
+    topics = {"/a": TopicSummary("/a", "std_msgs/msg/Header", 5, ()),
+              "/clock": TopicSummary("/clock", "rosgraph_msgs/msg/Clock", 0, ())}
+    classes, _, clock = _select(topics, None, True)
+    assert set(classes) == {"/a"} and clock == "synthesised"
+
+
+def test_a_replay_short_of_its_rate_says_so():
+    """Issue #33 item 18: --rate 5 reached 2.44x, --rate 100 34.86x, without a word."""
+    from telerehab_eval.replay import ReplayStats
+    stats = ReplayStats(counts={"/a": 1000}, wall_s=2.0, span_s=4.88)
+    assert stats.short_of(5.0) == ("replay reached 2.44x recorded speed, not the 5x asked "
+                                   "(--rate): publishing 1000 messages took 2.00 s")
+    assert stats.short_of(2.5) is None and stats.short_of(0.0) is None
+
+
 # ----------------------------------------------------------------------- CLI, bad input
 
 def test_bad_inputs_are_one_line_and_exit_2(run, tmp_path):

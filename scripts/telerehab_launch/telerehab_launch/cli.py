@@ -323,6 +323,9 @@ def _replay(args) -> int:
     stats = replay_bag(args.bag, rate=args.rate, topics=args.topics, clock=not args.no_clock,
                        domain_id=args.domain_id, progress=not args.no_progress)
     print(stats.summary())
+    short = stats.short_of(args.rate)
+    if short:
+        print(f"telerehab: warning: {short}", file=sys.stderr)
     return 0
 
 
