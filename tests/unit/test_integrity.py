@@ -507,3 +507,18 @@ def test_a_sweep_refusal_names_its_real_cause(argv, line, capsys):
     assert cli.main(argv + ["--duration", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"telerehab: error: {line}"), err
+
+
+def test_samples_neither_scored_nor_unusable_are_counted_and_said():
+    """Issue #33 item 16: metrics.json said unscored_samples 0 where the evaluator logged
+    4797 of 5000 samples scored; the 203 are missing_samples, and the table says so."""
+    from telerehab_launch.launcher import format_table, missing_samples
+    joints = [{"name": "joint1", "samples": 4797, "xi_max_deg": 1.0, "xi_rmse_deg": 0.5,
+               "q_imp_max_deg": 2.0, "q_imp_min_deg": -2.0, "tp_max_nm": None}]
+    assert missing_samples(5000, joints, 0) == 203
+    assert missing_samples(5000, joints, 203) == 0 and missing_samples(5000, [], 0) == 5000
+    m = {"scenario": "qube-single", "controller": "arii", "strategy": "none",
+         "mode": "realtime", "seed": 1, "duration_s": 5.0, "joints": joints,
+         "missing_samples": 203, "run": {"samples_expected": 5000}}
+    assert "warning: 203 of 5000 samples were never scored nor counted unusable" in \
+        format_table(m)

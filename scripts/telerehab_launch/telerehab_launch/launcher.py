@@ -967,6 +967,8 @@ class _Run:
                    "regions": _regions(score),
                    "rejected_samples": int(score.rejected_samples),
                    "unscored_samples": int(score.unscored_samples),
+                   "missing_samples": missing_samples(expected, joints,
+                                                      int(score.unscored_samples)),
                    "run": {"compose": self.layout, "domain_id": self.domain,
                            "run_id": self.opts.run_id, "samples_expected": expected,
                            "plant": self.monitor.plant_stats or {},
@@ -1047,6 +1049,13 @@ def clip_warnings(channel: dict) -> list[str]:
             for stream, st in sorted(channel.items()) if st.get("clipped")]
 
 
+def missing_samples(expected: int, joints: list[dict], unscored: int) -> int:
+    """Samples of the run the evaluator neither scored nor counted as unusable (a realtime
+    run's evaluator may not get every sample: 4797 of 5000 scored, unscored_samples 0)."""
+    scored = min((j["samples"] for j in joints), default=0)
+    return max(0, expected - scored - unscored)
+
+
 def format_table(m: dict) -> str:
     lines = [f"{m['scenario']}  controller={m['controller']}  strategy={m['strategy']}  "
              f"mode={m['mode']}  seed={m['seed']}  {m['duration_s']:g} s",
@@ -1065,6 +1074,10 @@ def format_table(m: dict) -> str:
             line += (f"{num(j['tp_max_nm'], '.3f'):>13}{num(j['tp_rmse_nm'], '.3f'):>14}"
                      f"{num(j['region_e_start_s'], '.1f'):>13}{num(j['region_f_start_s'], '.3f'):>13}")
         lines.append(line)
+    if m.get("missing_samples"):
+        lines.append(f"warning: {m['missing_samples']} of {m['run']['samples_expected']} "
+                     "samples were never scored nor counted unusable (they did not reach "
+                     "the evaluator complete); the scores cover the others")
     if m.get("rejected_samples") or m.get("unscored_samples"):
         lines.append(f"warning: {m.get('rejected_samples', 0)} samples rejected by the controller "
                      f"(zero command, scored with q_d,imp held), {m.get('unscored_samples', 0)} "
