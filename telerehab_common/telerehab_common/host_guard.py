@@ -40,7 +40,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Iterable, Union
 
-from .process import limit_rttime, set_normal_scheduler
+from .process import die_with_parent, limit_rttime, set_normal_scheduler
 
 __all__ = ["HostGuard", "CpuShareWindow", "ProcStat", "read_proc_stat", "guard_priority"]
 
@@ -482,10 +482,14 @@ class HostGuard:
         code = (f"import sys; sys.path.insert(0, {_PACKAGE_ROOT!r}); "
                 "from telerehab_common.host_guard import _serve; _serve()")
         self._sent = self._pid_list()
+        # its own process group: a signal to the run's group (Ctrl-C, SIGTERM to the group)
+        # is the launcher's to act on, which then stops the guard; the guard ending first
+        # said "the run is unguarded" before "interrupted (SIGTERM)". It still ends with
+        # the launcher (stdin end of file, and the parent-death signal).
         self._proc = subprocess.Popen(
             [sys.executable, "-I", "-S", "-c", code, json.dumps(self._config())],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-            close_fds=True)
+            close_fds=True, start_new_session=True, preexec_fn=die_with_parent())
         self._spawn(self._read_events, "host-guard-events")
         self._spawn(self._feed_pids, "host-guard-pids")
 

@@ -347,6 +347,21 @@ def test_a_dead_guard_process_is_reported(capsys):
         g.stop()
 
 
+@linux
+def test_the_guard_process_is_out_of_the_runs_process_group(capsys):
+    """Issue #33 item 11: SIGTERM to a realtime run's process group ended the guard first:
+    'the guard process ended (exit code -15); the run is unguarded' before 'interrupted
+    (SIGTERM)'. The guard is in a group of its own (the launcher stops it) and ends with
+    the launcher still (end of its stdin)."""
+    g = HostGuard([], priority=None).start()
+    try:
+        assert os.getpgid(g._proc.pid) != os.getpgrp()
+        g._proc.stdin.close()                  # the launcher gone: end of file
+        assert g._proc.wait(timeout=10) is not None
+    finally:
+        g.stop()
+
+
 _RT_CHILD = textwrap.dedent("""
     import os, sys, threading, time
     from telerehab_common.process import set_fifo_priority
