@@ -1,6 +1,8 @@
 """Nothing lost, nothing mixed, nothing silently ignored (issue 23): the pure parts."""
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from telerehab_launch import cli
@@ -522,3 +524,22 @@ def test_samples_neither_scored_nor_unusable_are_counted_and_said():
          "missing_samples": 203, "run": {"samples_expected": 5000}}
     assert "warning: 203 of 5000 samples were never scored nor counted unusable" in \
         format_table(m)
+
+
+def test_the_realtime_progress_shows_the_plants_own_real_time_factor(capsys):
+    """Issue #33 item 13: in realtime the progress line's RTF (the launcher's sim time, a
+    diagnostics period old, over its wall time since the start message) read 1.55-1.80 or
+    0.65 where the plant's own figure was 1.00; it is the plant's figure now."""
+    from types import SimpleNamespace as NS
+
+    from telerehab_launch.launcher import _Monitor, _Progress
+    monitor = NS(plant="master_plant", sim_time=0.0, started_wall=time.monotonic() - 5.0,
+                 mode="realtime", last_progress=0.0, plant_stats=None, rtf=None)
+    values = {"sim_time_s": "3.0", "real_time_factor": "1.0004", "samples": "3000"}
+    msg = NS(status=[NS(name="master_plant",
+                        values=[NS(key=k, value=v) for k, v in values.items()])])
+    _Monitor._on_diag(monitor, msg)
+    assert monitor.sim_time == 3.0 and monitor.rtf == 1.0004
+    progress = _Progress(10.0, enabled=True)
+    progress.update(monitor.sim_time, 5.0, monitor.rtf)       # 3 s over 5 s would be 0.60
+    assert capsys.readouterr().err.strip() == "progress: 3.0/10.0 s simulated, RTF 1.00"

@@ -514,6 +514,7 @@ class _Monitor:
         self.last_progress = time.monotonic()
         self.score = None
         self.plant_stats = None
+        self.rtf = None           # realtime: the plant's own real-time factor, newest
         self.mode = mode
         self.epoch_ns = None
         self.run_id = run_id
@@ -574,6 +575,11 @@ class _Monitor:
             if (sim > self.sim_time and plausible) or values.get("final") == "True":
                 self.sim_time = max(sim, self.sim_time)
                 self.last_progress = time.monotonic()
+                # the plant's figure (its simulated time over its wall time since its own
+                # epoch): the launcher's sim / wall counted from the start message, with a
+                # sim time a diagnostics period old, read 0.65 or 1.8 where the plant had 1.00
+                rtf = _parse(values.get("real_time_factor", ""))
+                self.rtf = float(rtf) if isinstance(rtf, (int, float)) else self.rtf
             if values.get("final") == "True":
                 self.plant_stats = {k: _parse(v) for k, v in values.items() if k != "final"}
 
@@ -623,8 +629,11 @@ class _Progress:
             self.bar = tqdm(total=round(total, 3), unit="s sim", file=sys.stderr,
                             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}{postfix}]")
 
-    def update(self, sim: float, wall: float) -> None:
-        rtf = sim / wall if wall > 0 else 0.0
+    def update(self, sim: float, wall: float, rtf: float | None = None) -> None:
+        """Progress to ``sim`` simulated seconds, ``wall`` s after the start; ``rtf``: the
+        plant's own real-time factor (realtime), else sim / wall (lockstep)."""
+        if rtf is None:
+            rtf = sim / wall if wall > 0 else 0.0
         if self.bar is not None:
             self.bar.n = round(min(sim, self.total), 3)
             self.bar.set_postfix_str(f"RTF {rtf:.2f}", refresh=True)
@@ -869,7 +878,8 @@ class _Run:
             if monitor.started_wall is not None:
                 if self.cpu0 is None:
                     self.cpu0 = _cpu_seconds(self.children)
-                self.progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
+                self.progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall,
+                                     monitor.rtf)
             if self._over():
                 return
             if monitor.started_wall is None:
@@ -909,7 +919,8 @@ class _Run:
         return False
 
     def finish(self) -> None:
-        self.progress.update(self.duration, time.monotonic() - self.monitor.started_wall)
+        self.progress.update(self.duration, time.monotonic() - self.monitor.started_wall,
+                             self.monitor.rtf)
         if self.link is not None:
             _finish_barrier(self.executor, self.link, self.site)
         self.cpu = _cpu_seconds(self.children)
