@@ -119,6 +119,13 @@ def test_score_refuses_another_runs_parameters_and_takes_the_mcap_file(tmp_path,
     assert exo.stderr.strip().splitlines() == [
         f"telerehab: error: {out / 'bag'}: the parameters are not this bag's run: scenario "
         "'exo-single', the bag's is 'qube-single'"]
+    # issue #33 item 15: a bilateral scenario's parameters said 'no messages on
+    # /master/tau_refl (telepresence is on)'; the scenario is named as the other way round
+    tele = telerehab("score", str(out / "bag"), "--params", str(available()["qube-tele"]))
+    assert tele.returncode == 2
+    assert tele.stderr.strip().splitlines() == [
+        f"telerehab: error: {out / 'bag'}: the parameters are not this bag's run: scenario "
+        "'qube-tele', the bag's is 'qube-single'"]
     doc = yaml.safe_load((out / "params.yaml").read_text())
     doc["/**"]["ros__parameters"]["duration"] = 2.0
     (tmp_path / "other.yaml").write_text(yaml.safe_dump(doc))
@@ -171,7 +178,8 @@ def test_a_signal_at_any_moment_is_one_line_and_a_defined_exit_code(tmp_path, do
 
 
 def test_view_errors_have_the_commands_prefix(domain_id):
-    """`telerehab view` on a taken port: one line with the prefix of every subcommand."""
+    """`telerehab view` on a taken port: one line with the prefix of every subcommand, exit
+    2 (refused before the start, README exit codes)."""
     import socket
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
@@ -179,7 +187,7 @@ def test_view_errors_have_the_commands_prefix(domain_id):
         port = taken.getsockname()[1]
         res = telerehab("view", "--port", str(port), "--domain-id", str(domain_id))
     lines = [line for line in res.stderr.splitlines() if "error" in line.lower()]
-    assert res.returncode == 1, res.stderr
+    assert res.returncode == 2, res.stderr
     assert len(lines) == 1 and lines[0].startswith(
         f"telerehab: error: view: cannot serve on 127.0.0.1:{port}: "), res.stderr
 
@@ -202,3 +210,4 @@ def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_i
         "another" in err or "two runs" in err), err[-2000:]
     assert all(r < 20.0 for r in _rtfs(err)), err[-2000:]
     assert "progress:" not in err, err[-2000:]
+
