@@ -81,6 +81,9 @@ class EvaluatorCore:
             return
         self.last_ns = ns
         self.score.update(self.grid.time(self.grid.tick(ns)), got)
+        # scored in stamp order: a sample at or before this one is never scored, so the
+        # join forgets it (memory flat over a run of any length, issue #34)
+        self.join.forget_upto(ns)
 
     @property
     def duration_s(self) -> float:

@@ -223,6 +223,9 @@ class SampleJoin:
     :meth:`add` returns the sample's parts once all of them are in. The first value of a
     part wins; a part that arrives again for a stamp already complete is counted in
     ``duplicates`` (two publishers, or two runs merged on one domain) and ignored.
+
+    A consumer that uses samples in stamp order says so with :meth:`forget_upto`: the join
+    then holds only the samples still open, whatever the length of the run.
     """
 
     def __init__(self, parts: tuple[str, ...]):
@@ -230,8 +233,24 @@ class SampleJoin:
         self.pending: dict[int, dict] = {}
         self.done: set[int] = set()
         self.duplicates = 0
+        self.floor: int | None = None     # forget_upto: nothing at or before it is joined
+        self.late = 0                      # parts stamped at or before the floor
+
+    def forget_upto(self, ns: int) -> None:
+        """Nothing stamped at or before ``ns`` will be used any more: its pending parts
+        (in realtime, of samples the controller skipped, which never complete) and its
+        completed stamps are dropped, and a part stamped at or before ``ns`` is from now
+        on counted in ``late`` instead of joined."""
+        self.floor = ns
+        for stamp in [s for s in self.pending if s <= ns]:
+            del self.pending[stamp]
+        if self.done:
+            self.done = {s for s in self.done if s > ns}
 
     def add(self, ns: int, part: str, value) -> dict | None:
+        if self.floor is not None and ns <= self.floor:
+            self.late += 1
+            return None
         if ns in self.done:
             self.duplicates += 1
             return None
