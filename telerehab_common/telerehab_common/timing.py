@@ -1,12 +1,13 @@
 """Sample grid of a run and loop-timing statistics. No ROS."""
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SampleGrid", "LoopTimer", "DeadlineSchedule", "RealTimeFactorWatch"]
+__all__ = ["SampleGrid", "Histogram", "LoopTimer", "DeadlineSchedule", "RealTimeFactorWatch"]
 
 
 @dataclass(frozen=True)
@@ -83,50 +84,107 @@ class DeadlineSchedule:
         return n
 
 
+class Histogram:
+    """Counts of non-negative values in bins of ``resolution`` seconds up to ``limit``
+    (beyond it: one overflow bin): percentiles of a run of any length in fixed memory.
+    A percentile is the middle of the bin that holds its rank (within one resolution of
+    the exact value, a value on a bin edge may fall either side); a rank in the overflow bin is the largest value seen. The bins are
+    allocated zeroed and only the pages of bins hit are touched."""
+
+    def __init__(self, resolution: float, limit: float):
+        self.resolution = resolution
+        self.bins = int(math.ceil(limit / resolution))
+        self.counts = np.zeros(self.bins + 1, dtype=np.int32)
+        self.count = 0
+        self.max = -math.inf
+
+    def add(self, value: float) -> None:
+        i = int(value / self.resolution) if value > 0.0 else 0
+        self.counts[i if i < self.bins else self.bins] += 1
+        self.count += 1
+        if value > self.max:
+            self.max = value
+
+    def percentiles(self, *qs: float) -> list[float]:
+        """The q-th percentiles (0-100) of the values added (nan if none)."""
+        if not self.count:
+            return [math.nan] * len(qs)
+        upto = np.cumsum(self.counts)
+        out = []
+        for q in qs:
+            i = int(np.searchsorted(upto, max(1, math.ceil(q / 100.0 * self.count))))
+            out.append(self.max if i >= self.bins else min((i + 0.5) * self.resolution, self.max))
+        return out
+
+
 class LoopTimer:
-    """Collects wall-clock tick instants of a periodic loop; reports period and jitter.
+    """Statistics of the wall-clock tick instants of a periodic loop, kept as running sums,
+    extremes, counts and histograms: memory does not grow with the number of ticks (a
+    session of an hour, issue #34), and :meth:`summary` costs the same at any time.
 
     A tick is *late* when it comes more than 1.5 periods after the previous one (a missed
     deadline); jitter is |measured period - nominal period|. Given each tick's deadline
     (``tick(wall, deadline)``, :class:`DeadlineSchedule`), it also reports the lateness
     against the wall clock (start of the sample minus its deadline), and a tick is late
-    when it started more than one period after its deadline.
+    when it started more than one period after its deadline. Percentiles are within
+    :data:`RESOLUTION` (:class:`Histogram`).
     """
+
+    RESOLUTION = 1e-6          # bin width of the jitter and lateness percentiles [s]
+    LIMIT = 0.05               # percentiles above this are the maximum [s]
 
     def __init__(self, nominal_period: float):
         self.nominal = nominal_period
-        self.instants: list[float] = []
-        self.lateness: list[float] = []
+        self.ticks = 0
+        self.last: float | None = None
+        self.dt_mean = self.dt_m2 = self.jitter_sum = 0.0     # Welford's running moments
+        self.dt_max = -math.inf
+        self.missed = 0                     # gaps over 1.5 periods
+        self.jitter = Histogram(self.RESOLUTION, self.LIMIT)
+        self.lateness = Histogram(self.RESOLUTION, self.LIMIT)
+        self.late = 0                       # started more than one period after the deadline
 
     def tick(self, wall_s: float, deadline_s: float | None = None) -> None:
-        self.instants.append(wall_s)
+        if self.last is not None:
+            dt = wall_s - self.last
+            step = dt - self.dt_mean
+            self.dt_mean += step / self.ticks           # self.ticks - 1 periods so far + 1
+            self.dt_m2 += step * (dt - self.dt_mean)
+            if dt > self.dt_max:
+                self.dt_max = dt
+            j = abs(dt - self.nominal)
+            self.jitter_sum += j
+            self.jitter.add(j)
+            self.missed += dt > 1.5 * self.nominal
+        self.last = wall_s
+        self.ticks += 1
         if deadline_s is not None:
-            self.lateness.append(wall_s - deadline_s)
+            late = wall_s - deadline_s
+            self.lateness.add(late)
+            self.late += late > self.nominal
 
     def summary(self) -> dict:
         """Mean/std/max of the measured periods, jitter statistics and late ticks."""
-        t = np.asarray(self.instants)
-        if t.size < 3:
-            return {"ticks": int(t.size)}
-        dt = np.diff(t)
-        jitter = np.abs(dt - self.nominal)
+        if self.ticks < 3:
+            return {"ticks": self.ticks}
+        n = self.ticks - 1
         out = {
-            "ticks": int(t.size),
-            "period_mean_ms": float(dt.mean() * 1e3),
-            "period_std_ms": float(dt.std() * 1e3),
-            "period_max_ms": float(dt.max() * 1e3),
-            "jitter_mean_ms": float(jitter.mean() * 1e3),
-            "jitter_p99_ms": float(np.percentile(jitter, 99) * 1e3),
-            "jitter_max_ms": float(jitter.max() * 1e3),
-            "late_ticks": int(np.count_nonzero(dt > 1.5 * self.nominal)),
+            "ticks": self.ticks,
+            "period_mean_ms": float(self.dt_mean * 1e3),
+            "period_std_ms": float(math.sqrt(self.dt_m2 / n) * 1e3),
+            "period_max_ms": float(self.dt_max * 1e3),
+            "jitter_mean_ms": float(self.jitter_sum / n * 1e3),
+            "jitter_p99_ms": float(self.jitter.percentiles(99)[0] * 1e3),
+            "jitter_max_ms": float(self.jitter.max * 1e3),
+            "late_ticks": int(self.missed),
         }
-        if len(self.lateness) == t.size:
-            late = np.asarray(self.lateness)
+        if self.lateness.count == self.ticks:
+            p50, p99 = self.lateness.percentiles(50, 99)
             out.update({
-                "lateness_p50_ms": float(np.percentile(late, 50) * 1e3),
-                "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
-                "lateness_max_ms": float(late.max() * 1e3),
-                "late_ticks": int(np.count_nonzero(late > self.nominal)),
+                "lateness_p50_ms": float(p50 * 1e3),
+                "lateness_p99_ms": float(p99 * 1e3),
+                "lateness_max_ms": float(self.lateness.max * 1e3),
+                "late_ticks": int(self.late),
             })
         return out
 

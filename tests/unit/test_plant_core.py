@@ -96,7 +96,11 @@ def test_realtime_loop_runs_what_came_due_and_notes_each_sample_against_its_dead
     assert core.k == 3 and [e.k for e in emitted] == [0, 1, 2]
     assert rt.summary()["slipped_samples"] == 3
     # the slip moved the deadlines 3 periods on: sample 0 is due at 10.003
-    assert rt.timer.lateness == pytest.approx([0.002, 0.0011, 0.0002])
+    # lateness 2.0, 1.1 and 0.2 ms (percentiles within one histogram bin)
+    res = rt.timer.RESOLUTION * 1e3
+    st = rt.summary()
+    assert st["ticks"] == 3 and st["lateness_max_ms"] == pytest.approx(2.0)
+    assert st["lateness_p50_ms"] == pytest.approx(1.1, abs=res)
 
 
 def test_realtime_loop_names_a_low_real_time_factor_once_judged():

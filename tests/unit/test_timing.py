@@ -69,7 +69,8 @@ def test_lateness_statistics_are_against_the_deadline():
     _run(s, wake, loop)
     st = loop.summary()
     assert st["ticks"] == 200
-    assert st["lateness_p50_ms"] == pytest.approx(0.1, abs=1e-6)
+    # a percentile is the middle of its histogram bin: within one bin of the exact value
+    assert st["lateness_p50_ms"] == pytest.approx(0.1, abs=LoopTimer.RESOLUTION * 1e3)
     assert st["lateness_max_ms"] == pytest.approx(2.6, abs=1e-6)
     # sample 100 started 2.6 ms late, 101 1.6 ms late (both > 1 period); 102 0.6 ms
     assert st["late_ticks"] == 2
@@ -99,3 +100,37 @@ def test_real_time_factor_watch_judges_whole_windows_after_the_grace():
     rtf, span = got[-1][1]
     assert rtf == pytest.approx(0.5, abs=0.02) and span == pytest.approx(2.0, abs=0.06)
     assert RealTimeFactorWatch(0.001, 2.0, 0.0, 0.0).below(10.0, 0) is None   # 0: never
+
+
+def test_loop_statistics_match_the_whole_record_in_fixed_memory():
+    """The running statistics give what the whole record of ticks gives (numpy over every
+    instant), and tick after tick the timer holds the same objects: memory does not grow
+    with the number of ticks (issue #34)."""
+    import numpy as np
+    rng = np.random.default_rng(3)
+    wall = np.cumsum(T + rng.normal(0.0, 2e-4, 5000))
+    deadline = wall - np.abs(rng.normal(0.0, 3e-4, wall.size))
+    loop = LoopTimer(T)
+    sizes = []
+    for i, (w, d) in enumerate(zip(wall.tolist(), deadline.tolist())):
+        loop.tick(w, d)
+        if i in (999, 4999):
+            sizes.append(sorted((k, len(v) if hasattr(v, "__len__") else 0)
+                                for k, v in vars(loop).items()))
+    assert sizes[0] == sizes[1]
+    st = loop.summary()
+    dt = np.diff(wall)
+    jitter, late = np.abs(dt - T), wall - deadline
+    res = LoopTimer.RESOLUTION * 1e3
+    assert st["period_mean_ms"] == pytest.approx(dt.mean() * 1e3)
+    assert st["period_std_ms"] == pytest.approx(dt.std() * 1e3)
+    assert st["period_max_ms"] == pytest.approx(dt.max() * 1e3)
+    assert st["jitter_mean_ms"] == pytest.approx(jitter.mean() * 1e3)
+    assert st["jitter_max_ms"] == pytest.approx(jitter.max() * 1e3)
+    assert st["lateness_max_ms"] == pytest.approx(late.max() * 1e3)
+    # percentiles: within one bin of the value of their rank (np.percentile interpolates
+    # between two neighbouring values, about one bin apart here)
+    assert st["jitter_p99_ms"] == pytest.approx(np.percentile(jitter, 99) * 1e3, abs=2 * res)
+    assert st["lateness_p50_ms"] == pytest.approx(np.percentile(late, 50) * 1e3, abs=2 * res)
+    assert st["lateness_p99_ms"] == pytest.approx(np.percentile(late, 99) * 1e3, abs=2 * res)
+    assert st["late_ticks"] == int(np.count_nonzero(late > T))
