@@ -1,20 +1,12 @@
 """The Markdown tables of scripts/benchmark.py: a stopped run keeps the table's columns."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-_PATH = Path(__file__).resolve().parents[2] / "scripts" / "benchmark.py"
 
 
 @pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location("benchmark_script", _PATH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(script_module):
+    return script_module("benchmark")
 
 
 def test_table_rows_and_stopped_runs(bench, capsys):
