@@ -6,6 +6,7 @@ same order.
 """
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass, field
 
@@ -235,15 +236,20 @@ class SampleJoin:
         self.duplicates = 0
         self.floor: int | None = None     # forget_upto: nothing at or before it is joined
         self.late = 0                      # parts stamped at or before the floor
+        self._open: list[int] = []         # once forgetting: heap of the pending stamps
 
     def forget_upto(self, ns: int) -> None:
         """Nothing stamped at or before ``ns`` will be used any more: its pending parts
         (in realtime, of samples the controller skipped, which never complete) and its
         completed stamps are dropped, and a part stamped at or before ``ns`` is from now
-        on counted in ``late`` instead of joined."""
+        on counted in ``late`` instead of joined. O(log n) per dropped sample: pending
+        is not in stamp order (a part may open a sample long before the others come)."""
+        if self.floor is None:
+            self._open = list(self.pending)
+            heapq.heapify(self._open)
         self.floor = ns
-        for stamp in [s for s in self.pending if s <= ns]:
-            del self.pending[stamp]
+        while self._open and self._open[0] <= ns:
+            self.pending.pop(heapq.heappop(self._open), None)
         if self.done:
             self.done = {s for s in self.done if s > ns}
 
@@ -254,7 +260,11 @@ class SampleJoin:
         if ns in self.done:
             self.duplicates += 1
             return None
-        got = self.pending.setdefault(ns, {})
+        got = self.pending.get(ns)
+        if got is None:
+            got = self.pending[ns] = {}
+            if self.floor is not None:
+                heapq.heappush(self._open, ns)
         if part in got:
             self.duplicates += 1
             return None

@@ -94,19 +94,25 @@ def _evaluator() -> EvaluatorCore:
 
 def test_the_evaluator_forgets_the_samples_a_realtime_controller_skipped():
     """In realtime the controller answers only the newest complete sample: the q, tau_p and
-    tau_refl of the samples it skipped never complete. The join holds the same at sample
-    1000 and 4000, and every answered sample is scored."""
+    tau_refl of the samples it skipped never complete; and the channel stamps tau_refl on
+    the wall clock, ahead of a plant whose schedule slipped (here by 50 samples). The join
+    holds the same at sample 1000 and 4000, and every answered sample is scored."""
     core = _evaluator()
     core.start(0)
     held = {}
     x = np.zeros(1)
+    slip = 50
     for k in range(4000):
         ns = k * 2_000_000
-        for part in ("q", "tau_p", "tau_refl"):
+        core.part(ns + slip * 2_000_000, "tau_refl", x)
+        if k < slip:
+            core.part(ns, "tau_refl", x)
+        for part in ("q", "tau_p"):
             core.part(ns, part, x)
         if k % 3 == 0:                    # two of three samples skipped
             core.part(ns, "q_imp", (x, False))
         if k + 1 in (1000, 4000):
-            held[k + 1] = (len(core.join.pending), len(core.join.done), len(core.complete))
+            held[k + 1] = (len(core.join.pending), len(core.join._open), len(core.join.done),
+                           len(core.complete))
     assert held[1000] == held[4000]
     assert core.score.count == len(range(0, 4000, 3))
