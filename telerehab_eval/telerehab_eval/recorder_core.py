@@ -38,6 +38,9 @@ __all__ = ["RECORDER_PARAMS", "Found", "TopicPlan", "receive_time", "checked_par
 
 RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("output", "", "Bag folder to create (must not exist yet)"),
+    ParamSpec("compression", "none", "MCAP chunk compression: none, or zstd (rosbag2's MCAP "
+              "storage compression; bytes per hour: docs/results.md 'Long sessions')",
+              choices=("none", "zstd")),
     ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (a topic of "
               "the graph's table is subscribed at start-up, another once it appears in the graph)"),
     ParamSpec("relay_topics", [""], "Topics of telerehab_msgs/RecordBatch batches of "

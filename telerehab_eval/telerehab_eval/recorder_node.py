@@ -42,7 +42,7 @@ class RecorderNode(Node):
         self.output = checked_params(self.get_name(), p["output"], p["topics"])
         try:
             self.typestore = make_typestore()
-            self.sink = BagSink(self.output, self.typestore)
+            self.sink = BagSink(self.output, self.typestore, compression=p["compression"])
         except BagError as exc:
             raise ParamError(f"{self.get_name()}.output: {exc}") from None
         self.plan = TopicPlan(p["topics"], GRAPH_TYPES, lambda msgtype: (

@@ -239,8 +239,8 @@ def test_missing_params_yaml_is_a_bag_error(tmp_path):
         score_bag(bag)
 
 
-def _sink_bag(path, n=16000):
-    with BagSink(path, TS) as sink:
+def _sink_bag(path, n=16000, compression="none"):
+    with BagSink(path, TS, compression=compression) as sink:
         sink.add_topic("/master/joint_states", JS, [SAMPLE_QOS])
         for k in range(n):
             ns = EPOCH_NS + k * PERIOD_NS
@@ -264,12 +264,33 @@ def test_bagsink_round_trip(tmp_path):
         BagSink(tmp_path / "bag", TS)
 
 
+def test_zstd_chunks_hold_the_same_messages_in_fewer_bytes(tmp_path):
+    """compression zstd: every chunk of the MCAP file is zstd (the mcap library reads the
+    bag, as Foxglove's reader does), rosbags reads the same messages as from an
+    uncompressed bag, and the file is smaller."""
+    from mcap.reader import make_reader
+    plain, packed = _sink_bag(tmp_path / "plain", n=3000), tmp_path / "zstd"
+    _sink_bag(packed, n=3000, compression="zstd")
+    with (packed / "zstd.mcap").open("rb") as f:
+        reader = make_reader(f)
+        chunks = reader.get_summary().chunk_indexes
+        assert chunks and {c.compression for c in chunks} == {"zstd"}
+        assert sum(1 for _ in reader.iter_messages()) == plain.message_count
+    with Bag(tmp_path / "plain") as a, Bag(packed) as b:
+        assert b.verify() == a.verify()
+        assert list(a.raw_messages()) == list(b.raw_messages())
+    assert (packed / "zstd.mcap").stat().st_size < (tmp_path / "plain" / "plain.mcap").stat().st_size
+    with pytest.raises(BagError, match="compression 'lz4' is not one of none, zstd"):
+        BagSink(tmp_path / "other", TS, compression="lz4")
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
 @pytest.mark.parametrize("drop_metadata", [False, True])
-def test_truncated_mcap_is_repaired(tmp_path, drop_metadata):
+def test_truncated_mcap_is_repaired(tmp_path, drop_metadata, compression):
     """An MCAP cut in half (and without metadata.yaml, as after SIGKILL) is rebuilt by repair
     up to its last complete chunk; metadata counts then equal the file's."""
     path = tmp_path / "bag"
-    total = _sink_bag(path).message_count
+    total = _sink_bag(path, compression=compression).message_count
     mcap = path / "bag.mcap"
     data = mcap.read_bytes()
     mcap.write_bytes(data[: len(data) // 2])

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Sequence
 
 from rosbags.interfaces import Connection, Qos
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.typesys import TypesysError
 
 from .errors import BagError, first_line
@@ -18,6 +18,7 @@ __all__ = ["BagSink", "BAG_VERSION"]
 BAG_VERSION = 9                        # rosbag2 metadata version of Jazzy
 
 _STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+COMPRESSIONS = ("none", "zstd")
 
 
 class BagSink:
@@ -29,13 +30,17 @@ class BagSink:
     1 MiB chunks; the sink flushes the file after each completed chunk, so a process
     killed mid-way leaves a file that :func:`repair` reads up to the last chunk.
 
+    ``compression`` "zstd" compresses each MCAP chunk with zstd (rosbag2's MCAP storage
+    compression: the file stays an MCAP file that any MCAP reader indexes, its metadata
+    says no file or message compression); "none" writes the chunks as they are.
+
     A failing write (disk full, I/O error) aborts the writer and raises
     :class:`BagError` naming the error; the sink is then closed. ``writer`` injects a
     writer object with the rosbags Writer interface (tests).
     """
 
     def __init__(self, path: str | Path, typestore=None, *, storage: str = "mcap",
-                 version: int = BAG_VERSION, writer=None):
+                 version: int = BAG_VERSION, writer=None, compression: str = "none"):
         self.path = Path(path)
         self.typestore = typestore if typestore is not None else make_typestore()
         if writer is None:
@@ -43,8 +48,13 @@ class BagSink:
                 raise BagError(f"storage '{storage}' is not one of {', '.join(_STORAGES)}")
             if self.path.exists():
                 raise BagError(f"{self.path} exists already (a bag is never overwritten)")
+            if compression not in COMPRESSIONS or (compression != "none" and storage != "mcap"):
+                raise BagError(f"compression '{compression}' is not one of "
+                               f"{', '.join(COMPRESSIONS)} (zstd: mcap storage only)")
             try:
                 writer = Writer(self.path, version=version, storage_plugin=_STORAGES[storage])
+                if compression == "zstd":
+                    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             except WriterError as exc:
                 raise BagError(f"{self.path}: {first_line(exc)}") from None
         self.writer = writer
