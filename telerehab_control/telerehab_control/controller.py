@@ -27,7 +27,7 @@ from .impedance import (IL, IMPEDANCE_SIZE, ImpedanceConst, ImpedanceModel,
 from .reference import Sample
 
 __all__ = ["Gains", "SafetyLimits", "ControlStep", "AdaptiveImpedanceController",
-           "make_estimator", "tau_net_of", "arii_control_step", "rbf_control_step", "CONTROLLERS", "TAU_NET_SOURCES"]
+           "make_estimator", "tau_net_of", "control_step", "CONTROLLERS", "TAU_NET_SOURCES"]
 
 CONTROLLERS = ("arii", "rbfnn")
 TAU_NET_SOURCES = ("patient", "topic", "zero")
@@ -204,35 +204,30 @@ def control_advance(c, imp, integral, tau, dt: float, stopped: bool, work) -> No
     impedance_advance(c, CL.impedance, imp, tau, dt)
 
 
-# One control step is these kernels in this order, with the estimator's feedforward and
-# adaptation between them; one compiled call per estimator kind.
 @kernel
-def arii_control_step(c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau, dt,
-                      adapt, latched, work, estimates, out) -> None:
-    """A control step of ARII (5.16) with the Slotine-Li estimate (5.28), (5.44)."""
+def control_step(rbf: bool, c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau,
+                 dt: float, adapt: bool, latched: bool, work, estimates, out) -> None:
+    """One control step: ARII (5.16) with the Slotine-Li estimate (5.28), (5.44), or with
+    ``rbf`` RBFNN-I (6.7) with the RBF networks (6.1)-(6.2), (6.35)-(6.36). The estimator
+    is chosen here, inside compiled code (handed over from Python a kernel costs ~30 us of
+    typing per call)."""
     control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out)
-    arii_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], estimates)
+    if rbf:
+        rbf_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], estimates)
+    else:
+        arii_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], estimates)
     adapting, stopped = control_command(c, integral, q, qd, tau_p, adapt, latched, work, out)
-    if adapting:
-        arii_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c[CL.max_step]))
-    control_advance(c, imp, integral, tau, dt, stopped, work)
-
-
-@kernel
-def rbf_control_step(c, ec, es, scratch, imp, integral, q, qd, rp, rv, ra, tau_p, tau, dt,
-                     adapt, latched, work, estimates, out) -> None:
-    """A control step of RBFNN-I (6.7) with the RBF networks (6.1)-(6.2), (6.35)-(6.36)."""
-    control_errors(c, imp, q, qd, rp, rv, ra, tau, work, out)
-    rbf_feedforward(ec, es, scratch, q, qd, work[0], work[1], work[2], estimates)
-    adapting, stopped = control_command(c, integral, q, qd, tau_p, adapt, latched, work, out)
-    if adapting:
-        rbf_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], min(dt, c[CL.max_step]))
+    h = min(dt, c[CL.max_step])
+    if adapting and rbf:
+        rbf_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], h)
+    elif adapting:
+        arii_adapt(ec, es, scratch, q, qd, work[0], work[1], work[3], h)
     control_advance(c, imp, integral, tau, dt, stopped, work)
 
 
 class AdaptiveImpedanceController:
     """One controller instance; call :meth:`update` once per control period (one call of
-    the :func:`arii_control_step` or :func:`rbf_control_step` kernel)."""
+    the :func:`control_step` kernel)."""
 
     def __init__(self, name: str, estimator, impedance: ImpedanceModel, gains: Gains,
                  limits: SafetyLimits, max_step: float = 0.01):
@@ -262,15 +257,15 @@ class AdaptiveImpedanceController:
         self._work = compiled.matrix(4, n)           # a, b, ff, r
         self._estimates = compiled.vector(n_est)
         self._out = compiled.vector(7 * n + 4)
-        self._step = rbf_control_step if isinstance(estimator, RbfEstimator) else arii_control_step
+        self._rbf = isinstance(estimator, RbfEstimator)
         self._prepare()
 
     def _prepare(self) -> None:
         """Compile (or load) the step before the first sample, on scratch copies."""
         e, n = self.estimator, self.n
         z = compiled.vector(n)
-        compiled.prepare(f"the {self.name.upper()} controller", [(self._step, (
-            self.const, e.const, e.state.copy(), e.scratch.copy(),
+        compiled.prepare(f"the {self.name.upper()} controller", [(control_step, (
+            self._rbf, self.const, e.const, e.state.copy(), e.scratch.copy(),
             compiled.vector(2 * n), compiled.vector(n), z, z, z, z, z, z, z, 1e-3, True, False,
             compiled.matrix(4, n), self._estimates.copy(), compiled.vector(7 * n + 4)))])
 
@@ -298,10 +293,10 @@ class AdaptiveImpedanceController:
         """Compute u for the measured (q, q'), reference and human torques; advance by dt."""
         e, arg, out, n = self.estimator, compiled.arg, self._out, self.n
         q, qd = arg(q), arg(qd)
-        self._step(self.const, e.const, e.state, e.scratch, self.impedance.state,
-                   self._integral, q, qd, arg(ref.position), arg(ref.velocity),
-                   arg(ref.acceleration), arg(tau_p_meas), arg(tau_net), float(dt),
-                   bool(adapt), bool(self.fault), self._work, self._estimates, out)
+        control_step(self._rbf, self.const, e.const, e.state, e.scratch, self.impedance.state,
+                     self._integral, q, qd, arg(ref.position), arg(ref.velocity),
+                     arg(ref.acceleration), arg(tau_p_meas), arg(tau_net), float(dt),
+                     bool(adapt), bool(self.fault), self._work, self._estimates, out)
         flags = 7 * n
         if out[flags + 1] != FAULT_NONE:
             self.fault = self._fault_text(int(out[flags + 1]), int(out[flags + 2]), q, qd)
