@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from telerehab_common.run_params import COMMON_PARAMS, n_joints_of
-from telerehab_common.spec import ParamError, ParamSpec
+from telerehab_common.spec import ParamError, ParamSpec, check_topic
 
 from .axes import AxisMap
 from .evdev_input import axis_code
@@ -49,6 +49,10 @@ THERAPIST_PARAMS = COMMON_PARAMS + (
     ParamSpec("axis_max", [32767, 32767], "evdev: raw axis maximum per joint, used when the "
               "device gives no AbsInfo (raw files)", *_S32),
     ParamSpec("joy_topic", "/joy", "joy: sensor_msgs/Joy topic"),
+    ParamSpec("joy_publisher", "joy_node", "joy: the node (its name) that must be the one "
+              "publisher on joy_topic, e.g. joy_node of the ROS joy package; a message while "
+              "another or a second publisher is there gives zero torque, and with graph_check "
+              "the run ends on a graph fault naming it"),
     ParamSpec("joy_axes", [0, 1], "joy: index into Joy.axes per joint (integers)", 0, 255),
     ParamSpec("joy_timeout", 0.5, "joy: zero torque when no Joy message came for this long [s]",
               0.01, 60.0),
@@ -121,12 +125,12 @@ def therapist_config(values: dict) -> TherapistConfig:
     if n != n_joints_of(values["testbed"]):
         raise ParamError(f"joint_names: testbed '{values['testbed']}' has "
                          f"{n_joints_of(values['testbed'])} joint(s), got {n} names")
+    for name in ("joy_topic", "feedback_topic"):
+        check_topic(values[name], name)
     sign = _first(values, "sign", n)
     if any(abs(s) != 1.0 for s in sign):
         raise ParamError(f"sign: expected +1 or -1 per joint, got {sign}")
     joy = _first(values, "joy_axes", n)
-    if any(float(i) != int(i) for i in joy):
-        raise ParamError(f"joy_axes: expected integer indices, got {joy}")
     ranges = list(zip(_first(values, "axis_min", n), _first(values, "axis_max", n)))
     if any(lo >= hi for lo, hi in ranges):
         raise ParamError(f"axis_min must be below axis_max, got {ranges}")

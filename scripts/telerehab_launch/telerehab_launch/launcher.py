@@ -33,6 +33,7 @@ from telerehab_eval.regions import reference_timing
 from telerehab_eval.relay_core import relay_topic
 
 from .container import container_argv
+from .outdir import OutputError, claim_folder
 from .registry import NODES, node_class, ros_args, validate
 from .scenario import GLOBAL, Scenario, ScenarioError, load, parse_set
 
@@ -181,7 +182,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
         sc.set("evaluator", "controller", sc.get("master_controller", "controller", "arii"))
         sc.set("evaluator", "strategy", sc.get("synthesis", "strategy", "none") if bilateral
                else "none")
-        sc.set("evaluator", "seed", int(sc.get("master_plant", "seed", 0)))
+        sc.set("evaluator", "seed", _checked(sc, "master_plant", "seed"))
         # the regions A-D of the reference's motion (telerehab_eval.regions)
         for name, value in reference_timing(sc.values_for("reference")).items():
             # (a copy: a list shared by two sections would be a YAML alias, which rcl refuses)
@@ -320,9 +321,9 @@ RUN_OUTPUT = frozenset({"params.yaml", "metrics.json", "site.json", "logs", "bag
 
 def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
     """The run's output folder, created empty: a folder is never written twice. ``out``
-    (--out) holding anything is refused, or with ``force`` replaced whole (said once) when
-    it holds only what a run writes (RUN_OUTPUT); None takes ``default``, made unique with
-    a ``-2``, ``-3``... suffix. RunInputError (one line) otherwise."""
+    (--out) follows the one rule of every command (outdir.claim_folder: what a run writes
+    is RUN_OUTPUT); None takes ``default``, made unique with a ``-2``, ``-3``... suffix.
+    RunInputError (one line) otherwise."""
     if out is None:
         for n in range(1, 1000):
             path = default if n == 1 else default.with_name(f"{default.name}-{n}")
@@ -335,27 +336,23 @@ def claim_output(out: Path | None, default: Path, force: bool = False) -> Path:
             (path / "logs").mkdir()
             return path
         raise RunInputError(f"cannot find a free output folder name like {default}")
-    if out.is_dir() and any(out.iterdir()):
-        held = sorted(p.name for p in out.iterdir())
-        if not force:
-            raise RunInputError(f"{out} holds an earlier output ({', '.join(held)}); a run "
-                                "folder is never written twice: choose another --out, or "
-                                "--force to replace it whole")
-        foreign = [name for name in held if name not in RUN_OUTPUT]
-        if foreign:
-            raise RunInputError(f"--force: {out} holds {foreign[0]}, which no run writes; "
-                                "not replacing it (choose another --out)")
-        import shutil
-        try:
-            shutil.rmtree(out)
-        except OSError as exc:
-            raise RunInputError(f"--force: cannot remove {out}: {exc.strerror}") from None
-        _say(f"--force: replacing {out} (its earlier output is removed)")
     try:
-        (out / "logs").mkdir(parents=True, exist_ok=True)
+        claim_folder(out, RUN_OUTPUT, "run", force)
+        (out / "logs").mkdir(exist_ok=True)
+    except OutputError as exc:
+        raise RunInputError(str(exc)) from None
     except OSError as exc:
         raise RunInputError(f"cannot create output folder {out}: {exc.strerror}") from None
     return out
+
+
+def _checked(sc, node: str, name: str):
+    """``node.name`` of the scenario checked against its spec (validate's line, naming the
+    parameter given, not the node it is copied to)."""
+    from telerehab_common.spec import check_value
+    from .registry import specs_of
+    spec = next(s for s in specs_of(node) if s.name == name)
+    return check_value(spec, sc.get(node, name, spec.default), node)
 
 
 def _free_domain_id() -> int:
@@ -517,6 +514,7 @@ class _Monitor:
         self.last_progress = time.monotonic()
         self.score = None
         self.plant_stats = None
+        self.rtf = None           # realtime: the plant's own real-time factor, newest
         self.mode = mode
         self.epoch_ns = None
         self.run_id = run_id
@@ -577,6 +575,11 @@ class _Monitor:
             if (sim > self.sim_time and plausible) or values.get("final") == "True":
                 self.sim_time = max(sim, self.sim_time)
                 self.last_progress = time.monotonic()
+                # the plant's figure (its simulated time over its wall time since its own
+                # epoch): the launcher's sim / wall counted from the start message, with a
+                # sim time a diagnostics period old, read 0.65 or 1.8 where the plant had 1.00
+                rtf = _parse(values.get("real_time_factor", ""))
+                self.rtf = float(rtf) if isinstance(rtf, (int, float)) else self.rtf
             if values.get("final") == "True":
                 self.plant_stats = {k: _parse(v) for k, v in values.items() if k != "final"}
 
@@ -626,8 +629,11 @@ class _Progress:
             self.bar = tqdm(total=round(total, 3), unit="s sim", file=sys.stderr,
                             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}{postfix}]")
 
-    def update(self, sim: float, wall: float) -> None:
-        rtf = sim / wall if wall > 0 else 0.0
+    def update(self, sim: float, wall: float, rtf: float | None = None) -> None:
+        """Progress to ``sim`` simulated seconds, ``wall`` s after the start; ``rtf``: the
+        plant's own real-time factor (realtime), else sim / wall (lockstep)."""
+        if rtf is None:
+            rtf = sim / wall if wall > 0 else 0.0
         if self.bar is not None:
             self.bar.n = round(min(sim, self.total), 3)
             self.bar.set_postfix_str(f"RTF {rtf:.2f}", refresh=True)
@@ -872,7 +878,8 @@ class _Run:
             if monitor.started_wall is not None:
                 if self.cpu0 is None:
                     self.cpu0 = _cpu_seconds(self.children)
-                self.progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall)
+                self.progress.update(monitor.sim_time, time.monotonic() - monitor.started_wall,
+                                     monitor.rtf)
             if self._over():
                 return
             if monitor.started_wall is None:
@@ -912,7 +919,8 @@ class _Run:
         return False
 
     def finish(self) -> None:
-        self.progress.update(self.duration, time.monotonic() - self.monitor.started_wall)
+        self.progress.update(self.duration, time.monotonic() - self.monitor.started_wall,
+                             self.monitor.rtf)
         if self.link is not None:
             _finish_barrier(self.executor, self.link, self.site)
         self.cpu = _cpu_seconds(self.children)
@@ -970,6 +978,8 @@ class _Run:
                    "regions": _regions(score),
                    "rejected_samples": int(score.rejected_samples),
                    "unscored_samples": int(score.unscored_samples),
+                   "missing_samples": missing_samples(expected, joints,
+                                                      int(score.unscored_samples)),
                    "run": {"compose": self.layout, "domain_id": self.domain,
                            "run_id": self.opts.run_id, "samples_expected": expected,
                            "plant": self.monitor.plant_stats or {},
@@ -1019,7 +1029,8 @@ def _handshake(executor, link, site, scenario: str) -> None:
             end = time.monotonic() + 1.0
             while time.monotonic() < end:       # let the peer see our 'refused'
                 executor.spin_once(timeout_sec=0.05)
-            raise RunError(f"refused: {link.refusal}")
+            # (before any node started: a refusal, exit 2 on both sites, README)
+            raise RunInputError(f"refused: {link.refusal}")
         if time.monotonic() - t0 > site.peer_timeout:
             raise RunError(f"no {site.peer_role} site answered within {site.peer_timeout:g} s: "
                            f"start 'telerehab site {site.peer_role} {scenario}' with the same "
@@ -1049,6 +1060,13 @@ def clip_warnings(channel: dict) -> list[str]:
             for stream, st in sorted(channel.items()) if st.get("clipped")]
 
 
+def missing_samples(expected: int, joints: list[dict], unscored: int) -> int:
+    """Samples of the run the evaluator neither scored nor counted as unusable (a realtime
+    run's evaluator may not get every sample: 4797 of 5000 scored, unscored_samples 0)."""
+    scored = min((j["samples"] for j in joints), default=0)
+    return max(0, expected - scored - unscored)
+
+
 def format_table(m: dict) -> str:
     lines = [f"{m['scenario']}  controller={m['controller']}  strategy={m['strategy']}  "
              f"mode={m['mode']}  seed={m['seed']}  {m['duration_s']:g} s",
@@ -1067,6 +1085,10 @@ def format_table(m: dict) -> str:
             line += (f"{num(j['tp_max_nm'], '.3f'):>13}{num(j['tp_rmse_nm'], '.3f'):>14}"
                      f"{num(j['region_e_start_s'], '.1f'):>13}{num(j['region_f_start_s'], '.3f'):>13}")
         lines.append(line)
+    if m.get("missing_samples"):
+        lines.append(f"warning: {m['missing_samples']} of {m['run']['samples_expected']} "
+                     "samples were never scored nor counted unusable (they did not reach "
+                     "the evaluator complete); the scores cover the others")
     if m.get("rejected_samples") or m.get("unscored_samples"):
         lines.append(f"warning: {m.get('rejected_samples', 0)} samples rejected by the controller "
                      f"(zero command, scored with q_d,imp held), {m.get('unscored_samples', 0)} "

@@ -20,15 +20,17 @@ A run is **stable** when all of these hold
 from __future__ import annotations
 
 import itertools
+import json
 import math
+from concurrent.futures import as_completed
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional, Sequence
 
 from .pools import open_pool
 from .scenario import load, parse_set
 
 __all__ = ["SWEEPS", "GE_P_BAD_TO_GOOD", "SweepRow", "Axis", "sweep_sets", "grid_points",
-           "point_sets", "row_of", "run_sweep", "format_sweep", "format_grid", "ge_p_good_to_bad",
+           "point_sets", "row_of", "point_run", "run_sweep", "format_sweep", "format_grid", "ge_p_good_to_bad",
            "METRICS"]
 
 # ge_loss: the pure Gilbert model (no loss in the good state, every sample lost in the bad
@@ -76,9 +78,39 @@ class Axis:
     values: tuple
 
     def __post_init__(self):
-        object.__setattr__(self, "values", tuple(float(v) for v in self.values))
+        object.__setattr__(self, "values", tuple(
+            v if isinstance(v, int) and not isinstance(v, bool) else float(v)
+            for v in self.values))
         if not self.values:
             raise ValueError(f"sweep parameter '{self.param}' has no values")
+
+    def typed(self) -> "Axis":
+        """The axis with its values in the type of its parameter (a NODE.PARAM's spec):
+        an integer parameter (a seed) takes integers (4.0 -> 4), and refuses 1.5 before
+        any run; every other parameter floats."""
+        kind = _param_kind(self.param)
+        if kind not in ("int", "int[]"):
+            return Axis(self.param, tuple(float(v) for v in self.values))
+        bad = [v for v in self.values if not float(v).is_integer()]
+        if bad:
+            raise ValueError(f"{self.param} is an integer parameter: {bad[0]:g} is not an "
+                             "integer")
+        return Axis(self.param, tuple(int(v) for v in self.values))
+
+
+def _param_kind(param: str) -> str | None:
+    """The ParamSpec kind of a swept NODE.PARAM (/**.NAME: of the first node table that
+    has it), None for a shortcut or an unknown name (refused later, with run's line)."""
+    from .registry import NODES, specs_of
+    node, _, name = param.partition(".")
+    nodes = list(NODES) if node == "/**" else [node] if node in NODES else []
+    if node == "/**":
+        name = param[len("/**."):]
+    for n in nodes:
+        for spec in specs_of(n):
+            if spec.name == name:
+                return spec.kind
+    return None
 
 
 def ge_p_good_to_bad(rate: float) -> float:
@@ -165,11 +197,26 @@ def _loaded(scenario: str, sets: list[str]):
     return sc
 
 
-def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple) -> None:
+def _check_axes(sc, axes: list[Axis], n_joints: int) -> None:
+    """Refuse a swept parameter that sets a node the scenario does not have (a channel
+    shortcut on a single system), naming the sweep parameter, not a --set."""
+    from .scenario import GLOBAL, ScenarioError
+    for axis in axes:
+        for line in sweep_sets(axis.param, axis.values[0], n_joints):
+            node = line.split(":=", 1)[0].split(".", 1)[0]
+            if not line.startswith(GLOBAL) and node not in sc.nodes:
+                raise ScenarioError(f"sweep parameter '{axis.param}' sets {line.split(':=')[0]}: "
+                                    f"node '{node}' is not part of scenario '{sc.name}' "
+                                    f"(nodes: {', '.join(sc.nodes)})")
+
+
+def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple,
+                 base_sets: list[str] | None = None) -> None:
     """Refuse a point whose parameters the runs would refuse before any run starts, with
     the graph's own check (registry.validate): an unknown NODE.PARAM with the line ``run``
     gives; a value the nodes or the channel's streams refuse (out of range, a jitter wider
-    than the delay) naming the point."""
+    than the delay) naming the point, unless the --set lines alone (``base_sets``, without
+    the swept values) are refused the same way: then the line does not blame the point."""
     from telerehab_channel.config import build_streams
 
     from .bilateral_sim import resolve_bilateral
@@ -190,7 +237,13 @@ def _check_point(scenario: str, sets: list[str], axes: list[Axis], point: tuple)
         else:
             resolve_single(sc)
     except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        if where and base_sets is not None:
+            try:
+                _check_point(scenario, base_sets, [], ())
+            except ValueError as alone:
+                if str(alone) == str(exc):
+                    raise alone from None
+        raise (ValueError(f"{where}: {exc}") if where else exc) from None
 
 
 def beyond_maximum(channel: dict) -> str | None:
@@ -218,6 +271,15 @@ def row_of(record: dict, axes: list[str]) -> SweepRow:
                     by=record["grid"][axes[1]] if len(axes) > 1 else None, record=record)
 
 
+def point_run(job) -> dict:
+    """What a row's result depends on (its record's ``run``; and its ``engine``): the
+    scenario, every --set line of the point and the verdict's bounds. A resumed sweep takes
+    an earlier row only when these are equal."""
+    scenario, sets, _point, xi_bound, lockup, *_ = job
+    return {"scenario": scenario, "sets": list(sets), "xi_bound_deg": xi_bound,
+            "lockup_s": lockup}
+
+
 def _one(job) -> SweepRow:
     """One grid point (a picklable pool task): ``(scenario, sets, point, xi_bound, lockup,
     parameter names, engine, run folder, domain id)``."""
@@ -227,7 +289,7 @@ def _one(job) -> SweepRow:
     r = point_result(sc, scenario, sets, engine, out, domain)
     stable, reason = _classify(r, xi_bound, lockup)
     record = {"grid": dict(zip(names, point)), **record_fields(sc, r, engine),
-              "engine": engine, "stable": stable, "reason": reason}
+              "engine": engine, "stable": stable, "reason": reason, "run": point_run(job)}
     return row_of(record, names)
 
 
@@ -235,12 +297,20 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
               jobs: int = 2, xi_bound_deg: float = 10.0, lockup_s: float = 1.0,
               progress: bool = True, by: Optional[tuple[str, list[float]]] = None,
               pool: str = "local", scheduler: Optional[str] = None,
-              engine: str = "inprocess", runs_dir=None, base_domain: int = 1) -> list[SweepRow]:
+              engine: str = "inprocess", runs_dir=None, base_domain: int = 1,
+              on_row: Optional[Callable[[SweepRow], None]] = None,
+              done: Sequence[SweepRow] = (), on_start: Optional[Callable[[int], None]] = None
+              ) -> list[SweepRow]:
     """One run per value of ``param``, or per point of ``param`` x ``by`` (``(PARAM,
     values)``, a map: rows in the order of grid_points), on the pool ``pool`` (``jobs``
     local processes, or the Dask scheduler at ``scheduler``). ``engine`` ``graph`` runs
     each point as a node graph in ``runs_dir``/NNN on ROS_DOMAIN_ID ``base_domain`` + NNN
-    (wrapping after 232)."""
+    (wrapping after 232).
+
+    Every point is checked before any runs (``on_start(points)`` is told then); each row
+    goes to ``on_row`` as it finishes, in the order they finish. ``done``: the rows of an
+    earlier, interrupted sweep; a point whose ``run`` (point_run) equals one of them is not
+    run again, and an earlier row of no point of this sweep is a ValueError."""
     from pathlib import Path
 
     from .sweep_runs import ENGINES
@@ -248,10 +318,11 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
         raise ValueError(f"unknown sweep engine '{engine}' (use {' or '.join(ENGINES)})")
     if engine == "graph" and runs_dir is None:
         raise ValueError("a graph sweep needs a folder for its runs")
-    axes = [Axis(param, values)] + ([Axis(by[0], by[1])] if by else [])
+    axes = [Axis(param, values).typed()] + ([Axis(by[0], by[1]).typed()] if by else [])
     sc = _loaded(scenario, base_sets)
     n = len(sc.get("master_plant", "joint_names", []) or [None])
     names = [a.param for a in axes]
+    _check_axes(sc, axes, n)
     from .sweep_runs import list_widths
     widths = list_widths(sc, [a.param for a in axes if a.param not in SWEEPS])
     work = [(scenario, list(base_sets) + point_sets(axes, p, n, widths), p, xi_bound_deg, lockup_s,
@@ -259,15 +330,38 @@ def run_sweep(scenario: str, param: str, values: list[float], base_sets: list[st
              1 + (base_domain - 1 + i) % 232 if engine == "graph" else 1)
             for i, p in enumerate(grid_points(axes))]
     for sets, point in ((w[1], w[2]) for w in work):
-        _check_point(scenario, sets, axes, point)
-    rows: list[SweepRow] = []
+        _check_point(scenario, sets, axes, point, list(base_sets))
+    rows: dict[int, SweepRow] = _resumed(work, done)
+    if on_start is not None:
+        on_start(len(work))
+    todo = [i for i in range(len(work)) if i not in rows]
     with open_pool(pool, jobs, scheduler) as workers:
-        it = workers.executor.map(_one, work)
+        futures = {workers.executor.submit(_one, work[i]): i for i in todo}
+        it = as_completed(futures)
         if progress:
             from tqdm import tqdm
-            it = tqdm(it, total=len(work), unit="run",
+            it = tqdm(it, total=len(work), initial=len(rows), unit="run",
                       desc=f"sweep {' x '.join(a.param for a in axes)}")
-        rows.extend(it)
+        for future in it:
+            row = rows[futures[future]] = future.result()
+            if on_row is not None:
+                on_row(row)
+    return [rows[i] for i in range(len(work))]
+
+
+def _resumed(work: list, done: Sequence[SweepRow]) -> dict[int, SweepRow]:
+    """Index -> the earlier row of each point of ``work`` that ``done`` has."""
+    index = {json.dumps([point_run(w), w[6]], sort_keys=True): i for i, w in enumerate(work)}
+    rows = {}
+    for row in done:
+        record = row.record or {}
+        key = json.dumps([record.get("run"), record.get("engine")], sort_keys=True)
+        if key not in index:
+            grid = ", ".join(f"{k} {v:g}" for k, v in record.get("grid", {}).items())
+            raise ValueError(f"--resume: the earlier row {grid or '?'} is not a point of this "
+                             "sweep (another scenario, --set, value, bound or engine): run the "
+                             "sweep that was interrupted, or choose another --out")
+        rows[index[key]] = row
     return rows
 
 
