@@ -66,11 +66,12 @@ def test_without_numba_the_laws_run_interpreted_and_a_run_says_so_once():
     code = ("import sys\nsys.modules['numba'] = None\n"
             "from telerehab_launch.cli import main\n"
             "sys.exit(main(sys.argv[1:]))\n")
-    out = Path(os.environ.get("TMPDIR", "/tmp"))
+    env = {k: v for k, v in os.environ.items() if k != "TELEREHAB_LAWS"}
     res = subprocess.run([sys.executable, "-c", code, "sweep", "qube-single",
                           "master_controller.arii.kp", "8", "--duration", "0.5", "--jobs", "1",
                           "--no-progress"],
-                         capture_output=True, text=True, timeout=600, cwd=out)
+                         capture_output=True, text=True, timeout=600, env=env,
+                         cwd=Path(os.environ.get("TMPDIR", "/tmp")))
     assert res.returncode == 0, res.stderr[-2000:]
     lines = [x for x in res.stderr.splitlines() if "the laws run interpreted" in x]
     assert len(lines) == 1, res.stderr
