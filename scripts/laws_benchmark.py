@@ -23,7 +23,8 @@ PACKAGES = ("telerehab_common", "telerehab_plant", "telerehab_control", "telereh
             "telerehab_channel", "scripts/telerehab_launch")
 
 # The child: one warm-up run, then the engine timed with process_time; with --cores the law
-# objects' per-sample calls are timed too, by core (in the order the engine builds them).
+# objects' per-sample calls are timed too, by core (in the order the engine builds them),
+# less what the timing wrapper costs per call (measured on an empty call first).
 CHILD = r"""
 import json, sys, time
 from collections import defaultdict
@@ -31,22 +32,32 @@ scenario, duration, cores = sys.argv[1], float(sys.argv[2]), sys.argv[3] == "1"
 from telerehab_launch.bilateral_sim import simulate_bilateral
 from telerehab_launch.scenario import load
 from telerehab_launch.simulate import simulate_single
-spent, names = defaultdict(float), {}
+spent, names, calls, overhead = defaultdict(float), {}, defaultdict(int), 0.0
 if cores:
     from telerehab_control.controller import AdaptiveImpedanceController
     from telerehab_control.synthesis import TorqueSynthesis
     from telerehab_plant import plants
     from telerehab_plant.humans import GatedIntegralTherapist
-    def timed(cls, method, core):
-        inner = getattr(cls, method)
+    def wrap(inner, core):
         def wrapper(self, *a, **k):
             t = time.process_time()
             try:
                 return inner(self, *a, **k)
             finally:
-                label = names.setdefault(id(self), core(self))
+                label = names.get(id(self)) or names.setdefault(id(self), core(self))
                 spent[label] += time.process_time() - t
-        setattr(cls, method, wrapper)
+                calls[label] += 1
+        return wrapper
+    def timed(cls, method, core):
+        setattr(cls, method, wrap(getattr(cls, method), core))
+    # what the wrapper itself costs per call (two clock reads), taken off each call below
+    class Probe:
+        pass
+    probe = wrap(lambda self: None, lambda self: "probe")
+    p = Probe()
+    for _ in range(20000):
+        probe(p)
+    overhead = spent.pop("probe") / 20000
     def plant_core(self):
         return "slave plant" if isinstance(self, plants.SlavePlant) else "master plant"
     def controller_core(self):
@@ -65,12 +76,13 @@ def run(seconds):
     return seconds / float(sc.shared.get("period", 0.001))
 
 run(0.2)
-spent.clear(); names.clear()
+spent.clear(); names.clear(); calls.clear()
 t0 = time.process_time()
 steps = run(duration)
 engine = time.process_time() - t0
 print(json.dumps({"engine_us": 1e6 * engine / steps,
-                  "cores_us": {k: 1e6 * v / steps for k, v in sorted(spent.items())}}))
+                  "cores_us": {k: 1e6 * (v - calls[k] * overhead) / steps
+                               for k, v in sorted(spent.items())}}))
 """
 
 
