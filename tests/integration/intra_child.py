@@ -159,7 +159,8 @@ def remote_fed() -> dict:
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                               env=dict(os.environ))
     try:
-        g.spin_until(lambda: len(g.got) == 21, "the writer's samples")
+        # typed and raw are two subscriptions: each gets all 21, not necessarily together
+        g.spin_until(lambda: len(g.got) == 21 and len(g.raw) == 21, "the writer's samples")
         g.spin_until(lambda: TOPIC in g.ex.waited_topics(), "the topic in every wait")
         after = g.ex.waited_topics()
     finally:
