@@ -253,9 +253,7 @@ class AdaptiveImpedanceController:
             windup=_per_joint(np.asarray(limits.torque_max, dtype=float)
                               / np.maximum(np.asarray(gains.ki, dtype=float), 1e-12), n))
         self._integral = compiled.vector(n)          # int r dt
-        n_est = 2 * n * n if isinstance(estimator, RbfEstimator) else len(estimator.names)
         self._work = compiled.matrix(4, n)           # a, b, ff, r
-        self._estimates = compiled.vector(n_est)
         self._out = compiled.vector(7 * n + 4)
         self._rbf = isinstance(estimator, RbfEstimator)
         self._prepare()
@@ -267,7 +265,7 @@ class AdaptiveImpedanceController:
         compiled.prepare(f"the {self.name.upper()} controller", [(control_step, (
             self._rbf, self.const, e.const, e.state.copy(), e.scratch.copy(),
             compiled.vector(2 * n), compiled.vector(n), z, z, z, z, z, z, z, 1e-3, True, False,
-            compiled.matrix(4, n), self._estimates.copy(), compiled.vector(7 * n + 4)))])
+            compiled.matrix(4, n), e.estimates.copy(), compiled.vector(7 * n + 4)))])
 
     def reset(self) -> None:
         for i in range(self.n):
@@ -296,14 +294,12 @@ class AdaptiveImpedanceController:
         control_step(self._rbf, self.const, e.const, e.state, e.scratch, self.impedance.state,
                      self._integral, q, qd, arg(ref.position), arg(ref.velocity),
                      arg(ref.acceleration), arg(tau_p_meas), arg(tau_net), float(dt),
-                     bool(adapt), bool(self.fault), self._work, self._estimates, out)
+                     bool(adapt), bool(self.fault), self._work, e.estimates, out)
         flags = 7 * n
         if out[flags + 1] != FAULT_NONE:
             self.fault = self._fault_text(int(out[flags + 1]), int(out[flags + 2]), q, qd)
         v = np.array(out, dtype=float)
-        estimates = np.array(self._estimates, dtype=float)
-        if isinstance(e, RbfEstimator):
-            e._estimates = estimates.copy()
+        estimates = np.array(e.estimates, dtype=float)
         return ControlStep(v[0:n], v[n:2 * n], v[2 * n:3 * n], v[3 * n:4 * n], v[4 * n:5 * n],
                            v[5 * n:6 * n], v[6 * n:7 * n], bool(out[flags]),
                            bool(out[flags + 3]), estimates, self.fault)

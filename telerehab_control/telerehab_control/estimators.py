@@ -118,6 +118,7 @@ class SlotineLiEstimator:
         self.state = compiled.vector(p)
         self.n_joints = 1 if isinstance(regressor, QubeRegressor) else 2
         self.scratch = compiled.vector(self.n_joints * len(p))
+        self.estimates = compiled.vector(len(p))       # the p^ of the last feedforward
 
     @property
     def p(self) -> np.ndarray:
@@ -130,7 +131,7 @@ class SlotineLiEstimator:
         """Y p^ = M^ a + C^ b, eq. (5.28), per joint (plain floats)."""
         ff = compiled.vector(len(q))
         arii_feedforward(self.const, self.state, self.scratch, *self._args(q, qd, a, b), ff,
-                         compiled.vector(len(self.state)))
+                         self.estimates)
         return [float(x) for x in ff]
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
@@ -267,9 +268,9 @@ class RbfEstimator:
         self.w_m = self.state[:half].reshape(n_joints, n_joints, nodes)
         self.w_c = self.state[half:].reshape(n_joints, n_joints, nodes)
         self.scratch = np.zeros(2 * nodes)
+        self.estimates = np.zeros(2 * n_joints * n_joints)   # [M^, C^] of the last feedforward
         ij = [(i, j) for i in range(n_joints) for j in range(n_joints)]
         self.names = tuple(f"M{i + 1}{j + 1}" for i, j in ij) + tuple(f"C{i + 1}{j + 1}" for i, j in ij)
-        self._estimates = None
 
     def matrices(self, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(M^, C^, phi_M, phi_C) at (q, q'), eq. (6.2)."""
@@ -278,10 +279,9 @@ class RbfEstimator:
         return self.w_m @ phi_m, self.w_c @ phi_c, phi_m, phi_c
 
     def feedforward(self, q, qd, a, b) -> list[float]:
-        ff, est = np.zeros(self.n), np.zeros(2 * self.n * self.n)
+        ff = np.zeros(self.n)
         rbf_feedforward(self.const, self.state, self.scratch, *(np.asarray(x, dtype=float)
-                        for x in (q, qd, a, b)), ff, est)
-        self._estimates = est
+                        for x in (q, qd, a, b)), ff, self.estimates)
         return ff.tolist()
 
     def adapt(self, q, qd, a, b, r, dt: float) -> None:
@@ -291,6 +291,4 @@ class RbfEstimator:
         rbf_adapt(self.const, self.state, self.scratch, q, qd, a, b, r, float(dt))
 
     def values(self) -> np.ndarray:
-        if self._estimates is None:
-            return np.zeros(2 * self.n * self.n)
-        return self._estimates.copy()
+        return self.estimates.copy()

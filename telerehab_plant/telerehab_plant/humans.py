@@ -46,18 +46,9 @@ class KelvinVoigtPatient:
     damping: np.ndarray
     rest: np.ndarray
 
-    def torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Visco-elastic torque of (4.3), arrays in and out."""
-        return np.array(self.torques(np.asarray(q, dtype=float).tolist(),
-                                     np.asarray(qd, dtype=float).tolist()))
-
-    def torques(self, q: list[float], qd: list[float]) -> list[float]:
-        """Visco-elastic torque K_p (q - q_o) + D_p q' of (4.3), per joint on plain floats
-        (the plant's RK4 calls it four times a sample)."""
-        return [kelvin_voigt(k, d, x0, x, v) for k, d, x0, x, v in zip(*self._per_joint, q, qd)]
-
     @cached_property
     def _per_joint(self) -> tuple[list[float], list[float], list[float]]:
+        """K_p, D_p, q_o per joint (the plant's constants; the torque is kelvin_voigt)."""
         return (np.asarray(self.stiffness, dtype=float).tolist(),
                 np.asarray(self.damping, dtype=float).tolist(),
                 np.asarray(self.rest, dtype=float).tolist())
@@ -76,18 +67,6 @@ class PhmiCoupling:
     damping: np.ndarray
     sensor_position: np.ndarray
 
-    def sensor_forces(self, qe, qde, qp, qdp) -> np.ndarray:
-        """Cuff forces of (4.4)-(4.7), arrays in and out."""
-        return np.array(self.forces(*(np.asarray(x, dtype=float).tolist()
-                                      for x in (qe, qde, qp, qdp))))
-
-    def forces(self, qe: list[float], qde: list[float], qp: list[float], qdp: list[float]
-               ) -> list[float]:
-        """Cuff forces F_i = k_i ds_i + d_i ds_i', ds_i = l_si (q_ei - q_pi); (4.4)-(4.7),
-        per cuff on plain floats (the plant's RK4 calls it four times a sample)."""
-        return [cuff_force(kl, dl, a, b, va, vb)
-                for kl, dl, a, b, va, vb in zip(*self._gains, qe, qp, qde, qdp)]
-
     @cached_property
     def _gains(self) -> tuple[list[float], list[float]]:
         """k_i l_si and d_i l_si."""
@@ -98,19 +77,6 @@ class PhmiCoupling:
     @cached_property
     def _lever(self) -> list[float]:
         return np.asarray(self.sensor_position, dtype=float).tolist()
-
-    def joint_torque(self, forces: np.ndarray, q: np.ndarray, l1: float) -> np.ndarray:
-        """Joint torques of (4.16)-(4.18), arrays in and out."""
-        f = np.asarray(forces, dtype=float).tolist()
-        return np.array(self.joint_torques(f, float(q[1]) if len(f) == 2 else 0.0, l1))
-
-    def joint_torques(self, forces: list[float], q2: float, l1: float) -> list[float]:
-        """Joint torques of (4.16)-(4.18) (:func:`cuff_joint_torques`) for a body whose
-        second joint is at q2 (plain floats); one joint: the lever arm of its cuff."""
-        ls = self._lever
-        if len(forces) == 1:
-            return [ls[0] * forces[0]]
-        return list(cuff_joint_torques(ls[0], ls[1], l1, q2, forces[0], forces[1]))
 
 
 @kernel

@@ -66,13 +66,10 @@ class JointLimits:
 
     def stop_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Reaction torque of the end stops (zero inside the range), arrays in and out."""
-        return np.array(self.stop_torques(np.asarray(q, dtype=float).tolist(),
-                                          np.asarray(qd, dtype=float).tolist()))
-
-    def stop_torques(self, q: list[float], qd: list[float]) -> list[float]:
-        """Reaction torque of the end stops per joint, on plain floats (:func:`stop_torque`)."""
-        return [stop_torque(low, high, self.stop_stiffness, self.stop_damping, x, v)
-                for x, v, (low, high) in zip(q, qd, self._range)]
+        return np.array([stop_torque(low, high, self.stop_stiffness, self.stop_damping, x, v)
+                         for x, v, (low, high) in zip(np.asarray(q, dtype=float).tolist(),
+                                                      np.asarray(qd, dtype=float).tolist(),
+                                                      self._range)])
 
 
 @kernel
@@ -295,10 +292,11 @@ class _Plant:
         self._sensed = compiled.vector(2 * self.n_joints)
         scratch = compiled.vector(self.x)
         compiled.prepare(type(self).__name__, [(plant_step, (
-            self.constants(), scratch, compiled.vector(self.n_joints), self._ext,
+            self._constants, scratch, compiled.vector(self.n_joints), self._ext,
             self._torque_max, compiled.vector(self.n_joints), 1e-3, 1, self._work)),
-            (plant_measure, (self.constants(), scratch, self._ext, compiled.vector(self.n_joints),
-                             True, 0.01, compiled.vector(2 * self.n_joints)))])
+            (plant_measure, (self._constants, scratch, self._ext,
+                             compiled.vector(self.n_joints), True, 0.01,
+                             compiled.vector(2 * self.n_joints)))])
 
     def initial_state(self) -> np.ndarray:
         raise NotImplementedError
@@ -418,9 +416,6 @@ class ExoMasterPlant(_Plant):
                            patient_rest=rest, cuff_kl=kl, cuff_dl=dl, lever=self.phmi._lever,
                            friction=self._friction)
 
-    def _cuff_forces(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        return self.phmi.sensor_forces(x[0:2], x[2:4], x[4:6], x[6:8])
 
     def measure(self) -> Measurement:
         x = np.array(self.x, dtype=float)
@@ -470,9 +465,8 @@ class SlavePlant(_Plant):
 
     def _hold(self, tau_t: np.ndarray) -> None:
         self.tau_t = tau_t
-        if hasattr(self, "_ext"):
-            for i, v in enumerate(tau_t.tolist()):
-                self._ext[i] = v
+        for i, v in enumerate(tau_t.tolist()):
+            self._ext[i] = v
 
     def constants(self):
         if self.exo is not None:

@@ -713,8 +713,9 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(argv)
         if args.command in _LAW_COMMANDS:
             from .laws import notice
-            if notice():
-                print(notice(), file=sys.stderr, flush=True)
+            line = notice()
+            if line:
+                print(line, file=sys.stderr, flush=True)
         return args.func(args)
     except KeyboardInterrupt:
         signum = signals.first or signal.SIGINT
