@@ -152,8 +152,9 @@ def pingpong(count: int, domain: int, executor: str = "waitset") -> dict:
 
 
 def graph(scenario: str, duration: float, domain: int, compose: str, mode: str = "lockstep",
-          sets=(), intra: bool = True) -> dict:
-    """One `telerehab run`; its plant statistics, CPU and message counts per sample."""
+          sets=(), intra: bool = True, env: dict | None = None) -> dict:
+    """One `telerehab run` (in ``env``, else this environment); its plant statistics, CPU and
+    message counts per sample."""
     import yaml
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(Path(sys.prefix) / "bin" / "telerehab"), "run", scenario, "--duration", str(duration),
@@ -162,7 +163,7 @@ def graph(scenario: str, duration: float, domain: int, compose: str, mode: str =
                "--set", f"/**.intra_process:={'true' if intra else 'false'}"]
         for s in sets:
             cmd += ["--set", s]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=env)
         if res.returncode != 0:
             lines = [l for l in res.stderr.splitlines() if l.startswith("telerehab: error")]
             return {"stopped": (lines or res.stderr.splitlines()[-1:] or ["?"])[-1]}
@@ -182,6 +183,7 @@ def graph(scenario: str, duration: float, domain: int, compose: str, mode: str =
     out["messages_per_sample"] = sum(counts.get(t, 0) for t in subs) / n
     out["deliveries_per_sample"] = sum(counts.get(t, 0) * k for t, k in subs.items()) / n
     out["cpu_us_per_sample"] = run.get("cpu_us_per_sample", {})
+    out["wakeups_per_sample"] = run.get("wakeups_per_sample", {})
     # the fraction of the plant's samples its controller answered (realtime: a sample the
     # command of which came too late ran on the previous one, zero-order hold)
     out["answered"] = {site: counts.get(f"/{site}/command", 0) / n for site in ("master", "slave")

@@ -6,8 +6,12 @@ synthesis, therapist). ``--baseline DIR`` adds a third form: the engine of anoth
 (e.g. a `git worktree` of the commit before the laws were compiled), run on the same venv.
 
     scripts/laws_benchmark.py [--scenarios S,...] [--duration S] [--pairs N] [--baseline DIR]
+                              [--site]
 
-scripts/benchmark.py --laws runs the same measurement beside its others.
+``--site`` (with ``--baseline``): also the lockstep graph in layout ``site`` (`telerehab run
+--compose site`), this tree and the baseline's in alternating runs, with the CPU per sample
+of each site process from the run's metrics.json. scripts/benchmark.py --laws runs the
+engine measurement beside its others.
 """
 from __future__ import annotations
 
@@ -86,14 +90,19 @@ print(json.dumps({"engine_us": 1e6 * engine / steps,
 """
 
 
-def _child(scenario: str, duration: float, form: str, cores: bool,
-           baseline: Path | None = None) -> dict:
+def _env(form: str, baseline: Path | None) -> dict:
     env = dict(os.environ)
     if form == "baseline":
         env["PYTHONPATH"] = os.pathsep.join(str(baseline / p) for p in PACKAGES)
         env.pop("TELEREHAB_LAWS", None)
     else:
         env["TELEREHAB_LAWS"] = form
+    return env
+
+
+def _child(scenario: str, duration: float, form: str, cores: bool,
+           baseline: Path | None = None) -> dict:
+    env = _env(form, baseline)
     res = subprocess.run([sys.executable, "-c", CHILD, scenario, str(duration),
                           "1" if cores else "0"], env=env, capture_output=True, text=True,
                          timeout=3600)
@@ -115,12 +124,50 @@ def measure(scenarios=SCENARIOS, duration: float = 5.0, pairs: int = 2,
                 runs[form].append(_child(scenario, duration, form, False, baseline)["engine_us"])
         row = {"scenario": scenario, "engine_us": {f: sum(v) / len(v) for f, v in runs.items()},
                "engine_runs_us": runs,
-               "cores_us": {f: _child(scenario, duration, f, True)["cores_us"]
-                            for f in ("compiled", "interpreted")}}
+               "cores_us": {f: _child(scenario, duration, f, True, baseline)["cores_us"]
+                            for f in forms}}
         for f in forms[1:]:
             row[f"compiled_over_{f}"] = row["engine_us"]["compiled"] / row["engine_us"][f]
         rows.append(row)
     return rows
+
+
+def site_graph(scenario: str, duration: float, form: str, baseline: Path | None,
+               domain: int) -> dict:
+    """One lockstep `telerehab run --compose site` of ``form`` (compiled or baseline), by
+    benchmark.graph: its CPU per sample per process and the first joint's xi_max."""
+    import benchmark        # (benchmark imports this module only inside its main)
+    r = benchmark.graph(scenario, duration, domain, "site", env=_env(form, baseline))
+    if "stopped" in r:
+        raise RuntimeError(f"{scenario} site ({form}): {r['stopped']}")
+    return {"cpu_us": r["cpu_us_per_sample"], "xi_max_deg": r["joints"][0]["xi_max_deg"]}
+
+
+def measure_sites(scenarios, duration: float, pairs: int, baseline: Path) -> list[dict]:
+    """Per scenario: the site processes' CPU per sample in the lockstep graph, this tree
+    (compiled) against the baseline, mean of ``pairs`` alternating runs (each run listed)."""
+    domain = 200 + os.getpid() % 30
+    rows = []
+    for scenario in scenarios:
+        runs = {"compiled": [], "baseline": []}
+        for _ in range(pairs):
+            for form in runs:
+                runs[form].append(site_graph(scenario, duration, form, baseline, domain))
+        mean = {form: {p: sum(r["cpu_us"][p] for r in rs) / len(rs) for p in rs[0]["cpu_us"]}
+                for form, rs in runs.items()}
+        rows.append({"scenario": scenario, "cpu_us": mean, "runs": runs})
+    return rows
+
+
+def print_sites(rows: list[dict]) -> None:
+    print("\nLockstep graph, layout site: CPU per sample per process [us], compiled / "
+          "baseline (mean of alternating runs)\n")
+    print("| scenario | process | compiled | baseline | saved |\n|---|---|---|---|---|")
+    for r in rows:
+        c, b = r["cpu_us"]["compiled"], r["cpu_us"]["baseline"]
+        for proc in c:
+            print(f"| {r['scenario']} | {proc} | {c[proc]:.0f} | {b.get(proc, 0):.0f} | "
+                  f"{b.get(proc, 0) - c[proc]:.0f} |")
 
 
 def print_tables(rows: list[dict]) -> None:
@@ -132,12 +179,13 @@ def print_tables(rows: list[dict]) -> None:
     for r in rows:
         print(f"| {r['scenario']} | " + " | ".join(f"{r['engine_us'][f]:.0f}" for f in forms)
               + " | " + " | ".join(f"{r[f'compiled_over_{f}']:.2f}" for f in forms[1:]) + " |")
-    print("\nThe laws' own CPU per sample per core [us], compiled / interpreted\n")
-    print("| scenario | core | compiled | interpreted |\n|---|---|---|---|")
+    print("\nThe laws' own CPU per sample per core [us], " + " / ".join(forms) + "\n")
+    print("| scenario | core | " + " | ".join(forms) + " |\n|---|---" + "|---" * len(forms) + "|")
     for r in rows:
-        c, i = r["cores_us"]["compiled"], r["cores_us"]["interpreted"]
-        for core in sorted(set(c) | set(i)):
-            print(f"| {r['scenario']} | {core} | {c.get(core, 0):.1f} | {i.get(core, 0):.1f} |")
+        cores = r["cores_us"]
+        for core in sorted(set().union(*cores.values())):
+            print(f"| {r['scenario']} | {core} | "
+                  + " | ".join(f"{cores[f].get(core, 0):.1f}" for f in forms) + " |")
 
 
 def main(argv=None) -> int:
@@ -146,13 +194,24 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
     ap.add_argument("--pairs", type=int, default=2, help="alternating runs of each form")
     ap.add_argument("--baseline", type=Path, help="another work tree's engine beside ours")
+    ap.add_argument("--site", action="store_true",
+                    help="also the lockstep graph in layout site against --baseline")
+    ap.add_argument("--site-duration", type=float, default=10.0,
+                    help="simulated seconds per graph run of --site")
     ap.add_argument("--json", type=Path, help="also write the rows to this file")
     args = ap.parse_args(argv)
-    rows = measure([s for s in args.scenarios.split(",") if s], args.duration, args.pairs,
-                   args.baseline.resolve() if args.baseline else None)
-    print_tables(rows)
+    if args.site and not args.baseline:
+        ap.error("--site needs --baseline DIR")
+    scenarios = [s for s in args.scenarios.split(",") if s]
+    baseline = args.baseline.resolve() if args.baseline else None
+    out = {"engine": measure(scenarios, args.duration, args.pairs, baseline)}
+    print_tables(out["engine"])
+    if args.site:
+        out["site"] = measure_sites([s for s in scenarios if s.endswith("-tele")],
+                                    args.site_duration, args.pairs, baseline)
+        print_sites(out["site"])
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
+        args.json.write_text(json.dumps(out, indent=1))
     return 0
 
 

@@ -156,9 +156,13 @@ class ChannelCore:
         out: list[Emit] = []
         for stamp, parts in resolved:
             item = None
-            missing = [key for key, v in zip(self.parts, parts) if v is MISSING]
-            if missing:
-                what = missing[0]
+            missing = None
+            for key, v in zip(self.parts, parts):
+                if v is MISSING:
+                    missing = key
+                    break
+            if missing is not None:
+                what = missing
                 text = f"no {self.topics[what]} for stamp {stamp} ns"
                 if self.lockstep:
                     self._bad("master sample", text)
@@ -181,12 +185,14 @@ class ChannelCore:
 
     def _future(self, topic: str, ns: int) -> bool:
         """A stamp far ahead of this node's clock is refused (never becomes the newest)."""
+        now, horizon = self.host.now_ns(), int(self.p["future_horizon"] * 1e9)
+        if ns <= now + horizon:
+            return False
         try:
-            future_stamp(ns, self.host.now_ns(), int(self.p["future_horizon"] * 1e9), topic)
+            future_stamp(ns, now, horizon, topic)
         except InputError as exc:
             self._bad(topic, exc)
-            return True
-        return False
+        return True
 
     def _input(self, prefix: str, ns: int, item) -> list[Emit]:
         if prefix in self.done or self._future(f"{prefix} input", ns):

@@ -24,6 +24,7 @@ from telerehab_common.ros.diagnostics import publish_diagnostics
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
+from telerehab_common.ros.sample_loop import sample_loop_of
 from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.spec import ParamError
 from telerehab_msgs.msg import ChannelStats as ChannelStatsMsg
@@ -73,8 +74,12 @@ class ChannelNode(Node):
             return
         emits = self.core.start(stamp_ns(msg.stamp))
         if not self.lockstep:
-            self.release_timer = self.create_timer(self.p["tick_period"], self.on_tick,
-                                                   clock=self.steady)
+            loop = sample_loop_of(self)
+            if loop is not None:    # the process's loop: what is due, at each of its samples
+                loop.add_per_sample(self.on_sample)
+            else:
+                self.release_timer = self.create_timer(self.p["tick_period"], self.on_tick,
+                                                       clock=self.steady)
             self.create_timer(self.p["stats_period"], self.on_stats_timer, clock=self.steady)
         self._emit(emits)
 
@@ -130,6 +135,12 @@ class ChannelNode(Node):
             self._emit(self.core.tick(now))    # arms the timer again unless the run is over
         if self.finished:
             self.release_timer.cancel()
+
+    def on_sample(self) -> None:
+        """Realtime on the process's SampleLoop: release what is due now, before the plant's
+        sample (a sample that arrived by its deadline is used in it)."""
+        if not self.finished:
+            self._emit(self.core.tick(self.get_clock().now().nanoseconds))
 
     def on_stats_timer(self) -> None:
         if self.finished:

@@ -149,10 +149,16 @@ def pack(offsets, size: int, **values) -> Sequence[float]:
     return vector(out)
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def arg(values) -> Sequence[float]:
     """A per-sample input handed to a kernel (a measurement, a command): a float64 array
     (no copy when it is one) when compiled, a list of floats when interpreted."""
     if _COMPILED:
+        if (values.__class__ is np.ndarray and values.dtype is _FLOAT64
+                and values.flags.c_contiguous):
+            return values                   # the common case, without a numpy call
         return np.ascontiguousarray(values, dtype=np.float64)
     if isinstance(values, list):
         return values

@@ -42,7 +42,8 @@ from typing import Callable, Iterable, Union
 
 from .process import die_with_parent, limit_rttime, set_normal_scheduler
 
-__all__ = ["HostGuard", "CpuShareWindow", "ProcStat", "read_proc_stat", "guard_priority"]
+__all__ = ["HostGuard", "CpuShareWindow", "ProcStat", "read_proc_stat", "guard_priority",
+           "main_thread_wakeups"]
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _REALTIME = {getattr(os, "SCHED_FIFO", 1), getattr(os, "SCHED_RR", 2)}
@@ -84,6 +85,20 @@ def read_proc_stat(pid: int, tid: int | None = None) -> ProcStat | None:
                         policy=int(rest[38]))
     except (OSError, ValueError, IndexError):
         return None
+
+
+def main_thread_wakeups(pid: int) -> int | None:
+    """How often the main thread of process ``pid`` has blocked and been woken so far: the
+    kernel's ``voluntary_ctxt_switches`` of /proc/<pid>/task/<pid>/status (a sleep, a wait
+    or a blocking read that gave the CPU up); None when the process is gone. Never raises."""
+    try:
+        with open(f"/proc/{int(pid)}/task/{int(pid)}/status", "rb") as f:
+            for line in f:
+                if line.startswith(b"voluntary_ctxt_switches:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 class CpuShareWindow:

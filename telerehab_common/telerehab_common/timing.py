@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -21,21 +21,24 @@ class SampleGrid:
 
     epoch_ns: int
     period_ns: int
+    # derived once (every core reads them several times a sample)
+    period: float = field(init=False, repr=False, compare=False)    # seconds
+    _origin: int = field(init=False, repr=False, compare=False)     # epoch - period / 2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "period", self.period_ns * 1e-9)
+        object.__setattr__(self, "_origin", self.epoch_ns - self.period_ns // 2)
 
     @classmethod
     def of(cls, epoch_ns: int, period_s: float) -> "SampleGrid":
         return cls(int(epoch_ns), int(round(period_s * 1e9)))
-
-    @property
-    def period(self) -> float:
-        return self.period_ns * 1e-9
 
     def stamp(self, k: int) -> int:
         return self.epoch_ns + k * self.period_ns
 
     def tick(self, stamp_ns: int) -> int:
         """Nearest sample index of a stamp."""
-        return (stamp_ns - self.epoch_ns + self.period_ns // 2) // self.period_ns
+        return (stamp_ns - self._origin) // self.period_ns
 
     def time(self, k: int) -> float:
         """t_k of sample k in seconds since the epoch."""

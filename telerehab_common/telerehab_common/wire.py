@@ -1,11 +1,9 @@
 """The wire codec: ROS 2 messages to and from their CDR bytes with ``struct``, no rclpy.
 
-ROS 2 carries a message as CDR (little-endian XCDR1, encapsulation ``00 01 00 00``): every
-primitive aligned to its size (8 at most) from the end of the 4-byte encapsulation header, a
-string as its uint32 length with the terminating NUL then its bytes, a sequence as its
-uint32 count then its elements. rclpy's ``serialize_message`` / ``deserialize_message`` go
-through the C type support and build every field through the message's Python setters:
-18-39 us per loop message here against a few microseconds for ``struct`` (docs/results.md
+ROS 2 carries a message as CDR (its layout, alignment, primitives, strings and sequences:
+telerehab_common.cdr, the layer this codec shares with the bag's field reader). rclpy's
+``serialize_message`` / ``deserialize_message`` go through the C type support and build
+every field through the message's Python setters: 18-39 us per loop message here against a few microseconds for ``struct`` (docs/results.md
 "Speed"). A :class:`Codec` is compiled once per message class from its ``SLOT_TYPES`` (the
 rosidl definitions every generated Python message carries) into two straight-line functions,
 so that a per-sample message costs a handful of ``pack``/``unpack_from`` calls.
@@ -31,23 +29,13 @@ import sys
 from array import array
 from typing import Any, Callable
 
+from .cdr import (ENCAPSULATION, WRITE_ENV, Source, primitive, read_count, read_items,
+                  read_primitive, read_string, write_align, write_count, write_string)
+
 __all__ = ["Codec", "CodecError", "TopicLayout", "codec_for", "ENCAPSULATION", "maker",
            "stamped_header", "stamp_time"]
 
-ENCAPSULATION = b"\x00\x01\x00\x00"          # CDR, little endian, XCDR1 (what Fast DDS writes)
 _LITTLE = sys.byteorder == "little"
-
-# rosidl basic type -> (struct code, size, array typecode or None)
-_BASIC = {
-    "boolean": ("?", 1, None), "octet": ("B", 1, None), "char": ("B", 1, None),
-    "uint8": ("B", 1, "B"), "int8": ("b", 1, "b"),
-    "uint16": ("H", 2, "H"), "int16": ("h", 2, "h"),
-    "uint32": ("I", 4, "I"), "int32": ("i", 4, "i"),
-    "uint64": ("Q", 8, "Q"), "int64": ("q", 8, "q"),
-    "float": ("f", 4, "f"), "double": ("d", 8, "d"),
-}
-if array("I").itemsize != 4 or array("q").itemsize != 8:      # pragma: no cover
-    raise ImportError("telerehab_common.wire needs 4-byte 'I' and 8-byte 'q' arrays")
 
 
 class CodecError(ValueError):
@@ -58,27 +46,9 @@ class CodecError(ValueError):
         self.reason = reason
 
 
-class _Gen:
-    """Source of one encode or decode function, built field by field."""
-
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-        self.al4 = True          # encoding: the offset is known to be a multiple of 4
-        self.env: dict[str, Any] = {"struct": struct, "array": array, "CodecError": CodecError,
-                                    "NEW": object.__new__}
-        self.n = 0
-
-    def var(self, stem: str = "v") -> str:
-        self.n += 1
-        return f"{stem}{self.n}"
-
-    def const(self, value, stem: str = "K") -> str:
-        name = self.var(stem)
-        self.env[name] = value
-        return name
-
-    def emit(self, indent: int, line: str) -> None:
-        self.lines.append("    " * indent + line)
+def _source() -> Source:
+    """The source of one generated function (cdr.Source) with the codec's names."""
+    return Source(struct=struct, CodecError=CodecError, NEW=object.__new__)
 
 
 def _message_class(t) -> type:
@@ -99,37 +69,26 @@ def _kind(t) -> str:
 
 
 # -- encoding ------------------------------------------------------------------------------
-# The generator tracks whether the offset is a multiple of 4 where that is known without
-# running (g.al4): after 4- and 8-byte values that started so, and after sequences of them;
-# an alignment to 4 that is known costs no code.
-def _enc_align(g: _Gen, ind: int, size: int) -> None:
-    if size == 1 or (size == 4 and g.al4):
-        return
-    if size == 2 and g.al4:
-        return
-    g.emit(ind, f"r = (len(b) - 4) & {size - 1}")
-    g.emit(ind, f"if r: b += Z[{size} - r]")
-    g.al4 = size >= 4
+def _block(t) -> str | None:
+    """The array typecode of a sequence or array of ``t`` coded as one block (a primitive
+    with one, on a little-endian host), else None (item by item)."""
+    return primitive(t.typename).typecode if _kind(t) == "basic" and _LITTLE else None
 
 
-def _enc_value(g: _Gen, ind: int, t, expr: str, path: str) -> None:
+def _enc_value(g: Source, ind: int, t, expr: str, path: str) -> None:
     kind = _kind(t)
     if kind == "basic":
-        code, size, _ = _BASIC[t.typename]
-        _enc_align(g, ind, size)
-        s = g.const(struct.Struct("<" + code), "S")
+        p = primitive(t.typename)
+        write_align(g, ind, p.size)
+        s = g.const(p.struct, "S")
         if t.typename in ("octet", "char"):
             g.emit(ind, f"x = {expr}")
             g.emit(ind, f"b += {s}.pack(x[0] if isinstance(x, (bytes, bytearray)) else (ord(x) if isinstance(x, str) else x))")
         else:
             g.emit(ind, f"b += {s}.pack({expr})")
-        g.al4 = g.al4 and size >= 4
+        g.al4 = g.al4 and p.size >= 4
     elif kind == "string":
-        x = g.var("s")
-        _enc_align(g, ind, 4)
-        g.emit(ind, f"{x} = {expr}.encode()")
-        g.emit(ind, f"b += U32.pack(len({x}) + 1); b += {x}; b += NUL")
-        g.al4 = False
+        write_string(g, ind, expr)
     elif kind == "nested":
         x = g.var("m")
         g.emit(ind, f"{x} = {expr}")
@@ -139,17 +98,17 @@ def _enc_value(g: _Gen, ind: int, t, expr: str, path: str) -> None:
         x = g.var("q")
         g.emit(ind, f"{x} = {expr}")
         if kind == "seq":
-            _enc_align(g, ind, 4)
-            g.emit(ind, f"b += U32.pack(len({x}))")
+            write_count(g, ind, x)
         else:
             g.emit(ind, f"if len({x}) != {t.size}: raise CodecError('{path}: {{}} values, "
                         f"the array has {t.size}'.format(len({x})))")
         vt = t.value_type
-        if _kind(vt) == "basic" and _BASIC[vt.typename][2] is not None and _LITTLE:
-            code, size, tc = _BASIC[vt.typename]
+        tc = _block(vt)
+        if tc is not None:
+            size = primitive(vt.typename).size
             before = g.al4
             g.emit(ind, f"if len({x}):")
-            _enc_align(g, ind + 1, size)
+            write_align(g, ind + 1, size)
             g.emit(ind + 1, f"b += ({x} if isinstance({x}, array) and {x}.typecode == '{tc}' "
                             f"else array('{tc}', {x})).tobytes()")
             g.al4 = before and size >= 4     # empty or not, still a multiple of 4
@@ -164,38 +123,18 @@ def _enc_value(g: _Gen, ind: int, t, expr: str, path: str) -> None:
 
 
 # -- decoding ------------------------------------------------------------------------------
-def _dec_align(g: _Gen, ind: int, size: int) -> None:
-    if size > 1:
-        g.emit(ind, f"r = (o - 4) & {size - 1}")
-        g.emit(ind, f"if r: o += {size} - r")
-
-
-def _dec_count(g: _Gen, ind: int, path: str) -> str:
-    n = g.var("n")
-    _dec_align(g, ind, 4)
-    g.emit(ind, f"{n}, = U32.unpack_from(d, o); o += 4")
-    g.emit(ind, f"if {n} > L: raise CodecError('{path}: length {{}} past the end'.format({n}))")
-    return n
-
-
-def _dec_value(g: _Gen, ind: int, t, path: str, shape: bool) -> str:
+def _dec_value(g: Source, ind: int, t, path: str, shape: bool) -> str:
     """Emit code that decodes one value; returns the expression holding it (a variable)."""
     kind = _kind(t)
     out = g.var("x")
     if kind == "basic":
-        code, size, _ = _BASIC[t.typename]
-        _dec_align(g, ind, size)
-        s = g.const(struct.Struct("<" + code), "S")
-        g.emit(ind, f"{out}, = {s}.unpack_from(d, o); o += {size}")
+        read_primitive(g, ind, primitive(t.typename), out)
         if t.typename == "octet":
             g.emit(ind, f"{out} = bytes(({out},))")
         elif t.typename == "char":
             g.emit(ind, f"{out} = chr({out})")
     elif kind == "string":
-        n = _dec_count(g, ind, path)
-        g.emit(ind, f"if {n} == 0 or o + {n} > L or d[o + {n} - 1] != 0: "
-                    f"raise CodecError('{path}: string not terminated within the message')")
-        g.emit(ind, f"{out} = str(d[o:o + {n} - 1], 'utf-8'); o += {n}")
+        read_string(g, ind, out, path)
         if hasattr(t, "maximum_size"):
             g.emit(ind, f"if len({out}) > {t.maximum_size}: raise CodecError('{path}: string "
                         f"longer than {t.maximum_size}')")
@@ -206,7 +145,7 @@ def _dec_value(g: _Gen, ind: int, t, path: str, shape: bool) -> str:
         _dec_construct(g, ind, cls, out, parts)
     elif kind in ("seq", "array"):
         if kind == "seq":
-            n = _dec_count(g, ind, path)
+            n = read_count(g, ind, path)
             if shape:
                 g.emit(ind, f"shape.append({n})")
             if hasattr(t, "maximum_size"):
@@ -215,14 +154,11 @@ def _dec_value(g: _Gen, ind: int, t, path: str, shape: bool) -> str:
         else:
             n = g.const(t.size, "N")
         vt = t.value_type
-        if _kind(vt) == "basic" and _BASIC[vt.typename][2] is not None and _LITTLE:
-            code, size, tc = _BASIC[vt.typename]
+        tc = _block(vt)
+        if tc is not None:
+            p = primitive(vt.typename)
             g.emit(ind, f"{out} = array('{tc}')")
-            g.emit(ind, f"if {n}:")
-            _dec_align(g, ind + 1, size)
-            g.emit(ind + 1, f"if o + {size} * {n} > L: raise CodecError('{path}: {{}} values "
-                            f"past the end'.format({n}))")
-            g.emit(ind + 1, f"{out}.frombytes(d[o:o + {size} * {n}]); o += {size} * {n}")
+            read_items(g, ind, n, p, f"{out}.frombytes(d[o:o + {p.size} * {n}])", path)
             if kind == "array":
                 g.emit(ind, f"{out} = {out}.tolist()")
         else:
@@ -235,7 +171,7 @@ def _dec_value(g: _Gen, ind: int, t, path: str, shape: bool) -> str:
     return out
 
 
-def _dec_construct(g: _Gen, ind: int, cls, out: str, parts) -> None:
+def _dec_construct(g: Source, ind: int, cls, out: str, parts) -> None:
     """Emit the construction of ``cls`` from decoded ``parts`` [(field, variable)].
 
     A generated message's ``__init__`` builds a default for every field it is then given
@@ -271,16 +207,14 @@ class Codec:
 
     @staticmethod
     def _compile_encode(cls) -> Callable[[Any], bytes]:
-        g = _Gen()
-        g.env.update(U32=struct.Struct("<I"), NUL=b"\x00", Z=[b"\x00" * i for i in range(9)],
-                     ENC=ENCAPSULATION)
+        g = _source()
+        g.env.update(WRITE_ENV)
         g.emit(0, "def encode(m):")
         g.emit(1, "b = bytearray(ENC)")
         for name, t in _fields(cls):
             _enc_value(g, 1, t, f"m.{name}", name)
         g.emit(1, "return bytes(b)")
-        exec(compile("\n".join(g.lines), f"<wire encode {cls.__name__}>", "exec"), g.env)
-        inner = g.env["encode"]
+        inner = g.function("encode", f"<wire encode {cls.__name__}>")
 
         def encode(msg) -> bytes:
             try:
@@ -294,15 +228,13 @@ class Codec:
 
     @staticmethod
     def _compile_decode(cls):
-        g = _Gen()
-        g.env.update(U32=struct.Struct("<I"))
+        g = _source()
         g.emit(0, "def decode(d, shape):")
         g.emit(1, "L = len(d); o = 4")
         parts = [(name, _dec_value(g, 1, t, name, True)) for name, t in _fields(cls)]
         _dec_construct(g, 1, cls, "msg", parts)
         g.emit(1, "return msg, o")
-        exec(compile("\n".join(g.lines), f"<wire decode {cls.__name__}>", "exec"), g.env)
-        return g.env["decode"]
+        return g.function("decode", f"<wire decode {cls.__name__}>")
 
     def decode_shaped(self, data) -> tuple[Any, tuple]:
         if len(data) < 4 or data[:2] != ENCAPSULATION[:2]:
@@ -390,7 +322,7 @@ class TopicLayout:
 
 
 # -- building messages -----------------------------------------------------------------------
-def _default_expr(g: _Gen, t) -> str:
+def _default_expr(g: Source, t) -> str:
     """An expression for a fresh default value of a field of rosidl type ``t``."""
     kind = _kind(t)
     if kind == "basic":
@@ -400,8 +332,8 @@ def _default_expr(g: _Gen, t) -> str:
         return "''"
     if kind == "nested":
         return f"{g.const(maker(_message_class(t)), 'MK')}()"
-    if kind == "seq" and _kind(t.value_type) == "basic" and _BASIC[t.value_type.typename][2]:
-        return f"array('{_BASIC[t.value_type.typename][2]}')"
+    if kind == "seq" and _kind(t.value_type) == "basic" and primitive(t.value_type.typename).typecode:
+        return f"array('{primitive(t.value_type.typename).typecode}')"
     if kind == "seq":
         return "[]"
     raise TypeError(kind)
@@ -428,15 +360,14 @@ def maker(cls: type) -> Callable[..., Any]:
             for n, t in fields)):
         _MAKERS[cls] = cls
         return cls
-    g = _Gen()
-    g.env.update(NEW=object.__new__, N=object(), C=cls, CF=bool(cls()._check_fields),
-                 ARRAY=array)
+    g = _source()
+    g.env.update(N=object(), C=cls, CF=bool(cls()._check_fields), ARRAY=array)
     params = ", ".join(f"{n}=N" for n, _ in fields)
     g.emit(0, f"def make({params}):")
     g.emit(1, "m = NEW(C); m._check_fields = CF")
     for n, t in fields:
         default = _default_expr(g, t)
-        tc = (_BASIC[t.value_type.typename][2] if _kind(t) == "seq"
+        tc = (primitive(t.value_type.typename).typecode if _kind(t) == "seq"
               and _kind(t.value_type) == "basic" else None)
         if tc:
             g.emit(1, f"m._{n} = {default} if {n} is N else ({n} if type({n}) is ARRAY and "
@@ -444,8 +375,7 @@ def maker(cls: type) -> Callable[..., Any]:
         else:
             g.emit(1, f"m._{n} = {default} if {n} is N else {n}")
     g.emit(1, "return m")
-    exec(compile("\n".join(g.lines), f"<wire make {cls.__name__}>", "exec"), g.env)
-    _MAKERS[cls] = g.env["make"]
+    _MAKERS[cls] = g.function("make", f"<wire make {cls.__name__}>")
     return _MAKERS[cls]
 
 

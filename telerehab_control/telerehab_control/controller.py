@@ -40,7 +40,7 @@ def tau_net_of(source: str, tau_p, from_topic=None):
     zero (the slave tracks the delayed master motion stiffly)."""
     if source == "topic":
         return from_topic
-    return tau_p if source == "patient" else np.zeros_like(tau_p)
+    return tau_p if source == "patient" else np.zeros(np.shape(tau_p))
 
 
 @dataclass(frozen=True)

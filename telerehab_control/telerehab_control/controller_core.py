@@ -60,6 +60,9 @@ class ControllerCore:
         self.lockstep = values["mode"] == "lockstep"
         self.source = values["tau_net_source"]
         self.slave = values["site"] == "slave"
+        # what a sample waits for, fixed by the mode and the source
+        self._waits_tau_net = self.source == "topic" and self.lockstep
+        self._any_ref = self.slave and not self.lockstep     # the newest motion serves
         self.grid: SampleGrid | None = None
         self.states: dict[int, tuple] = {}
         self.torques: dict[int, np.ndarray | None] = {}
@@ -103,7 +106,8 @@ class ControllerCore:
         if isinstance(q, InputError):
             return [ControlOutput(ns, None, None, None, self._bad("joint state", q))]
         self.states[ns] = (q, qd)
-        self._prune_realtime(ns)
+        if not self.lockstep:
+            self._prune_realtime(ns)
         return self.try_step()
 
     def human_torque(self, ns: int, tau: np.ndarray | InputError) -> list[ControlOutput]:
@@ -111,7 +115,8 @@ class ControllerCore:
             self._bad("human torque", tau)
             tau = None
         self.torques[ns] = tau
-        self._prune_realtime(ns)
+        if not self.lockstep:
+            self._prune_realtime(ns)
         return self.try_step()
 
     def site_motion(self, ns: int, ref: Sample | InputError | None) -> list[ControlOutput]:
@@ -139,31 +144,29 @@ class ControllerCore:
         return self.try_step()
 
     # -- the control step -------------------------------------------------------
-    def _has_ref(self, ns: int) -> bool:
-        return ns in self.refs or (self.slave and not self.lockstep)
-
-    def _has_inputs(self, ns: int) -> bool:
-        return ns in self.torques and (self.source != "topic" or not self.lockstep
-                                       or ns in self.tau_nets)
-
     def try_step(self) -> list[ControlOutput]:
         out: list[ControlOutput] = []
         if self.grid is None:
             return out
         if not self.lockstep:
             # realtime: only the newest complete sample matters; older ones are stale
-            ready = [ns for ns in self.states if self._has_inputs(ns) and self._has_ref(ns)]
+            ready = [ns for ns in self.states if ns in self.torques
+                     and (not self._waits_tau_net or ns in self.tau_nets)
+                     and (self._any_ref or ns in self.refs)]
             if ready:
                 newest = max(ready)
                 for ns in [x for x in self.states if x < newest]:
                     self.states.pop(ns)
                     self.torques.pop(ns, None)
-        for ns in sorted(self.states):
-            if self._stale(ns):
+        states, grid = self.states, self.grid
+        for ns in sorted(states) if len(states) > 1 else list(states):
+            k = grid.tick(ns)
+            if 0 <= self.last_k and k <= self.last_k:
+                self._stale(ns, k)
                 continue
-            if not self._has_inputs(ns):
-                break
-            if not self._has_ref(ns):
+            if ns not in self.torques or (self._waits_tau_net and ns not in self.tau_nets):
+                break               # its inputs are not all in
+            if not (self._any_ref or ns in self.refs):
                 if self._ref_passed(ns):
                     why = self._bad("sample", InputError(f"no reference for stamp {ns} ns"))
                     self.states.pop(ns)
@@ -172,10 +175,12 @@ class ControllerCore:
                     out.append(ControlOutput(ns, None, None, None, why))
                     continue
                 break
-            step = self._step(ns)
+            step = self._step(ns, k)
             if step is not None:
                 out.append(step)
-        self._prune()
+        if len(states) > _MAX_PENDING or (
+                self.last_k >= 0 and (len(self.torques) > 2 or len(self.tau_nets) > 2)):
+            self._prune()
         return out
 
     def _ref_passed(self, ns: int) -> bool:
@@ -187,19 +192,15 @@ class ControllerCore:
         later = [x for x in self.refs if x > cut]
         return bool(later) and min(later) > ns
 
-    def _stale(self, ns: int) -> bool:
-        """A state of a sample at or before the last one stepped is refused (logged, no
-        command) as soon as it comes, whether its other parts came or not: its torque may
-        have been pruned already (_prune), and in lockstep a stale state waiting for it
-        would hold every later sample behind it."""
-        k = self.grid.tick(ns)
-        if self.last_k < 0 or k > self.last_k:
-            return False
+    def _stale(self, ns: int, k: int) -> None:
+        """The state of sample ``ns`` (index ``k``), at or before the last one stepped, is
+        refused (logged, no command) as soon as it comes, whether its other parts came or
+        not: its torque may have been pruned already (_prune), and in lockstep a stale
+        state waiting for it would hold every later sample behind it."""
         self.states.pop(ns)
         for pending in (self.torques, self.tau_nets, self.refs):
             pending.pop(ns, None)
         self._bad("sample", InputError(f"stale or repeated stamp (sample {k} after {self.last_k})"))
-        return True
 
     def _prune(self) -> None:
         if len(self.states) > _MAX_PENDING:
@@ -211,16 +212,17 @@ class ControllerCore:
                 for ns in [x for x in pending if x <= cut]:
                     pending.pop(ns)
 
-    def _step(self, ns: int) -> ControlOutput | None:
+    def _step(self, ns: int, k: int) -> ControlOutput | None:
         q, qd = self.states.pop(ns)
         tau_p = self.torques.pop(ns)
         ref = self.refs.pop(ns) if self.lockstep or not self.slave else self._realtime_ref()
-        k = self.grid.tick(ns)
-        try:      # a future sample taken as the newest would make every real one stale
-            future_stamp(ns, self.host.now_ns(), FUTURE_HORIZON_NS, "sample")
-        except InputError as exc:
-            self._bad("sample", exc)
-            return None
+        now = self.host.now_ns()
+        if ns > now + FUTURE_HORIZON_NS:
+            try:      # a future sample taken as the newest would make every real one stale
+                future_stamp(ns, now, FUTURE_HORIZON_NS, "sample")
+            except InputError as exc:
+                self._bad("sample", exc)
+                return None
         topic = None
         if self.source == "topic":
             topic = self.tau_nets.pop(ns, None) if self.lockstep else self.latest_tau_net

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,7 +30,7 @@ class JointProfile:
     step_interval: float = 8.5
     step_ramp: float = 4.0
 
-    @property
+    @cached_property
     def oscillation_stop(self) -> float:
         """End of the last whole period inside [0, oscillation_end] (q_d at its trough)."""
         period = 2.0 * math.pi / self.frequency
@@ -83,5 +84,6 @@ class Trajectory:
         return q, qd, qdd
 
     def sample(self, t: float) -> Sample:
-        values = np.array([self._joint(p, t) for p in self.profiles])
-        return Sample(values[:, 0].copy(), values[:, 1].copy(), values[:, 2].copy())
+        q, qd, qdd = zip(*[self._joint(p, t) for p in self.profiles])
+        return Sample(np.array(q, dtype=float), np.array(qd, dtype=float),
+                      np.array(qdd, dtype=float))

@@ -31,6 +31,9 @@ class SynthesisCore:
         self.p, self.law, self.host = values, law, host
         self.n = len(values["joint_names"])
         self.start_s = joint_vector(values, "bilateral_start", self.n)
+        self._all_started_s = float(np.max(self.start_s))      # region E on every joint
+        self._none_started_s = float(np.min(self.start_s))
+        self._no_refl = np.zeros(self.n)          # read only (the synthesis' input)
         self.lockstep = values["mode"] == "lockstep"
         self.grid: SampleGrid | None = None
         self.tau_p: dict[int, np.ndarray | None] = {}
@@ -111,5 +114,9 @@ class SynthesisCore:
         if tau_p is None:
             out.append((ns, np.zeros(self.n)))
             return
-        refl = np.where(self.grid.time(k) >= self.start_s, refl, 0.0)   # region E only
+        t = self.grid.time(k)
+        if t < self._none_started_s:
+            refl = self._no_refl                             # region E only
+        elif t < self._all_started_s:
+            refl = np.where(t >= self.start_s, refl, 0.0)
         out.append((ns, self.law.update(tau_p, refl, dt)))

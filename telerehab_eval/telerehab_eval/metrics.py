@@ -46,35 +46,52 @@ def longest_run_s(flags, period: float) -> float:
     return longest * period
 
 
-def impedance_error(q: np.ndarray, q_imp: np.ndarray) -> np.ndarray:
-    """xi~ = q - q_d,imp, eq. (5.13)."""
-    return np.asarray(q, dtype=float) - np.asarray(q_imp, dtype=float)
+def impedance_error(q, q_imp) -> list[float]:
+    """xi~ = q - q_d,imp, eq. (5.13), per joint (plain floats: it runs every sample)."""
+    return [a - b for a, b in zip(_floats(q), _floats(q_imp))]
+
+
+def _floats(x) -> list[float]:
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+
+
+def _max(m: float, x: float) -> float:
+    """np.maximum of two floats (NaN wins), without a numpy call."""
+    return x if (x > m or x != x) else m
+
+
+def _min(m: float, x: float) -> float:
+    """np.minimum of two floats (NaN wins)."""
+    return x if (x < m or x != x) else m
 
 
 class TrackingScore:
     """xi~_max = max |xi~| (4.24) and xi~_RMSE = sqrt(mean xi~^2) (4.23) per joint.
 
     Fed one sample at a time with the measured position q and the controller's q_d,imp of
-    the same stamp; also tracks the range of q_d,imp.
+    the same stamp; also tracks the range of q_d,imp. O(1) per sample, plain floats.
     """
 
     def __init__(self, names: list[str]):
         self.names = list(names)
         n = len(self.names)
         self.count = 0
-        self.sum_sq = np.zeros(n)
-        self.abs_max = np.zeros(n)
-        self.imp_max = np.full(n, -np.inf)
-        self.imp_min = np.full(n, np.inf)
+        self.sum_sq = [0.0] * n
+        self.abs_max = [0.0] * n
+        self.imp_max = [-math.inf] * n
+        self.imp_min = [math.inf] * n
 
-    def update(self, q, q_imp) -> np.ndarray:
+    def update(self, q, q_imp) -> list[float]:
         """Add one sample; returns its xi~ (5.13)."""
-        xi = impedance_error(q, q_imp)
+        imp = _floats(q_imp)
+        xi = impedance_error(q, imp)
         self.count += 1
-        self.sum_sq += xi * xi
-        self.abs_max = np.maximum(self.abs_max, np.abs(xi))
-        self.imp_max = np.maximum(self.imp_max, q_imp)
-        self.imp_min = np.minimum(self.imp_min, q_imp)
+        sum_sq, abs_max, imp_max, imp_min = self.sum_sq, self.abs_max, self.imp_max, self.imp_min
+        for i, x in enumerate(xi):
+            sum_sq[i] += x * x
+            abs_max[i] = _max(abs_max[i], abs(x))
+            imp_max[i] = _max(imp_max[i], imp[i])
+            imp_min[i] = _min(imp_min[i], imp[i])
         return xi
 
     def result(self) -> list[JointMetrics]:
@@ -107,15 +124,17 @@ class TelepresenceScore:
         if self.e_start.shape != (n,):
             raise ValueError(f"region_e_start: expected {n} values")
         self.threshold = threshold_rad
-        self.q_imp_at_e = np.full(n, np.nan)
-        self.f_start = np.full(n, np.nan)
-        self.count = np.zeros(n, dtype=int)
-        self.sum_sq = np.zeros(n)
-        self.abs_max = np.zeros(n)
+        self.q_imp_at_e = [math.nan] * n
+        self.f_start = [math.nan] * n
+        self.count = [0] * n
+        self.sum_sq = [0.0] * n
+        self.abs_max = [0.0] * n
+        self._e_start = self.e_start.tolist()
 
     def update(self, t: float, q_imp, tau_p, tau_refl) -> None:
+        q_imp, tau_p, tau_refl = _floats(q_imp), _floats(tau_p), _floats(tau_refl)
         for i in range(len(self.names)):
-            if t < self.e_start[i]:
+            if t < self._e_start[i]:
                 continue
             if math.isnan(self.q_imp_at_e[i]):
                 self.q_imp_at_e[i] = q_imp[i]
@@ -179,7 +198,7 @@ class RegionScore:
             b, c, d = self.starts[i]
             self._add(i, (t >= b) + (t >= c) + (t >= d), x)
             if tp is not None:
-                if t >= tp.e_start[i]:
+                if t >= tp._e_start[i]:
                     self._add(i, 4, x)
                 if not math.isnan(tp.f_start[i]):
                     self._add(i, 5, x)
@@ -251,7 +270,10 @@ class SampleJoin:
         while self._open and self._open[0] <= ns:
             self.pending.pop(heapq.heappop(self._open), None)
         if self.done:
-            self.done = {s for s in self.done if s > ns}
+            if len(self.done) == 1 and ns in self.done:     # scored in order: the usual case
+                self.done.clear()
+            else:
+                self.done = {s for s in self.done if s > ns}
 
     def add(self, ns: int, part: str, value) -> dict | None:
         if self.floor is not None and ns <= self.floor:

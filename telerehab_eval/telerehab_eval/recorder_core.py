@@ -41,6 +41,12 @@ RECORDER_PARAMS = COMMON_PARAMS + (
     ParamSpec("compression", "none", "MCAP chunk compression: none, or zstd (rosbag2's MCAP "
               "storage compression; bytes per hour: docs/results.md 'Long sessions')",
               choices=("none", "zstd")),
+    ParamSpec("max_bag_duration", 0.0, "Split the bag (rosbag2's --max-bag-duration): a "
+              "piece ends at the first message received more than this after its first; 0: "
+              "no split [s]", 0.0, 7 * 86400.0),
+    ParamSpec("max_bag_size", 0, "Split the bag (rosbag2's --max-bag-size): a piece ends at "
+              "the first message that finds its file this large or larger (it grows by 1 MiB "
+              "chunks before compression); 0: no split [bytes]", low=0, high=2**62),
     ParamSpec("topics", DEFAULT_TOPICS, "Absolute names of the topics to record (a topic of "
               "the graph's table is subscribed at start-up, another once it appears in the graph)"),
     ParamSpec("relay_topics", [""], "Topics of telerehab_msgs/RecordBatch batches of "
@@ -293,10 +299,11 @@ def wait_quiet(step: Callable[[], None], count: Callable[[], int], quiet: float,
 
 
 def summary(count: int, n_topics: int, output: Path, max_lag_ns: int,
-            silent: Sequence[str], foreign: str = "", refused: str = "") -> str:
+            silent: Sequence[str], foreign: str = "", refused: str = "", files: int = 0) -> str:
     """The recorder's last line (``foreign``: RunFilter.report(), ``refused``:
-    relay_core.BatchReader.report())."""
+    relay_core.BatchReader.report(), ``files``: the pieces of a split bag)."""
     lag = (f" (longest wait before writing {max_lag_ns * 1e-6:.0f} ms)" if max_lag_ns else "")
-    return (f"recorded {count} messages on {n_topics} topics into {output}{lag}"
+    pieces = f" ({files} files)" if files else ""
+    return (f"recorded {count} messages on {n_topics} topics into {output}{pieces}{lag}"
             + (f"; nothing received on {', '.join(silent)}" if silent else "")
             + (f"; {foreign}" if foreign else "") + (f"; {refused}" if refused else ""))

@@ -3,7 +3,10 @@
 It subscribes to the listed topics (the graph's table of recorder_topics at start-up, the
 others when they appear in the graph: recorder_core.TopicPlan), takes the messages raw
 (CDR bytes, never deserialized) and writes them from the callbacks, with the burst that
-waits behind each, into the bag (bag.BagSink) at their receive time. SIGINT (or
+waits behind each, into the bag (bag.BagSink) at their receive time, in one file or
+split into pieces (``max_bag_duration`` / ``max_bag_size``, as rosbag2's
+``--max-bag-duration`` / ``--max-bag-size``; the piece that ends is completed between two
+messages, in this callback: docs/results.md "Long sessions"). SIGINT (or
 destroy_node) takes what still waits and closes the bag; after SIGKILL
 ``telerehab_eval.bag.repair`` rebuilds it from the MCAP file. A write error (disk full,
 I/O) stops the recording with one line naming it and exit code 1.
@@ -42,7 +45,9 @@ class RecorderNode(Node):
         self.output = checked_params(self.get_name(), p["output"], p["topics"])
         try:
             self.typestore = make_typestore()
-            self.sink = BagSink(self.output, self.typestore, compression=p["compression"])
+            self.sink = BagSink(self.output, self.typestore, compression=p["compression"],
+                                max_duration_ns=round(p["max_bag_duration"] * 1e9),
+                                max_size=p["max_bag_size"])
         except BagError as exc:
             raise ParamError(f"{self.get_name()}.output: {exc}") from None
         self.plan = TopicPlan(p["topics"], GRAPH_TYPES, lambda msgtype: (
@@ -185,7 +190,7 @@ class RecorderNode(Node):
         self.get_logger().info(summary(self.sink.message_count, topics,
                                        self.output, self.max_lag_ns,
                                        self.plan.silent(self.sink.counts),
-                                       self.runs.report(), refused))
+                                       self.runs.report(), refused, len(self.sink.pieces)))
 
     def destroy_node(self):
         self.close()

@@ -19,6 +19,8 @@ from pathlib import Path
 
 from rosbags.interfaces import Nodetype
 
+from telerehab_common.cdr import PRIMITIVES
+
 __all__ = ["LAYOUT_FILE", "load_layout", "layout_paths", "panel_ids", "check_path",
            "layout_errors"]
 
@@ -28,8 +30,7 @@ LAYOUT_FILE = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "teler
 _TOPIC = re.compile(r"(/[A-Za-z0-9_/]*[A-Za-z0-9_])")
 _STEP = re.compile(r"\.(?P<field>[A-Za-z_]\w*)|\[(?P<index>-?\d+)\]|\[(?P<slice>-?\d*:-?\d*)\]"
                    r"|\{(?P<filter>[A-Za-z_]\w*)\s*==\s*(?P<value>\"[^\"]*\"|'[^']*'|[-\w.]+)\}")
-_NUMBERS = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-            "int64", "uint64", "float32", "float64"}
+_NUMBERS = frozenset(PRIMITIVES)          # (every primitive of a .msg but string)
 # panel settings that name a whole topic
 _TOPIC_KEYS = ("topicPath", "topicToRender")
 

@@ -62,6 +62,12 @@ def out_of_range(maps: Sequence[AxisMap], raw: Sequence) -> list[int]:
 
 
 def clip_torque(tau, torque_max) -> np.ndarray:
-    """``tau`` within +-torque_max, non-finite entries zero: what may be published."""
+    """``tau`` within +-torque_max, non-finite entries zero: what may be published. (np.clip's
+    arithmetic on plain floats: this runs every sample, on one or two joints.)"""
     tau = np.asarray(tau, dtype=float)
-    return np.where(np.isfinite(tau), np.clip(tau, -torque_max, torque_max), 0.0)
+    limits = np.asarray(torque_max, dtype=float)
+    if limits.shape != tau.shape:
+        limits = np.broadcast_to(limits, tau.shape)
+    return np.array([min(max(x, -m), m) if math.isfinite(x) else 0.0
+                     for x, m in zip(tau.ravel().tolist(), limits.ravel().tolist())],
+                    dtype=float).reshape(tau.shape)

@@ -23,6 +23,7 @@ from telerehab_common.ros.diagnostics import publish_diagnostics
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import NodeExit, run_node
 from telerehab_common.ros.qos import STATUS_QOS, loop_qos
+from telerehab_common.ros.sample_loop import sample_loop_of
 from telerehab_common.ros.ros_params import declare_params
 from telerehab_msgs.msg import JointTorque
 
@@ -76,8 +77,12 @@ class MasterPlantNode(Node):
             self._emit(emits)
         else:   # the steady clock is time.monotonic()'s: ticks and deadlines cannot drift
             self.rt = RealtimeLoop(self.p, wall_epoch)
-            self.rt_timer = self.create_timer(self.p["period"], self.on_realtime_tick,
-                                              clock=self.steady)
+            loop = sample_loop_of(self)
+            if loop is not None:           # the process's loop sleeps to our deadlines
+                loop.add_clocked(self)
+            else:
+                self.rt_timer = self.create_timer(self.p["period"], self.on_realtime_tick,
+                                                  clock=self.steady)
 
     # -- samples --------------------------------------------------------------
     def on_command(self, msg: JointTorque) -> None:
@@ -105,6 +110,17 @@ class MasterPlantNode(Node):
                 self.out.tick(self.core.grid.stamp(e.k))
             elif e.kind == "finished":
                 self._stop(None)
+
+    # realtime on the process's SampleLoop (telerehab_common.ros.sample_loop.Clocked)
+    def next_deadline(self) -> float | None:
+        """time.monotonic() of the next sample's deadline; None once the run is over."""
+        if self.rt is None or self.core.finished:
+            return None
+        return self.rt.schedule.deadline(self.core.k)
+
+    def sample(self, wall: float) -> None:
+        """The samples due at ``wall``, each integrated with the latest command."""
+        self._core(self.rt.run_due, wall, self.core, self._emit)
 
     def on_realtime_tick(self) -> None:
         """The samples due on the wall clock, each integrated with the latest command."""

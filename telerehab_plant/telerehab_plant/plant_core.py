@@ -180,7 +180,7 @@ class PlantCore:
         """One period with ``u``; a joint past its hard stops (by limits.position_tolerance)
         ends the run."""
         self.plant.step(u, self.grid.period)
-        reason = self.plant.limits.range_fault(self.plant.measure_position())
+        reason = self.plant.range_fault()
         if reason:
             self.finished = True
             self.plant.applied = np.zeros(self.n)

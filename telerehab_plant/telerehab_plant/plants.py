@@ -342,6 +342,20 @@ class _Plant:
     def measure(self) -> Measurement:
         raise NotImplementedError
 
+    def range_fault(self) -> str:
+        """:meth:`JointLimits.range_fault` of the driven body's positions, read in place
+        (this runs after every step; the line is made only when a joint is out)."""
+        x = self.x
+        for i, (low, high) in enumerate(self._outer_range):
+            if not (low <= x[i] <= high):
+                return self.limits.range_fault(self.measure_position())
+        return ""
+
+    @cached_property
+    def _outer_range(self) -> list[tuple[float, float]]:
+        tol = self.limits.position_tolerance
+        return [(low - tol, high + tol) for low, high in self.limits._range]
+
     def measure_position(self) -> np.ndarray:
         """Joint positions of the driven body (the first n_joints states), without a
         sensor reading (no noise drawn: the run's random sequence is unchanged)."""
@@ -446,7 +460,7 @@ class SlavePlant(_Plant):
         self.rest = np.zeros(self.n_joints) if rest is None else np.asarray(rest, dtype=float)
         self._friction = self.viscous_friction.tolist()
         super().__init__(limits, noise, seed, substeps)
-        self._hold(np.zeros(self.n_joints))
+        self._hold([0.0] * self.n_joints)
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate([self.rest, np.zeros(self.n_joints)])
@@ -454,19 +468,30 @@ class SlavePlant(_Plant):
     def set_therapist_torque(self, tau_t) -> bool:
         """Hold tau_t over the next step, clipped to +-limits.human_torque_max (zero when
         non-finite). Returns True when it had to be clipped."""
-        t = np.asarray(tau_t, dtype=float)
-        if not np.isfinite(t).all():
-            self._hold(np.zeros(self.n_joints))
+        t = np.asarray(tau_t, dtype=float).ravel().tolist()   # floats: this runs every sample
+        if not all(math.isfinite(x) for x in t):
+            self._hold([0.0] * self.n_joints)
             return True
-        limit = self.limits.human_torque_max
-        clipped = t if limit is None else np.clip(t, -limit, limit)
+        limit = self._human_max
+        clipped = t if limit is None else [min(max(x, -m), m) for x, m in zip(t, limit)]  # np.clip
         self._hold(clipped)
-        return bool((clipped != t).any())
+        return clipped != t
 
-    def _hold(self, tau_t: np.ndarray) -> None:
-        self.tau_t = tau_t
-        for i, v in enumerate(tau_t.tolist()):
+    @cached_property
+    def _human_max(self) -> list[float] | None:
+        limit = self.limits.human_torque_max
+        return None if limit is None else np.broadcast_to(
+            np.asarray(limit, dtype=float), (self.n_joints,)).tolist()
+
+    def _hold(self, tau_t: list[float]) -> None:
+        """Hold tau_t (floats) over the next step."""
+        for i, v in enumerate(tau_t):
             self._ext[i] = v
+
+    @property
+    def tau_t(self) -> np.ndarray:
+        """The therapist torque held over the next step."""
+        return np.array(self._ext[:self.n_joints], dtype=float)
 
     def constants(self):
         if self.exo is not None:

@@ -10,6 +10,8 @@ from telerehab_common.compiled import kernel
 
 __all__ = ["SensorNoise", "NoisySensor", "sensor_reading"]
 
+_DRAW_AHEAD = 256      # noise values drawn per call of the generator
+
 
 @kernel
 def sensor_reading(true: float, noise: float, quantization: float) -> float:
@@ -42,13 +44,24 @@ class NoisySensor:
         self.noise = noise
         self.rng = rng
         self._std = noise.std * np.sqrt(noise.variance_scale)
+        self._drawn = np.zeros(0)      # values drawn ahead, in the generator's order
+        self._next = 0
 
     def draw(self, n: int):
         """The noise of one reading of n values, N(mean, std^2) (nothing drawn when the
-        noise is disabled), as a kernel argument."""
+        noise is disabled), as a kernel argument. The generator's values are drawn
+        _DRAW_AHEAD at a time and handed out in order: a normal of size k gives the values
+        k draws of size 1 would (each value takes its own bits of the stream), so every
+        reading is the one a draw per reading gives, at a fraction of the numpy calls."""
         if not self.noise.enabled:
             return compiled.vector(n)
-        return compiled.arg(self.rng.normal(self.noise.mean, self._std, size=n))
+        if self._next + n > len(self._drawn):
+            ahead = self.rng.normal(self.noise.mean, self._std, size=max(_DRAW_AHEAD, n))
+            self._drawn = np.concatenate([self._drawn[self._next:], ahead])
+            self._next = 0
+        out = self._drawn[self._next:self._next + n]
+        self._next += n
+        return compiled.arg(out)
 
     def measure(self, true_value: np.ndarray) -> np.ndarray:
         """One sample of reading = Q(true + N(mean, std^2)) (:func:`sensor_reading`)."""

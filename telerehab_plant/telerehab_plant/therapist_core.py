@@ -87,7 +87,8 @@ class TherapistCore:
         out: list[tuple[int, np.ndarray]] = []
         if self.grid is None:
             return out
-        for ns in sorted(self.states):
+        states = self.states
+        for ns in sorted(states) if len(states) > 1 else list(states):
             q = self.states[ns]
             if ns <= self.done_ns:
                 self.states.pop(ns)

@@ -54,6 +54,47 @@ def test_lockstep_is_deterministic_and_equals_in_process(tmp_path, domain_id):
     assert _joints(a) == [{k: j[k] for k in KEYS} for j in ref]
 
 
+def test_a_split_bag_holds_every_sample_once_and_scores_as_live(tmp_path, domain_id):
+    """Issue #34: --set recorder.max_bag_duration:=0.25 on a lockstep run splits its bag;
+    each piece read alone (rosbags' reader on the .mcap) holds a share of every per-sample
+    topic, and their shares add up to the plant's steps, no stamp twice, none missing
+    (nothing lost or doubled at a boundary); `score` of the folder gives the live score and
+    `plot` draws it."""
+    from rosbags.rosbag2 import Reader
+
+    from telerehab_eval.recorder_core import STAMPED_STREAMS, cdr_stamp
+    live, _ = _run(tmp_path, "split", "qube-single", "--duration", "3", "--set",
+                   "recorder.max_bag_duration:=0.25", domain_id=domain_id)
+    bag = tmp_path / "split" / "bag"
+    pieces = sorted(bag.glob("*.mcap"), key=lambda p: int(p.stem.split("_")[-1]))
+    assert len(pieces) >= 3 and pieces[0].name == "bag_0.mcap"
+    stamps: dict[str, list[int]] = {}
+    for piece in pieces:
+        with Reader(piece) as r:
+            for conn, _, data in r.messages():
+                if conn.topic in STAMPED_STREAMS - {"/clock"}:
+                    stamps.setdefault(conn.topic, []).append(cdr_stamp(bytes(data)))
+    steps = live["run"]["plant"]["samples"]
+    assert set(stamps) >= {"/master/joint_states", "/master/command",
+                           "/master/controller_state", "/master/human_torque"}
+    for topic, got in stamps.items():
+        assert len(got) == len(set(got)) == steps, topic
+    res = telerehab("score", str(bag), "--json")
+    assert res.returncode == 0, res.stderr
+    offline = json.loads(res.stdout)
+    assert offline["joints"] == live["joints"] and offline["regions"] == live["regions"]
+    res = telerehab("plot", str(bag))
+    assert res.returncode == 0 and "positions.png" in res.stdout, res.stderr
+    with Reader(bag) as r:                      # the folder: one bag of every piece
+        assert [f["path"] for f in r.storage.files] == [p.name for p in pieces]
+    # the estimate the run printed before it started is the bag's size within 15 %
+    from telerehab_launch.launcher.estimate import estimate, estimate_bag
+    wall, raw = estimate(False, "qube", "lockstep", "one", 3.0, 0.001, True)
+    told = estimate_bag(wall, raw, bilateral=False, testbed="qube", layout="one", free_bytes=0,
+                        recorder={"compression": "none", "max_bag_duration": 0.25})
+    assert abs(told.bag_bytes / sum(p.stat().st_size for p in pieces) - 1) < 0.15
+
+
 def test_other_seed_changes_the_noise(tmp_path, domain_id):
     a, _ = _run(tmp_path, "a", "qube-single", "--duration", "1", "--seed", "1", domain_id=domain_id)
     b, _ = _run(tmp_path, "b", "qube-single", "--duration", "1", "--seed", "2", domain_id=domain_id)

@@ -109,7 +109,8 @@ def test_recorder_records_every_message(domain_id, tmp_path):
 
 def test_recorder_killed_mid_way_is_repairable(domain_id, tmp_path):
     """SIGKILL once a chunk is on disk: no metadata.yaml; repair rebuilds a bag whose every
-    message decodes and whose metadata counts equal the file's (0 < count <= published)."""
+    message decodes and whose metadata counts equal the file's (0 < count <= published).
+    Before the kill the bag is one being written, after it one to repair."""
     out = tmp_path / "bag"
     rec = Recorder(domain_id, out, [t for _, t in TOPICS])
     peer = PeerNode(domain_id)
@@ -125,6 +126,10 @@ def test_recorder_killed_mid_way_is_repairable(domain_id, tmp_path):
             assert published < 40 * BLOCK, "no chunk was ever written"
             _publish(peer, pubs, classes, published, published + BLOCK, rng)
             published += BLOCK
+        # issue #33 item 15: while the recorder lives, its bag is being written, not broken
+        with pytest.raises(BagError, match=r"process \d+ is still writing this bag") as err:
+            Bag(out).open()
+        assert "repair" not in str(err.value)
         assert rec.kill() == -signal.SIGKILL
     finally:
         peer.close()

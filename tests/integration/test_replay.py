@@ -205,11 +205,12 @@ LOG_START_NS = 1_700_000_000_000_000_000
 LOG_END_NS = LOG_START_NS + 2499 * 400_000
 
 
-def _synthetic_bag(path: Path, n: int = 2500, step_ns: int = 400_000) -> list[bytes]:
+def _synthetic_bag(path: Path, n: int = 2500, step_ns: int = 400_000, **split) -> list[bytes]:
     """A bag of n joint states over 1 s of log time, without /clock and without
-    recorded QoS (so the graph's: keep-last 1000); returns their CDR."""
+    recorded QoS (so the graph's: keep-last 1000); returns their CDR. ``split``: BagSink's
+    max_duration_ns / max_size."""
     out = []
-    with BagSink(path) as sink:
+    with BagSink(path, **split) as sink:
         for k in range(n):
             msg = JointState(name=["joint1"], position=[0.001 * k])
             set_stamp(msg.header.stamp, k * 1_000_000)
@@ -254,6 +255,17 @@ def test_clock_is_synthesised_from_the_log_times(synthetic, domain_id):
     assert ticks[0] <= LOG_START_NS + 100_000_000 and len(ticks) >= 50
     assert all((t - LOG_START_NS) % CLOCK_PERIOD_NS == 0 for t in ticks[:-1])
     assert "/clock synthesised" in summary and "/master/joint_states 2500" in summary
+
+
+def test_a_split_bag_replays_as_one(tmp_path, domain_id):
+    """Issue #34: a bag split in pieces of 0.1 s of log time replays every message of every
+    piece, in order, with one synthesised /clock over the whole."""
+    path = tmp_path / "split"
+    recorded = _synthetic_bag(path, max_duration_ns=100_000_000)
+    assert len(list(path.glob("*.mcap"))) >= 5
+    ticks, summary = _replay_synthetic((path, recorded), domain_id, "--rate", "0")
+    assert ticks == sorted(ticks) and ticks[-1] == LOG_END_NS
+    assert "/master/joint_states 2500" in summary
 
 
 def test_rate_1_takes_the_recorded_time(synthetic, domain_id):

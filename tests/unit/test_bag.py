@@ -324,22 +324,27 @@ def test_repair_of_a_complete_bag_keeps_everything(tmp_path):
 
 def test_repair_in_a_read_only_folder_is_one_line(tmp_path, monkeypatch, capsys):
     """Issue #33 item 7: `repair` of a bag in a read-only folder was an OSError traceback.
-    (Root writes anywhere, so the folder's refusal is played by mkdir.)"""
+    (Root writes anywhere, so the folder's refusal is played by mkdir; a repair in place
+    writes inside the bag's folder only.)"""
     from telerehab_launch import cli
     path = tmp_path / "bag"
-    _sink_bag(path, n=10)
+    _sink_bag(path, n=3000)
+    mcap = path / "bag.mcap"
+    cut = mcap.read_bytes()[:-100]
+    mcap.write_bytes(cut)
     real = Path.mkdir
 
     def read_only(self, *args, **kwargs):
-        if self.parent == tmp_path:
+        if self.parent == path:
             raise PermissionError(13, "Permission denied", str(self))
         return real(self, *args, **kwargs)
     monkeypatch.setattr(Path, "mkdir", read_only)
     assert cli.main(["repair", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"telerehab: error: {path}: cannot repair it in place: cannot write into "
-                   f"{tmp_path} (Permission denied); give --out DIR somewhere writable"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
+                   f"{path} (Permission denied); give --out DIR somewhere writable"]
+    assert sorted(p.name for p in path.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    assert mcap.read_bytes() == cut
 
 
 def test_repair_rejects_non_mcap(tmp_path):

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from telerehab_launch import cli
+from telerehab_launch import cli, cli_bags
 
 
 def _refused(capsys, argv) -> str:
@@ -76,8 +76,8 @@ def test_duration_0_starts_nothing(capsys, monkeypatch):
     """`telerehab run qube-single --duration 0` ends in the parser: no run is prepared."""
     def started(opts):
         raise AssertionError("run_scenario was called")
-    from telerehab_launch import launcher
-    monkeypatch.setattr(launcher, "run_scenario", started)   # (cli imports it when it runs)
+    from telerehab_launch.launcher import run
+    monkeypatch.setattr(run, "run_scenario", started)   # (cli imports it when it runs)
     with pytest.raises(SystemExit) as done:
         cli.main(["run", "qube-single", "--duration", "0"])
     assert done.value.code == 2
@@ -137,10 +137,10 @@ def test_a_bag_error_is_one_line_and_exit_2(capsys, tmp_path, command):
 
 
 def test_bag_errors_passes_other_results_and_errors_through():
-    """_bag_errors keeps a command's own exit code and lets other exceptions through."""
-    assert cli._bag_errors(lambda args: 130)(None) == 130
+    """bag_errors keeps a command's own exit code and lets other exceptions through."""
+    assert cli_bags.bag_errors(lambda args: 130)(None) == 130
     with pytest.raises(KeyError):
-        cli._bag_errors(lambda args: {}["x"])(None)
+        cli_bags.bag_errors(lambda args: {}["x"])(None)
 
 
 def test_the_readme_lists_every_flag_of_every_command():
@@ -159,3 +159,17 @@ def test_the_readme_lists_every_flag_of_every_command():
                if flag.startswith("--") and flag != "--help"
                and not re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", readme)]
     assert missing == []
+
+
+def test_the_parser_takes_only_the_layout_of_the_launcher():
+    """Building the command's parser (every subcommand does: score, map, sweep ...) imports
+    the launcher package's layout module alone, not the run's machinery (issue #32)."""
+    import subprocess
+    import sys
+    code = ("import sys; from telerehab_launch import cli; cli.build_parser(); "
+            "print(' '.join(sorted(m for m in sys.modules "
+            "if m.startswith('telerehab_launch.launcher'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["telerehab_launch.launcher", "telerehab_launch.launcher.layout"]

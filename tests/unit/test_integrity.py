@@ -6,7 +6,8 @@ import time
 import pytest
 
 from telerehab_launch import cli
-from telerehab_launch.launcher import RunInputError, claim_output
+from telerehab_launch.launcher.errors import RunInputError
+from telerehab_launch.launcher.plan import claim_output
 from telerehab_launch.reproduce import check_job, jobs_for
 from telerehab_launch.sweep import run_sweep
 from telerehab_common.spec import ParamError
@@ -201,7 +202,7 @@ def test_a_recorder_without_run_id_takes_the_first_run():
 
 def test_the_progress_clock_ignores_another_runs_clock():
     """Another run's /clock far ahead (or behind) does not move the own run's progress."""
-    from telerehab_launch.launcher import ClockFollower
+    from telerehab_launch.launcher.monitor import ClockFollower
     c = ClockFollower(max_rtf=20.0)
     assert not c.update(1.0, 0.0)            # before the own start
     c.start(0.0, wall=100.0)
@@ -282,7 +283,7 @@ def test_a_raised_maximum_lets_the_value_through():
 
 def test_clipped_delays_are_a_warning_of_the_result():
     """A graph run whose channel clipped its delays says so under its table."""
-    from telerehab_launch.launcher import clip_warnings
+    from telerehab_launch.launcher.report import clip_warnings
     assert clip_warnings({"master_to_slave": {"received": 10, "clipped": 10},
                           "slave_to_master": {"received": 10, "clipped": 0}}) == [
         "channel master_to_slave: 10 of 10 delays clipped to its maximum (every sample): "
@@ -357,13 +358,44 @@ def test_a_day_long_run_is_refused_before_it_starts_naming_time_and_disk(tmp_pat
 
 def test_the_estimate_follows_the_measured_rates():
     """Lockstep from the measured steps/s, realtime at the wall clock; the bag per sample."""
-    from telerehab_launch.launcher import estimate, size_refusal
+    from telerehab_launch.launcher.estimate import estimate, size_refusal
     wall, size = estimate(True, "qube", "lockstep", "one", 86400.0, 0.001, True)
     assert wall == pytest.approx(86_400_000 / 591.0) and size == 86_400_000 * 1890
     assert estimate(False, "exo", "realtime", "site", 600.0, 0.001, False) == (600.0, 0)
     assert size_refusal(600.0, 10**6, 10**9) is None
     assert size_refusal(600.0, 2 * 10**9, 10**9) == \
         "this run would take a bag of about 2.0 GB with 1.0 GB free"
+
+
+def test_the_estimate_takes_compression_layout_and_split_into_account():
+    """Issue #34: zstd chunks shrink the estimated bag by the ratio measured for the testbed
+    and layout (the site layout's relays compress better); a split adds each further
+    piece's summary and counts the files by wall time or size, whichever ends a piece
+    first; the printed line names wall time, bag, files and free disk; a bag that fits only
+    compressed is not refused when compressed."""
+    from telerehab_launch.launcher.estimate import (PIECE_BYTES, ZSTD_RATIO, estimate,
+                                                    estimate_bag, size_refusal)
+    wall, raw = estimate(True, "exo", "realtime", "site", 3600.0, 0.002, True)
+    rec = {"compression": "none", "max_bag_duration": 0.0, "max_bag_size": 0}
+    args = dict(bilateral=True, testbed="exo", free_bytes=2 * 10**9)
+    plain = estimate_bag(wall, raw, layout="site", recorder=rec, **args)
+    assert (plain.wall_s, plain.bag_bytes, plain.files) == (3600.0, raw, 1)
+    site = estimate_bag(wall, raw, layout="site", recorder=dict(rec, compression="zstd"), **args)
+    one = estimate_bag(wall, raw, layout="one", recorder=dict(rec, compression="zstd"), **args)
+    assert site.bag_bytes == int(raw * ZSTD_RATIO[(True, "exo")][0]) < one.bag_bytes < raw
+    split = estimate_bag(wall, raw, layout="site", recorder=dict(rec, max_bag_duration=600.0),
+                         **args)
+    assert split.files == 6 and split.bag_bytes == raw + 5 * PIECE_BYTES
+    by_size = estimate_bag(wall, raw, layout="site", recorder=dict(
+        rec, max_bag_duration=3000.0, max_bag_size=10**9), **args)
+    assert by_size.files == -(-raw // 10**9) > 2
+    assert size_refusal(plain.wall_s, plain.bag_bytes, plain.free_bytes) is not None
+    assert size_refusal(site.wall_s, site.bag_bytes, site.free_bytes) is None
+    assert split.line() == (f"estimate: about 1.0 h of wall time, a bag of about "
+                            f"{split.bag_bytes / 1e9:.1f} GB in 6 files, 2.0 GB free")
+    assert "zstd chunks" in site.line()
+    assert estimate_bag(wall, 0, layout="site", recorder=None, **args).line() == \
+        "estimate: about 1.0 h of wall time, no bag"
 
 
 def _long_row(_):
@@ -514,7 +546,7 @@ def test_a_sweep_refusal_names_its_real_cause(argv, line, capsys):
 def test_samples_neither_scored_nor_unusable_are_counted_and_said():
     """Issue #33 item 16: metrics.json said unscored_samples 0 where the evaluator logged
     4797 of 5000 samples scored; the 203 are missing_samples, and the table says so."""
-    from telerehab_launch.launcher import format_table, missing_samples
+    from telerehab_launch.launcher.report import format_table, missing_samples
     joints = [{"name": "joint1", "samples": 4797, "xi_max_deg": 1.0, "xi_rmse_deg": 0.5,
                "q_imp_max_deg": 2.0, "q_imp_min_deg": -2.0, "tp_max_nm": None}]
     assert missing_samples(5000, joints, 0) == 203
@@ -532,14 +564,14 @@ def test_the_realtime_progress_shows_the_plants_own_real_time_factor(capsys):
     0.65 where the plant's own figure was 1.00; it is the plant's figure now."""
     from types import SimpleNamespace as NS
 
-    from telerehab_launch.launcher import _Monitor, _Progress
+    from telerehab_launch.launcher.monitor import Monitor, Progress
     monitor = NS(plant="master_plant", sim_time=0.0, started_wall=time.monotonic() - 5.0,
                  mode="realtime", last_progress=0.0, plant_stats=None, rtf=None)
     values = {"sim_time_s": "3.0", "real_time_factor": "1.0004", "samples": "3000"}
     msg = NS(status=[NS(name="master_plant",
                         values=[NS(key=k, value=v) for k, v in values.items()])])
-    _Monitor._on_diag(monitor, msg)
+    Monitor._on_diag(monitor, msg)
     assert monitor.sim_time == 3.0 and monitor.rtf == 1.0004
-    progress = _Progress(10.0, enabled=True)
+    progress = Progress(10.0, enabled=True)
     progress.update(monitor.sim_time, 5.0, monitor.rtf)       # 3 s over 5 s would be 0.60
     assert capsys.readouterr().err.strip() == "progress: 3.0/10.0 s simulated, RTF 1.00"

@@ -1,7 +1,7 @@
 """Process layouts of the launcher (pure: which nodes share which process)."""
 from __future__ import annotations
 
-from telerehab_launch.launcher import default_layout, process_groups
+from telerehab_launch.launcher.layout import default_layout, process_groups
 from telerehab_launch.scenario import load
 
 

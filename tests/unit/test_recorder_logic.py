@@ -223,3 +223,20 @@ def test_summary_line(tmp_path):
     assert summary(5, 2, tmp_path, 12_400_000, ["/a", "/b"]) == (
         f"recorded 5 messages on 2 topics into {tmp_path} (longest wait before writing 12 ms)"
         "; nothing received on /a, /b")
+    assert summary(5, 2, tmp_path, 0, [], files=3) == (
+        f"recorded 5 messages on 2 topics into {tmp_path} (3 files)")
+
+
+def test_the_split_parameters_are_in_the_table_with_their_ranges():
+    """recorder.max_bag_duration [s] and recorder.max_bag_size [bytes]: 0 (no split) by
+    default, negative values refused as every parameter's out-of-range value is."""
+    from telerehab_common.spec import check_value
+    from telerehab_eval.recorder_core import RECORDER_PARAMS
+    specs = {s.name: s for s in RECORDER_PARAMS}
+    duration, size = specs["max_bag_duration"], specs["max_bag_size"]
+    assert (duration.default, duration.kind, size.default, size.kind) == (0.0, "float", 0, "int")
+    assert check_value(duration, 600, "recorder") == 600.0
+    assert check_value(size, 2 * 10**9, "recorder") == 2 * 10**9
+    for spec, bad in ((duration, -1.0), (size, -1)):
+        with pytest.raises(ParamError, match=rf"recorder.{spec.name}: -1 is outside \[0, "):
+            check_value(spec, bad, "recorder")

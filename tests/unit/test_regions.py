@@ -122,7 +122,7 @@ def test_live_regions_equal_the_offline_score_of_the_bag(tmp_path):
 def test_the_launcher_gives_the_evaluator_the_references_timing():
     """`telerehab run`: the evaluator's region parameters are the reference's (a --set on
     the reference included), written without YAML aliases (rcl refuses them)."""
-    from telerehab_launch.launcher import RunOptions, prepare
+    from telerehab_launch.launcher.plan import RunOptions, prepare
     sc, values = prepare(RunOptions(scenario="exo-tele", sets=[
         "reference.step_start:=[10.0, 30.0]"]))
     assert values["evaluator"]["step_start"] == [10.0, 30.0]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from telerehab_common.checks import PeerWatch
-from telerehab_launch.launcher import RunOptions, prepare
+from telerehab_launch.launcher.plan import RunOptions, prepare
 from telerehab_launch.site import (ClockProbe, SiteError, SiteOptions, compare,
                                    shared_hash)
 

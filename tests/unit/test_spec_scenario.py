@@ -10,7 +10,7 @@ import yaml
 from telerehab_common.spec import ParamError, ParamSpec, check_value, flatten, resolve
 from telerehab_common.timing import SampleGrid
 from telerehab_eval.metrics import TrackingScore
-from telerehab_launch.launcher import RunOptions, prepare
+from telerehab_launch.launcher.plan import RunOptions, prepare
 from telerehab_launch.scenario import ScenarioError, available, load, parse_set
 
 

@@ -218,3 +218,15 @@ def test_the_codec_needs_no_rclpy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False"]
+
+
+@pytest.mark.parametrize("size", [1, 2, 4, 8])
+def test_alignment_counts_from_the_header(size):
+    """cdr.aligned (the one alignment rule of the wire codec and the bag's field reader):
+    the next offset whose distance from the end of the 4-byte header is a multiple of
+    ``size``, never a step back, less than ``size`` forward."""
+    from telerehab_common.cdr import HEADER, aligned
+    rule = eval(f"lambda o: {aligned(size)}")
+    for o in range(HEADER, HEADER + 40):
+        got = rule(o)
+        assert (got - HEADER) % size == 0 and o <= got < o + size, (o, got)

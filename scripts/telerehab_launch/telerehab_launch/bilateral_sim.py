@@ -60,7 +60,9 @@ def resolve_bilateral(scenario) -> dict:
 
 def _outputs(emits, prefix: str, into: dict) -> None:
     """Keep the outputs of stream ``prefix`` by receiver sample (statistics are the node's)."""
-    into.update((e.stamp_ns, e.output) for e in emits if e.kind == "output" and e.prefix == prefix)
+    for e in emits:
+        if e.kind == "output" and e.prefix == prefix:
+            into[e.stamp_ns] = e.output
 
 
 def _check_sources(v: dict) -> None:

@@ -24,7 +24,7 @@ from pathlib import Path
 __all__ = ["ENGINES", "is_bilateral", "point_result", "record_fields", "list_widths"]
 
 ENGINES = ("inprocess", "graph")
-# a joint's fields in metrics.json (telerehab_launch.launcher), in its order
+# a joint's fields in metrics.json (telerehab_launch.launcher.report), in its order
 JOINT_FIELDS = ("name", "xi_max_deg", "xi_rmse_deg", "q_imp_max_deg", "q_imp_min_deg",
                 "tp_max_nm", "tp_rmse_nm", "region_e_start_s", "region_f_start_s", "samples")
 

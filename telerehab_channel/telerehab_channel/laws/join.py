@@ -36,11 +36,15 @@ class StampJoin:
 
     def _resolve(self) -> list[tuple[int, tuple]]:
         out = []
-        for stamp in sorted(self._pending):
-            values = self._pending[stamp]
-            done = all(v is not MISSING or (lp is not None and lp > stamp)
-                       for v, lp in zip(values, self._last))
-            if not done and len(self._pending) <= self.max_pending:
+        pending, last = self._pending, self._last
+        for stamp in sorted(pending) if len(pending) > 1 else list(pending):
+            values = pending[stamp]
+            done = True
+            for v, lp in zip(values, last):
+                if v is MISSING and (lp is None or lp <= stamp):
+                    done = False
+                    break
+            if not done and len(pending) <= self.max_pending:
                 break
-            out.append((stamp, tuple(self._pending.pop(stamp))))
+            out.append((stamp, tuple(pending.pop(stamp))))
         return out

@@ -49,6 +49,7 @@ from rclpy.subscription import Subscription
 from ..ratelog import KeyedThrottle
 from ..wire import TopicLayout, codec_for
 from .intra import WIRE_TOPICS, local_info, queue_for
+from .sample_loop import SampleLoop
 
 __all__ = ["EXECUTORS", "DEFAULT_EXECUTOR", "make_executor", "WaitSetExecutor"]
 
@@ -106,6 +107,7 @@ class _Entities:
         # (remote_fed): the others get their messages from publish_local, never from DDS.
         self.remote_only = executor.intra_process
         self.hot_subs = [s.handle for s in self.subs]
+        self.hot_sub_entities = list(self.subs)     # the same, as subscriptions
         self.hot = [(self.wait_set.add_subscription, self.hot_subs),
                     (self.wait_set.add_timer, [t.handle for t in self.timers]),
                     (self.wait_set.add_guard_condition, [g.handle for g in self.guards]),
@@ -143,9 +145,10 @@ class _Entities:
         sent before is taken in that cold wait."""
         hot, cold = [], []
         for s in self.subs:
-            (hot if s.get_publisher_count() > 0 else cold).append(s.handle)
-        self.hot_subs[:] = hot
-        self.cold_subs = cold
+            (hot if s.get_publisher_count() > 0 else cold).append(s)
+        self.hot_subs[:] = [s.handle for s in hot]
+        self.hot_sub_entities = hot
+        self.cold_subs = [s.handle for s in cold]
 
     def fill(self, cold: bool) -> None:
         ws = self.wait_set
@@ -181,6 +184,9 @@ class WaitSetExecutor(Executor):
         self.refused: dict[str, int] = {}   # topic -> messages the wire codec refused
         self._refuse_log = KeyedThrottle(get_logger("intra_process").error)
         self.local_deliveries = 0
+        self.waits = 0                    # rcl waits (spin_once)
+        # a realtime process's loop that owns the clock (a plant registers as clocked)
+        self.sample_loop = SampleLoop(self)
 
     # Anything that changes the entity set comes through wake() (rclpy's nodes call it on
     # every create_*/destroy_*) or add/remove_node: the wait set is rebuilt before the next wait.
@@ -253,6 +259,37 @@ class WaitSetExecutor(Executor):
         hot = {h.pointer for h in ents.hot_subs}
         return sorted(s.topic_name for s in ents.subs if s.handle.pointer in hot)
 
+    # -- for a loop that owns the clock (sample_loop.SampleLoop) --
+    @property
+    def next_cold(self) -> float:
+        """time.monotonic() of the next wait on services, QoS events and cold subscriptions."""
+        return self._next_cold
+
+    def take_remote(self) -> None:
+        """Without waiting: every message waiting on the subscriptions a publisher in another
+        process feeds (with the local path off: on every subscription), taken and run in
+        order (raw takes, decoded by the wire codec where it applies; an empty one costs a
+        take), then the deliveries inside the process they cause (:meth:`run_local`)."""
+        if self._is_shutdown:
+            return
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        ents = self._entities
+        if ents is None:
+            ents = self._entities = self._build()
+        for sub in ents.hot_sub_entities:
+            self._run_subscription(sub)
+        self._follow(ents)
+
+    def run_local(self) -> None:
+        """The deliveries inside the process of what the callbacks since the last wait
+        published (the local path's queues, or the DDS follow-through), and the tasks."""
+        ents = self._entities
+        if ents is None:
+            ents = self._entities = self._build()
+        self._run_tasks()
+        self._follow(ents)
+
     def spin(self) -> None:
         while self._context.ok() and not self._is_shutdown:
             self.spin_once()
@@ -302,6 +339,7 @@ class WaitSetExecutor(Executor):
                          or timeout_sec > self._next_cold - now):
             timeout_sec = max(0.0, self._next_cold - now)   # a service waits COLD_PERIOD at most
         timeout_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9)
+        self.waits += 1
         ents.wait_set.wait(timeout_ns)
         if self._is_shutdown:
             raise ShutdownException()

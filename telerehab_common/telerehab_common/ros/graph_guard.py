@@ -27,7 +27,7 @@ from std_msgs.msg import Header
 from ..checks import stamp_ns
 from .endpoints import subscription
 from ..identity import LOOP_PUBLISHERS, StartCheck, publisher_fault
-from .node_main import NodeExit
+from .node_exit import NodeExit
 from .qos import LATCHED_QOS
 
 __all__ = ["install_graph_guard", "GraphGuard", "GRAPH_FAULT", "HAND_OVER_SIGNAL",

@@ -9,6 +9,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from .executor import DEFAULT_EXECUTOR, make_executor
+from .graph_guard import HAND_OVER_SIGNAL, hand_over_start, install_graph_guard, is_graph_fault
+from .node_exit import NodeExit
 
 from ..process import (CPU_LATENCY_DEVICE, freeze_garbage_collector, hold_cpu_latency,
                        set_fifo_priority, set_normal_scheduler)
@@ -19,20 +21,10 @@ __all__ = ["run_node", "run_nodes", "NodeExit", "apply_thread_priority", "apply_
            "executor_of", "executor_for"]
 
 
-class NodeExit(Exception):
-    """Raised inside a callback to end the node with ``code`` and a one-line ``reason``."""
-
-    def __init__(self, code: int, reason: str = ""):
-        super().__init__(reason)
-        self.code = code
-        self.reason = reason
-
-
 def _leaving(nodes, graph_fault: bool) -> None:
     """Before a process leaves on a graph fault (a node's, or the launcher's
     HAND_OVER_SIGNAL): the run's start goes to the other graph first
     (graph_guard.hand_over_start), so that it stops too."""
-    from .graph_guard import hand_over_start
     if graph_fault:
         set_normal_scheduler()      # a wait, never under RLIMIT_RTTIME
         hand_over_start(nodes)
@@ -42,12 +34,15 @@ def spin_until_exit(executor, logger, nodes=()) -> int:
     """Spin until a callback raises NodeExit (its reason goes to ``logger``); returns its
     code (0 on Ctrl-C). ``nodes``: the process's nodes, for what it does before it leaves;
     the launcher's HAND_OVER_SIGNAL (a graph fault it found) ends the spin with code 1."""
-    from .graph_guard import HAND_OVER_SIGNAL, is_graph_fault
     told: list[int] = []
     previous = signal.signal(HAND_OVER_SIGNAL, lambda signum, _frame: told.append(signum))
     try:
+        loop = getattr(executor, "sample_loop", None)
         while rclpy.ok(context=executor.context) and not told:
-            executor.spin_once(timeout_sec=0.2)
+            if loop is not None and loop.active:     # realtime: the loop owns the clock
+                loop.run_once()
+            else:
+                executor.spin_once(timeout_sec=0.2)
         if told:
             _leaving(nodes, True)
             return 1
@@ -141,7 +136,6 @@ def run_node(make: Callable[[], object], args=None) -> int:
             return 2
         apply_thread_priority(node)
         apply_cpu_latency(node)
-        from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         install_graph_guard(node)
         executor = executor_for(node)
         executor.add_node(node)
@@ -183,7 +177,6 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
     stop: list[int] = signals if signals is not None else []   # the signals that came
     intra, why_not = setup_process(intra_process)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    from .graph_guard import HAND_OVER_SIGNAL, is_graph_fault
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM, HAND_OVER_SIGNAL)}
     nodes: dict = {}
@@ -204,7 +197,6 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
         log = first.get_logger() if len(nodes) == 1 else get_logger("container")
         apply_thread_priority(first)          # the process's one thread runs every node
         apply_cpu_latency(first)
-        from .graph_guard import install_graph_guard   # (imports NodeExit from here)
         for node in nodes.values():
             install_graph_guard(node)
         if why_not:
@@ -214,9 +206,13 @@ def run_nodes(makers: Sequence[tuple[str, Callable[[], object]]], args=None,
             executor.add_node(node)
         apply_gc_freeze(first)
         graph_fault = False
+        loop = getattr(executor, "sample_loop", None)
         try:
             while not stop and rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+                if loop is not None and loop.active:     # realtime: the loop owns the clock
+                    loop.run_once()
+                else:
+                    executor.spin_once(timeout_sec=0.1)
         except NodeExit as done:
             if done.reason:
                 (log.error if done.code else log.info)(done.reason)

@@ -6,12 +6,18 @@ format is written by hand here. One module per job, as rosbags splits its reader
 its writers:
 
 - :mod:`.writer`: :class:`BagSink` writes raw CDR messages into a new bag (MCAP by
-  default); the recorder node writes from its subscription callbacks into it.
+  default), in one file or split into pieces by duration or size; the recorder node
+  writes from its subscription callbacks into it.
+- :mod:`.pieces`: the files of a split bag, each piece's own metadata and the bag's
+  metadata.yaml merged from them.
+- :mod:`.lock`: the lock a writer holds while it writes (a bag being written is not a
+  broken one).
 - :mod:`.reader`: :class:`Bag` opens and checks a bag (rosbag2 folder with metadata.yaml,
-  or a bare .mcap/.db3 file), lists its topics and iterates decoded messages.
-- :mod:`.repairer`: :func:`repair` rebuilds a complete bag from what an MCAP file holds up
-  to its last complete chunk (a recorder killed with SIGKILL leaves no summary and no
-  metadata.yaml).
+  one file or several, or a bare .mcap/.db3 file), lists its topics and iterates decoded
+  messages.
+- :mod:`.repairer`: :func:`repair` rebuilds a complete bag from what its MCAP files hold
+  up to their last complete chunk (a recorder killed with SIGKILL leaves no summary and
+  no metadata.yaml).
 - :mod:`.typestore`: the types (Jazzy + telerehab_msgs) and QoS records bags are written with.
 
 Every failure is a :class:`BagError` (:mod:`.errors`) with a one-line message.

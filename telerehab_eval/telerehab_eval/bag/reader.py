@@ -14,9 +14,11 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from .errors import BagError, first_line
 from .fields import FieldDecoder
+from .lock import writer_of
+from .pieces import pieces_of
 from .typestore import make_typestore
 
-__all__ = ["Bag", "TopicSummary"]
+__all__ = ["Bag", "TopicSummary", "check_not_written"]
 
 
 @dataclass(frozen=True)
@@ -29,9 +31,22 @@ class TopicSummary:
     offered_qos: tuple
 
 
+def check_not_written(path: Path) -> None:
+    """BagError when a live process is writing the bag at ``path`` (its folder, or the
+    folder of one of its files): a run records into it or is closing it (bag.lock)."""
+    folders = [path] if path.is_dir() else [path.parent, path.parent.parent]
+    for folder in folders:
+        pid = writer_of(folder)
+        if pid is not None:
+            who = f"process {pid}" if pid else "another process"
+            raise BagError(f"{folder}: {who} is still writing this bag (a run records into "
+                           "it or is closing it); wait until it has finished")
+
+
 def _check_path(path: Path) -> None:
     if not path.exists():
         raise BagError(f"{path}: no such bag")
+    check_not_written(path)
     if path.is_file():
         if path.suffix not in (".mcap", ".db3"):
             raise BagError(f"{path}: not a rosbag2 bag (expected a folder with metadata.yaml, "
@@ -40,9 +55,9 @@ def _check_path(path: Path) -> None:
             raise BagError(f"{path}: empty file")
         return
     if not (path / "metadata.yaml").is_file():
-        if list(path.glob("*.mcap")):
-            raise BagError(f"{path}: no metadata.yaml (recording interrupted?); "
-                           "repair it first")
+        if pieces_of(path):
+            raise BagError(f"{path}: no metadata.yaml and nobody is writing it (the recording "
+                           "was interrupted); repair it first")
         raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
 
 
@@ -74,7 +89,7 @@ class Bag:
             reader.open()
         except (AnyReaderError, ReaderError, OSError, TypesysError, KeyError, ValueError) as exc:
             hint = ""
-            if self.path.is_dir() and list(self.path.glob("*.mcap")):
+            if self.path.is_dir() and pieces_of(self.path):
                 hint = " (truncated? repair it)"
             raise BagError(f"{self.path}: cannot read bag: {first_line(exc)}{hint}") from None
         self._reader = reader
