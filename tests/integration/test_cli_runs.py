@@ -55,16 +55,18 @@ def test_lockstep_is_deterministic_and_equals_in_process(tmp_path, domain_id):
 
 
 def test_a_split_bag_holds_every_sample_once_and_scores_as_live(tmp_path, domain_id):
-    """Issue #34: --set recorder.max_bag_duration:=0.25 on a lockstep run splits its bag;
-    each piece read alone (rosbags' reader on the .mcap) holds a share of every per-sample
+    """Issue #34: --set recorder.max_bag_size:=500000 on a lockstep run splits its bag (by
+    size: a piece's bytes do not depend on the machine's speed, its wall-clock duration
+    does; the duration rule is tested in test_split_bag with given receive times); each
+    piece read alone (rosbags' reader on the .mcap) holds a share of every per-sample
     topic, and their shares add up to the plant's steps, no stamp twice, none missing
     (nothing lost or doubled at a boundary); `score` of the folder gives the live score and
     `plot` draws it."""
     from rosbags.rosbag2 import Reader
 
     from telerehab_eval.recorder_core import STAMPED_STREAMS, cdr_stamp
-    live, _ = _run(tmp_path, "split", "qube-single", "--duration", "3", "--set",
-                   "recorder.max_bag_duration:=0.25", domain_id=domain_id)
+    live, _ = _run(tmp_path, "split", "qube-single", "--duration", "5", "--set",
+                   "recorder.max_bag_size:=500000", domain_id=domain_id)
     bag = tmp_path / "split" / "bag"
     pieces = sorted(bag.glob("*.mcap"), key=lambda p: int(p.stem.split("_")[-1]))
     assert len(pieces) >= 3 and pieces[0].name == "bag_0.mcap"
@@ -89,9 +91,9 @@ def test_a_split_bag_holds_every_sample_once_and_scores_as_live(tmp_path, domain
         assert [f["path"] for f in r.storage.files] == [p.name for p in pieces]
     # the estimate the run printed before it started is the bag's size within 15 %
     from telerehab_launch.launcher.estimate import estimate, estimate_bag
-    wall, raw = estimate(False, "qube", "lockstep", "one", 3.0, 0.001, True)
+    wall, raw = estimate(False, "qube", "lockstep", "one", 5.0, 0.001, True)
     told = estimate_bag(wall, raw, bilateral=False, testbed="qube", layout="one", free_bytes=0,
-                        recorder={"compression": "none", "max_bag_duration": 0.25})
+                        recorder={"compression": "none", "max_bag_size": 500000})
     assert abs(told.bag_bytes / sum(p.stat().st_size for p in pieces) - 1) < 0.15
 
 

@@ -196,7 +196,10 @@ def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_i
     """The issue's 'RTF 453.39': a second run on the domain of one whose time is 6 s in
     took the first one's start and /clock for its own. It fails with its graph fault and
     shows no progress of the other run, also when the first one found it first and left the
-    domain at once (it hands its start over before it leaves)."""
+    domain at once (it hands its start over before it leaves). The second run may show
+    progress lines of its own before discovery brings it the first one's start (on a fast
+    machine its first 6 s take less than that); each must be its own: the simulated times
+    of its own start, at a real-time factor a lockstep run can have."""
     # long enough to be still running when the second has started (it is stopped below)
     first = _launch(tmp_path / "A", domain_id, "--duration", "600")
     for line in first.stderr:             # its first progress line: 6 s simulated
@@ -209,5 +212,7 @@ def test_a_run_started_beside_another_shows_no_impossible_rtf(tmp_path, domain_i
     assert second.returncode == 1 and "graph fault" in err and (
         "another" in err or "two runs" in err), err[-2000:]
     assert all(r < 20.0 for r in _rtfs(err)), err[-2000:]
-    assert "progress:" not in err, err[-2000:]
+    own = [float(m) for m in re.findall(r"^progress: ([0-9.]+)/60\.0 s", err, re.M)]
+    # each line at the next 10 % of its own 60 s: 6.x, 12.x, ... (never another run's time)
+    assert [int(t // 6.0) for t in own] == list(range(1, len(own) + 1)), err[-2000:]
 
