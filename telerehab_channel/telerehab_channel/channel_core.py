@@ -60,6 +60,7 @@ class ChannelCore:
         self.done: set[str] = set()
         self.end_ns = 0
         self.stats_every = max(1, int(round(values["stats_period"] / values["period"])))
+        self.release_at_input = True           # realtime: an input releases what is due
 
     @property
     def finished(self) -> bool:
@@ -166,7 +167,7 @@ class ChannelCore:
                 text = f"no {self.topics[what]} for stamp {stamp} ns"
                 if self.lockstep:
                     self._bad("master sample", text)
-                else:       # a busy reader skips samples in realtime (keep-last 2)
+                else:       # realtime: a part lost in a stall beyond the 64-sample backlog
                     self.host.rejected(f"missing:{what}", f"dropped master sample: {text}")
             elif all(v is not None for v in parts):
                 (q, dq), desired, *tau_p = parts
@@ -207,6 +208,8 @@ class ChannelCore:
                 self.host.rejected(f"{prefix}:{event}", f"{prefix}: delay {event} to {bound}")
         if self.lockstep:
             return self._lockstep_outputs(prefix, receipt.outputs)
+        if not self.release_at_input:          # the process's loop releases it (on_sample)
+            return []
         return self.tick(self.host.now_ns(), only=prefix)
 
     # -- outputs --------------------------------------------------------------
@@ -223,23 +226,29 @@ class ChannelCore:
             out.append(self._stream_done(prefix, self.grid.stamp(max(timing.n_steps - 1, 0))))
         return out if self.passivity is None else self.passivity.outputs(out)
 
-    def tick(self, now_ns: int, only: Optional[str] = None) -> list[Emit]:
-        """Realtime: release what is due at ``now_ns`` (the clock of the stamps)."""
+    def tick(self, now_ns: int, only: Optional[str] = None, k: Optional[int] = None,
+             upto_ns: Optional[int] = None) -> list[Emit]:
+        """Realtime: release what is due at ``now_ns`` (the clock of the stamps; ``upto_ns``:
+        what is due by then), for receiver sample ``k`` (the process's loop: the sample it
+        runs; None: the first at or after now, RealtimeStream.tick)."""
         out: list[Emit] = []
         for prefix, timing in self.timing.items():
             if only is not None and prefix != only:
                 continue
-            o = timing.tick(now_ns)
+            o = timing.tick(now_ns, k, upto_ns)
             if o is not None:
                 out.append(Emit("output", prefix, o.stamp_ns, o))
-            if only is None and timing.ended(now_ns) and prefix not in self.done:
+            # the end: the loop past its last sample (its clock behind the stamps by the
+            # schedule's slip), else the wall clock past the last stamp
+            ended = timing.ended(now_ns) if k is None else k >= timing.n_steps
+            if only is None and ended and prefix not in self.done:
                 out.append(self._stream_done(prefix, now_ns))
         return out if self.passivity is None else self.passivity.outputs(out)
 
     def next_due_ns(self) -> int:
         """Realtime: the next release of either stream, or the end of the run."""
-        return min([self.end_ns] + [r for r in (t.stream.line.next_release_ns()
-                                                for t in self.timing.values()) if r is not None])
+        return min([self.end_ns] + [r for r in (t.next_due_ns() for t in self.timing.values())
+                                    if r is not None])
 
     def _stream_done(self, prefix: str, ns: int) -> Emit:
         self.done.add(prefix)

@@ -23,7 +23,7 @@ from telerehab_common.checks import stamp_ns
 from telerehab_common.ros.diagnostics import publish_diagnostics
 from telerehab_common.ros.endpoints import core_host, publisher, subscription
 from telerehab_common.ros.node_main import run_node
-from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, loop_qos
+from telerehab_common.ros.qos import LATCHED_QOS, SAMPLE_QOS, STATUS_QOS, channel_qos
 from telerehab_common.ros.sample_loop import sample_loop_of
 from telerehab_common.ros.ros_params import declare_params
 from telerehab_common.spec import ParamError
@@ -43,7 +43,7 @@ class ChannelNode(Node):
         models = build_streams(self.p)
         self.core = ChannelCore(self.p, models, core_host(self))
         self.names, self.lockstep = list(self.p["joint_names"]), self.p["mode"] == "lockstep"
-        t, loop = self.core.topics, loop_qos(self.p["mode"])
+        t, loop = self.core.topics, channel_qos(self.p["mode"])
         self.pub_ref = publisher(self, SiteMotion, t["slave_reference"], SAMPLE_QOS)
         self.pub_refl = publisher(self, JointTorque, t["master_tau_refl"], SAMPLE_QOS)
         self.pub_stats = publisher(self, ChannelStatsMsg, t["stats"], STATUS_QOS)
@@ -64,6 +64,8 @@ class ChannelNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.release_timer = None              # realtime: fires at the next due release
         self.schedule = ReleaseSchedule(int(round(self.p["tick_period"] * 1e9)))
+        self.loop = None                       # realtime: the process's SampleLoop, if any
+        self.loop_k = -1                       # the last sample on_sample released for
         self.finished = False
         for model in models.values():
             self.get_logger().info(f"{model.prefix} ({model.name}): {model.description}")
@@ -74,9 +76,10 @@ class ChannelNode(Node):
             return
         emits = self.core.start(stamp_ns(msg.stamp))
         if not self.lockstep:
-            loop = sample_loop_of(self)
+            self.loop = loop = sample_loop_of(self)
             if loop is not None:    # the process's loop: what is due, at each of its samples
                 loop.add_per_sample(self.on_sample)
+                self.core.release_at_input = False
             else:
                 self.release_timer = self.create_timer(self.p["tick_period"], self.on_tick,
                                                        clock=self.steady)
@@ -137,12 +140,30 @@ class ChannelNode(Node):
             self.release_timer.cancel()
 
     def on_sample(self) -> None:
-        """Realtime on the process's SampleLoop: release what is due now, before the plant's
-        sample (a sample that arrived by its deadline is used in it)."""
-        if not self.finished:
-            self._emit(self.core.tick(self.get_clock().now().nanoseconds))
+        """Realtime on the process's SampleLoop, before the plant's sample k (the loop's
+        due_sample): sample k's output, with what has arrived of what is due by t_k (the
+        lockstep rule: the stamps, not the wall clock, which runs behind them by the
+        schedule's slip), so what arrived by the deadline is used in it. The samples a late
+        iteration's plant caught up get theirs here next, each by its own stamp; the
+        inputs are released only here (the stamps of the outputs are the loop's samples)."""
+        k = self.loop.due_sample
+        self._release_upto(self.core.grid.tick(self.get_clock().now().nanoseconds)
+                           if k is None else k)
+
+    def _release_upto(self, k: int) -> None:
+        """The outputs of the loop's samples up to ``k``, each by its own stamp; k past the
+        last sample ends the streams."""
+        if self.finished:
+            return
+        now, grid = self.get_clock().now().nanoseconds, self.core.grid
+        for j in range(self.loop_k + 1, k + 1):
+            self._emit(self.core.tick(now, k=j, upto_ns=grid.stamp(j)))
+        self.loop_k = max(self.loop_k, k)
 
     def on_stats_timer(self) -> None:
+        if self.loop is not None and not self.loop.active:
+            # the plant is done (its last samples may have run in one late iteration)
+            self._release_upto(self.core.grid.steps(self.p["duration"]))
         if self.finished:
             return
         now = self.get_clock().now().nanoseconds

@@ -118,6 +118,10 @@ class MasterPlantNode(Node):
             return None
         return self.rt.schedule.deadline(self.core.k)
 
+    def next_sample(self) -> int:
+        """The index of the sample next_deadline() is for."""
+        return self.core.k
+
     def sample(self, wall: float) -> None:
         """The samples due at ``wall``, each integrated with the latest command."""
         self._core(self.rt.run_due, wall, self.core, self._emit)

@@ -221,7 +221,7 @@ def test_realtime_release_within_a_millisecond(domain_id):
         f"{k} {float(v):.3f}" for k, v in values.items() if "release_error" in k))
     assert float(values["m2s.release_error_mean_ms"]) < 20.0     # a sanity bound only
     for s in sites.final().values():
-        # inputs a busy reader skipped (keep-last 2 in realtime) never enter the channel
+        # every input enters the channel (keep-last 64 in realtime: qos.CHANNEL_QOS_REALTIME)
         assert 30 <= s.delivered == s.received <= n_inputs
         assert s.delay_max_s == pytest.approx(0.02, abs=1e-12)
     assert "Traceback" not in ch.output

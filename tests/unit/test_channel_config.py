@@ -418,13 +418,50 @@ def test_realtime_releases_when_due_and_measures_the_error():
     assert rt.tick(t0 + 21 * MS) is None                        # nothing new: nothing published
     assert rt.release_error_max_s == pytest.approx(0.0003)
     rt.receive(grid.stamp(4), "y")
-    rt.tick(grid.stamp(24))                                     # exactly on time
-    assert rt.release_error_mean_s == pytest.approx(0.00015)
+    assert rt.tick(grid.stamp(24)) is None                      # due, but sample 24 has x
+    assert rt.next_due_ns() == grid.stamp(24) + 1               # the next sample's, not a spin
+    late = rt.tick(grid.stamp(24) + 1)
+    assert (late.stamp_ns, late.item, late.new) == (grid.stamp(25), "y", True)
+    assert rt.release_error_mean_s == pytest.approx((0.0003 + 1e-9) / 2)   # y: 1 ns late
     assert not rt.ended(grid.stamp(999)) and rt.ended(grid.stamp(1000))
     # zero delay is allowed in realtime (no floor)
     z = RealtimeStream(ChannelStream("z", ConstantDelay(0.0), NoLoss(), "drop_late", grid), 10)
     z.receive(grid.stamp(0), "now")
     assert z.tick(grid.stamp(0)).item == "now"
+
+
+def test_realtime_on_a_loop_gives_each_receiver_sample_one_output_in_order():
+    """A process's loop ticks each sample k with the sample given and what is due by its
+    stamp, the wall clock a few us either side of it; inputs of a constant 5 ms delay and of
+    zero delay arrive after the tick: every receiver sample has exactly one output, in
+    order (the samples before the first delivery an empty one), none twice, and a delivery
+    due at a sample's stamp is in that sample's output even when the clock reads before it."""
+    grid = SampleGrid.of(1_000_000_000_000, 0.001)
+    n = 40
+    rng = np.random.default_rng(5)
+    loop = RealtimeStream(ChannelStream("d", ConstantDelay(0.005), NoLoss(), "stamp_order",
+                                        grid), n)
+    direct = RealtimeStream(ChannelStream("z", ConstantDelay(0.0), NoLoss(), "drop_late",
+                                          grid), n)
+    got_loop, got_direct = [], []
+    for k in range(n):
+        now = grid.stamp(k) + int(rng.integers(-3_000, 3_000))          # the loop's sample
+        for rt, got in ((loop, got_loop), (direct, got_direct)):
+            o = rt.tick(now, k, upto_ns=grid.stamp(k))
+            if o is not None:
+                got.append(o)
+        loop.receive(grid.stamp(k), k)                                   # its data, after
+        direct.receive(grid.stamp(k), k)
+    for got in (got_loop, got_direct):
+        assert [o.stamp_ns for o in got] == [grid.stamp(k) for k in range(n)]
+    # the delayed stream: sample k carries the input of k - 5 (exactly due at k's stamp)
+    assert [o.item for o in got_loop] == [None] * 5 + list(range(n - 5))
+    assert all(o.new for o in got_loop[5:]) and not any(o.new for o in got_loop[:5])
+    # the direct one: the input of k came after sample k's output: sample k + 1's
+    assert [o.item for o in got_direct] == [None] + list(range(n - 1))
+    # a tick whose sample has its output releases nothing (its items wait for the next)
+    loop.receive(grid.stamp(n - 4), "x")
+    assert loop.tick(grid.stamp(n - 1), n - 1, upto_ns=grid.stamp(n)) is None
 
 
 # --------------------------------------------------------------------------- join

@@ -184,14 +184,20 @@ class LockstepStream:
 
 class RealtimeStream:
     """Realtime timing: the caller polls :meth:`tick` with the wall clock (ns, the clock of the
-    stamps); it returns an Output only when something new was delivered, stamped with the
-    first receiver sample at or after now. The release error now - release of every delivered
-    sample is collected (``release_error_max_s``, ``release_error_mean_s``).
+    stamps); it returns an Output when something new was delivered, stamped with the
+    receiver sample it is for: the one given (a process's loop: the sample it is running),
+    else the first at or after now. A stamp is never given twice: while its sample has its
+    output, what is due waits for the next sample's, so the stamps increase. Until the
+    first delivery every sample given gets an empty output (item None), so a receiver
+    sample has one from the start. The release error now - release of every
+    delivered sample is collected (``release_error_max_s``, ``release_error_mean_s``).
     """
 
     def __init__(self, stream: ChannelStream, n_steps: int):
         self.stream = stream
-        self.end_ns = stream.grid.stamp(int(n_steps))
+        self.n_steps = int(n_steps)
+        self.end_ns = stream.grid.stamp(self.n_steps)
+        self.next_k = 0                     # the first receiver sample without its output
         self._err_max_ns = 0
         self._err_sum_ns = 0
         self._err_n = 0
@@ -200,18 +206,38 @@ class RealtimeStream:
         j, reason, events = self.stream._take(stamp_ns, item)
         return Receipt([], reason, events)
 
-    def tick(self, now_ns: int) -> Optional[Output]:
-        out = self.stream.release(now_ns)
-        if not out:
+    def tick(self, now_ns: int, k: Optional[int] = None,
+             upto_ns: Optional[int] = None) -> Optional[Output]:
+        """The output due at ``now_ns`` for receiver sample ``k`` (None: the first sample at
+        or after now), or None; ``upto_ns``: what is due by then (default now)."""
+        s, g = self.stream, self.stream.grid
+        upto = now_ns if upto_ns is None else upto_ns
+        due = s.line.next_release_ns()
+        if (due is None or due > upto) and not (k is not None and s.latest is None):
+            return None                     # nothing due (and the given sample not empty)
+        if k is None:
+            k = -(-(now_ns - g.epoch_ns) // g.period_ns)
+        if k < self.next_k or k >= self.n_steps:
+            return None                     # that sample has its output: what is due waits
+        out = s.release(upto)
+        if not out and s.latest is not None:
             return None
         for release, _, _ in out:
             err = now_ns - release
-            self._err_max_ns = max(self._err_max_ns, err)
+            if err > self._err_max_ns:
+                self._err_max_ns = err
             self._err_sum_ns += err
             self._err_n += 1
-        g = self.stream.grid
-        k = -(-(now_ns - g.epoch_ns) // g.period_ns)     # first sample at or after now
-        return self.stream.output(g.stamp(k), True)
+        self.next_k = k + 1
+        return s.output(g.stamp(k), bool(out))
+
+    def next_due_ns(self) -> Optional[int]:
+        """When a tick next has something to publish: the next release, but not before the
+        sample after the newest output's begins."""
+        due = self.stream.line.next_release_ns()
+        if due is None or not self.next_k:
+            return due
+        return max(due, self.stream.grid.stamp(self.next_k - 1) + 1)
 
     def ended(self, now_ns: int) -> bool:
         """True once now is past the last receiver sample (epoch + duration)."""

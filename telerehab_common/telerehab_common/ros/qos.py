@@ -10,7 +10,7 @@ def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
 
 
 __all__ = ["SAMPLE_QOS", "LATCHED_QOS", "REFERENCE_QOS", "CLOCK_QOS", "STATUS_QOS", "RELAY_QOS",
-           "LOOP_QOS_REALTIME", "loop_qos"]
+           "LOOP_QOS_REALTIME", "CHANNEL_QOS_REALTIME", "loop_qos", "channel_qos"]
 
 # Per-sample loop data (states, torques, commands, controller states). Reliable with a
 # deep history: in lockstep no sample may be lost, and the evaluator may lag a little.
@@ -29,11 +29,19 @@ STATUS_QOS = _reliable(10, DurabilityPolicy.VOLATILE)
 # Realtime loop inputs: only the freshest samples matter. A shallow reader cache lets a
 # reader that fell behind skip to the newest sample instead of working off a backlog.
 LOOP_QOS_REALTIME = _reliable(2, DurabilityPolicy.VOLATILE)
+# The channel's inputs in realtime: every sample enters its delay line (the network drops
+# only what its loss model drops), so a site that stalled a few samples loses none of them.
+CHANNEL_QOS_REALTIME = _reliable(64, DurabilityPolicy.VOLATILE)
 
 
 def loop_qos(mode: str) -> QoSProfile:
     """QoS of a subscription inside the plant-controller loop for a time mode."""
     return SAMPLE_QOS if mode == "lockstep" else LOOP_QOS_REALTIME
+
+
+def channel_qos(mode: str) -> QoSProfile:
+    """QoS of the channel's input subscriptions for a time mode."""
+    return SAMPLE_QOS if mode == "lockstep" else CHANNEL_QOS_REALTIME
 
 # the record relay's batches (telerehab_eval.record_relay_node): 200 batches of 50 ms kept
 # for a recorder that matches late or lags (10 s), as the loop topics keep 1000 samples

@@ -40,6 +40,9 @@ class Clocked(Protocol):
     def next_deadline(self) -> Optional[float]:
         """time.monotonic() of its next sample; None once it has no more."""
 
+    def next_sample(self) -> int:
+        """The index of the sample its next deadline is for."""
+
     def sample(self, wall: float) -> None:
         """Run what is due at ``wall``."""
 
@@ -57,6 +60,7 @@ class SampleLoop:
         self._sleep, self._now = sleep, now
         self.iterations = 0
         self.sleeps = 0
+        self.due_sample: Optional[int] = None   # the index of the sample this iteration runs
 
     @property
     def active(self) -> bool:
@@ -69,7 +73,8 @@ class SampleLoop:
 
     def add_per_sample(self, fn: Callable[[], None]) -> None:
         """``fn()`` runs every iteration, after the remote takes and before the clocked
-        parts (the channel: what is due at this deadline reaches this sample)."""
+        parts (the channel: what is due at this deadline reaches this sample);
+        ``due_sample`` is then the index of the sample the iteration runs."""
         self.per_sample.append(fn)
 
     def _deadlines(self) -> list[tuple[Clocked, float]]:
@@ -102,6 +107,8 @@ class SampleLoop:
             self._sleep(wait)
             self.sleeps += 1
         self.iterations += 1
+        first = min(parts, key=lambda pd: pd[1])[0]
+        self.due_sample = first.next_sample() if hasattr(first, "next_sample") else None
         ex.take_remote()
         for fn in self.per_sample:
             fn()
