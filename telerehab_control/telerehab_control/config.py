@@ -89,8 +89,9 @@ REFERENCE_PARAMS = COMMON_PARAMS + (
     ParamSpec("step_size", [math.radians(22.5), math.pi / 2], "Size of each increment [rad]",
               -6.3, 6.3),
     _TIMING["step_interval"], _TIMING["step_ramp"],
-    ParamSpec("chunk_length", 0.1, "Reference samples are sent in chunks of this length [s]",
-              1e-3, 10.0),
+    ParamSpec("chunk_length", 0.02, "Reference samples are sent in chunks of this length [s] "
+              "(in realtime one chunk is built and read inside one sample: 20 ms of 1 kHz "
+              "samples cost ~0.1 ms, 100 ms ~0.5 ms and a late sample)", 1e-3, 10.0),
     ParamSpec("horizon", 1.0, "How far ahead of the clock the reference is published [s]",
               1e-3, 60.0),
 )

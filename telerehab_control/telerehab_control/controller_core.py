@@ -92,10 +92,13 @@ class ControllerCore:
         if isinstance(samples, InputError):
             self._bad("/master/reference chunk", samples)
             return []
-        if self.last_k >= 0:       # drop reference samples already passed (10 Hz, cheap)
-            cut = self.grid.stamp(self.last_k)
-            for ns in [x for x in self.refs if x <= cut]:
-                self.refs.pop(ns)
+        if self.last_k >= 0:       # drop reference samples already passed
+            cut, refs = self.grid.stamp(self.last_k), self.refs
+            while refs:            # chunks come in stamp order: the oldest are first
+                ns = next(iter(refs))
+                if ns > cut:
+                    break
+                del refs[ns]
         for ns, s in samples:
             self.refs[ns] = s
         return self.try_step()

@@ -1,7 +1,9 @@
 """Reference node: publishes q_d, q_d', q_d'' (5.49-5.51) ahead of time on
 /master/reference (trajectory_msgs/JointTrajectory, one point per sample,
 ``time_from_start`` relative to the chunk's stamp). Which chunks go out when is
-reference_core.ReferenceCore; this node encodes them, every chunk_length / 2 on its clock.
+reference_core.ReferenceCore; this node encodes them, every chunk_length / 2 on its clock,
+or in realtime on its process's SampleLoop at each sample (a chunk as soon as it is due,
+never a backlog of them in the slack's wait every 50 ms, which made one late sample each).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from telerehab_common.checks import set_stamp, stamp_ns
 from telerehab_common.ros.endpoints import publisher, subscription
 from telerehab_common.ros.node_main import run_node
 from telerehab_common.ros.qos import LATCHED_QOS, REFERENCE_QOS
+from telerehab_common.ros.sample_loop import sample_loop_of
 from telerehab_common.ros.ros_params import declare_params
 
 from .config import REFERENCE_PARAMS, build_trajectory
@@ -32,7 +35,15 @@ class ReferenceNode(Node):
     def on_start(self, msg: Header) -> None:
         if self.core.start(stamp_ns(msg.stamp)):
             self.publish_ahead()
-            self.timer = self.create_timer(self.p["chunk_length"] / 2.0, self.publish_ahead)
+            loop = sample_loop_of(self) if self.p["mode"] == "realtime" else None
+            if loop is not None:
+                loop.add_per_sample(self.on_sample)
+            else:
+                self.timer = self.create_timer(self.p["chunk_length"] / 2.0, self.publish_ahead)
+
+    def on_sample(self) -> None:
+        if not self.core.done:
+            self.publish_ahead()
 
     def publish_ahead(self) -> None:
         """Send the chunks that cover the horizon ahead of the node's clock."""
