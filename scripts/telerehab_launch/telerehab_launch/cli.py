@@ -257,7 +257,11 @@ def main(argv=None) -> int:
             if line:
                 print(line, file=sys.stderr, flush=True)
         return args.func(args)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, RuntimeError) as exc:
+        # a signal's KeyboardInterrupt raised while pybind11 converted a call's arguments
+        # (rclpy's take) comes out as RuntimeError "Unable to convert call argument"
+        if isinstance(exc, RuntimeError) and signals.first is None:
+            raise
         signum = signals.first or signal.SIGINT
         for s in previous:                  # the line and the exit are not interrupted
             signal.signal(s, signal.SIG_IGN)

@@ -424,6 +424,15 @@ class WaitSetExecutor(Executor):
             return
         tmr.callback()
 
+    def _shutdown_or_raise(self) -> None:
+        """A take that failed inside rclpy: during a shutdown (a signal's handler shut the
+        context down while a take was under way, rclpy then cannot convert the message
+        type: "Unable to convert call argument '0'") the process is ending, which is an
+        ExternalShutdownException as any other wait would give; else the error stands."""
+        if not self._context.ok() or self._is_shutdown:
+            raise ExternalShutdownException() from None
+        raise
+
     def _run_subscription(self, sub) -> None:
         """Every message waiting on a ready subscription (up to DRAIN), in order: one wait
         for a burst instead of one each (a wait costs ~0.1 ms with Fast DDS here)."""
@@ -438,6 +447,8 @@ class WaitSetExecutor(Executor):
                     taken = sub.handle.take_message(msg_type, raw)
             except InvalidHandle:
                 return
+            except RuntimeError:
+                self._shutdown_or_raise()
             if taken is None:
                 return
             if whole:
@@ -458,6 +469,8 @@ class WaitSetExecutor(Executor):
                     taken = sub.handle.take_message(sub.msg_type, True)
             except InvalidHandle:
                 return
+            except RuntimeError:
+                self._shutdown_or_raise()
             if taken is None:
                 return
             msg = layout.decode(taken[0])
