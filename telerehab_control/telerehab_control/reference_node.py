@@ -2,8 +2,9 @@
 /master/reference (trajectory_msgs/JointTrajectory, one point per sample,
 ``time_from_start`` relative to the chunk's stamp). Which chunks go out when is
 reference_core.ReferenceCore; this node encodes them, every chunk_length / 2 on its clock,
-or in realtime on its process's SampleLoop at each sample (a chunk as soon as it is due,
-never a backlog of them in the slack's wait every 50 ms, which made one late sample each).
+or in realtime on its process's SampleLoop after each sample's plant step (a chunk as soon
+as it is due, never a backlog of them in the slack's wait every 50 ms, which made one late
+sample each, and never before the plant's sample, which it would make late).
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ class ReferenceNode(Node):
             self.publish_ahead()
             loop = sample_loop_of(self) if self.p["mode"] == "realtime" else None
             if loop is not None:
-                loop.add_per_sample(self.on_sample)
+                loop.add_after_sample(self.on_sample)
             else:
                 self.timer = self.create_timer(self.p["chunk_length"] / 2.0, self.publish_ahead)
 

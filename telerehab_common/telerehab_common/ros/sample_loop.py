@@ -10,7 +10,8 @@ Per iteration of :meth:`SampleLoop.run_once`:
    subscriptions a publisher elsewhere feeds (WaitSetExecutor.take_remote), so a message
    that came mid-period is used at this deadline;
 3. the per-sample parts (the channel's release of what is due now), then each clocked part
-   whose deadline has come (``sample(wall)``: the plant's step and measurement);
+   whose deadline has come (``sample(wall)``: the plant's step and measurement), then the
+   after-sample parts (work for later samples: the reference's chunks);
 4. the deliveries inside the process, in data-flow order (WaitSetExecutor.run_local): the
    controller's command of this sample reaches the plant before the next deadline; what
    leaves the process was written to DDS by the publishing callback;
@@ -57,6 +58,7 @@ class SampleLoop:
         self._executor = weakref.ref(executor)
         self.clocked: list[Clocked] = []
         self.per_sample: list[Callable[[], None]] = []
+        self.after_sample: list[Callable[[], None]] = []
         self._sleep, self._now = sleep, now
         self.iterations = 0
         self.sleeps = 0
@@ -76,6 +78,12 @@ class SampleLoop:
         parts (the channel: what is due at this deadline reaches this sample);
         ``due_sample`` is then the index of the sample the iteration runs."""
         self.per_sample.append(fn)
+
+    def add_after_sample(self, fn: Callable[[], None]) -> None:
+        """``fn()`` runs every iteration right after the clocked parts, before the local
+        deliveries (work for later samples, the reference's chunks: it never delays the
+        plant's sample of this deadline)."""
+        self.after_sample.append(fn)
 
     def _deadlines(self) -> list[tuple[Clocked, float]]:
         """Each clocked part with its next deadline; the finished ones leave."""
@@ -116,6 +124,8 @@ class SampleLoop:
         for part, d in parts:           # a deadline holds until its part samples
             if d <= wall:
                 part.sample(wall)
+        for fn in self.after_sample:
+            fn()
         ex.run_local()
         if self._now() >= ex.next_cold:
             ex.spin_once(timeout_sec=0.0)
