@@ -146,9 +146,7 @@ class ChannelNode(Node):
         schedule's slip), so what arrived by the deadline is used in it. The samples a late
         iteration's plant caught up get theirs here next, each by its own stamp; the
         inputs are released only here (the stamps of the outputs are the loop's samples)."""
-        k = self.loop.due_sample
-        self._release_upto(self.core.grid.tick(self.get_clock().now().nanoseconds)
-                           if k is None else k)
+        self._release_upto(self.loop.due_sample)
 
     def _release_upto(self, k: int) -> None:
         """The outputs of the loop's samples up to ``k``, each by its own stamp; k past the

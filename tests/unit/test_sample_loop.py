@@ -56,6 +56,9 @@ class Plant:
     def next_deadline(self):
         return None if self.k >= self.n else self.start + self.k * self.period
 
+    def next_sample(self) -> int:
+        return self.k
+
     def sample(self, wall: float) -> None:
         self.ex.log.append(("sample", self.k))
         self.seen.append((self.k, tuple(self.ex.received)))

@@ -115,8 +115,7 @@ class SampleLoop:
             self._sleep(wait)
             self.sleeps += 1
         self.iterations += 1
-        first = min(parts, key=lambda pd: pd[1])[0]
-        self.due_sample = first.next_sample() if hasattr(first, "next_sample") else None
+        self.due_sample = min(parts, key=lambda pd: pd[1])[0].next_sample()
         ex.take_remote()
         for fn in self.per_sample:
             fn()
