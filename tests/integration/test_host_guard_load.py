@@ -173,9 +173,11 @@ def test_guard_demotes_fifo_load_on_every_core_and_the_host_stays_responsive(
           f"trip; after the trip {max(after):.3f} s")
     assert len(beats) > 10 and starved
     assert len(after) >= 5 and max(after) < 0.5      # fair again
-    # running again right after the trip: within one of its own gaps on the fair scheduler
-    # (measured in this run: the floor of this host's scheduling, not a number of ours)
-    assert max(b for _, b in starved) - tripped_at <= max(after)
+    # running again right after the trip: the heartbeat may be mid-sleep at the trip, so
+    # within the rest of that sleep plus one wake-up, at most two of its own gaps on the
+    # fair scheduler (measured in this run: the floor of this host's scheduling, not a
+    # number of ours; one gap failed by 4 ms once: 0.106 s after the trip, gaps 0.102 s)
+    assert max(b for _, b in starved) - tripped_at <= 2 * max(after)
 
 
 def test_a_realtime_loop_that_keeps_up_does_not_trip():
