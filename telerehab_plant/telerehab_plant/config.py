@@ -157,6 +157,13 @@ PLANT_NODE_PARAMS = PLANT_PARAMS + (
     ParamSpec("recorded_topics", [""], "Topics recorder_node must be subscribed to before "
               "time starts (the master plant: both plants' samples; the graph is global, so "
               "a recorder on the other host counts)"),
+    ParamSpec("observer_nodes", [""], "Nodes that, like the recorder, must be subscribed to "
+              "every topic of observed_topics before time starts, so that a reader started "
+              "before the run (the live view of `telerehab run --view`, a lab's own logger) "
+              "misses no sample to discovery; the launcher fills observed_topics (empty: none)"),
+    ParamSpec("observed_topics", [""], "Topics observer_nodes must be subscribed to before "
+              "time starts (set by the launcher: the master plant both plants' samples, the "
+              "slave plant its own)"),
     ParamSpec("min_rtf", 0.7, "Realtime: the run stops (zero torque, one line) when the "
               "real-time factor over the last rtf_window stays below this: the machine cannot "
               "run the loop at this period (0: never)", 0.0, 1.0),

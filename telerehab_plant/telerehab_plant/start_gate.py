@@ -1,11 +1,12 @@
 """When a plant may start time, and the one line that says why it has not, without ROS.
 
 The master plant starts once every expected node is up, the recorder is subscribed to
-every plant topic it records and a controller is connected. A node's name is in the graph
+every plant topic it records, every observer (a live view started before the run) to every
+plant topic it observes, and a controller is connected. A node's name is in the graph
 before its subscriptions are: waiting for the name alone lost the first joint state of a
-lockstep run to discovery now and then, hence the check on the recorder's subscriptions.
+lockstep run to discovery now and then, hence the check on the readers' subscriptions.
 The slave plant starts once it has the master's epoch (/telerehab/start) and, when it is
-recorded, the recorder listens.
+recorded or observed, its readers listen.
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ class StartGate:
         self.expected = [x for x in values["expected_nodes"] if x]
         self.recorder = values["recorder_node"]
         self.recorded = [x for x in values["recorded_topics"] if x] if self.recorder else []
+        self.observers = [x for x in values["observer_nodes"] if x]
+        self.observed = [x for x in values["observed_topics"] if x] if self.observers else []
         self.timeout = values["start_timeout"]
         self.command_topic = command_topic
 
@@ -29,8 +32,13 @@ class StartGate:
 
     def _recorder_waits(self, subscribers) -> str | None:
         unrecorded = self.unrecorded(subscribers)
-        return (f"{self.recorder} not subscribed to {', '.join(unrecorded)}"
-                if unrecorded else None)
+        if unrecorded:
+            return f"{self.recorder} not subscribed to {', '.join(unrecorded)}"
+        for observer in self.observers:
+            unobserved = [t for t in self.observed if observer not in set(subscribers(t))]
+            if unobserved:
+                return f"{observer} not subscribed to {', '.join(unobserved)}"
+        return None
 
     def master_blocker(self, present: Iterable[str], subscribers,
                        controller_connected: bool) -> str | None:

@@ -117,7 +117,7 @@ def test_start_gate_names_what_the_master_and_the_slave_wait_for():
     from telerehab_plant.start_gate import StartGate
     values = {"expected_nodes": ["master_controller", ""], "recorder_node": "recorder",
               "recorded_topics": ["/master/joint_states", "/master/human_torque"],
-              "start_timeout": 2.0}
+              "observer_nodes": [""], "observed_topics": [""], "start_timeout": 2.0}
     gate = StartGate(values, "/master/command")
     subs = {"/master/joint_states": ["recorder", "master_controller"]}
     listening = lambda topic: subs.get(topic, [])                       # noqa: E731
@@ -134,6 +134,16 @@ def test_start_gate_names_what_the_master_and_the_slave_wait_for():
     assert gate.timed_out(2.1, "x") == "start timeout after 2 s: x"
     unrecorded = StartGate({**values, "recorder_node": ""}, "/master/command")
     assert unrecorded.unrecorded(lambda topic: []) == []               # no recorder: no wait
+    # an observer (a live view started before the run) is waited for like the recorder
+    observed = StartGate({**values, "observer_nodes": ["view", ""],
+                          "observed_topics": ["/master/joint_states", "/slave/joint_states"]},
+                         "/master/command")
+    assert observed.master_blocker(["master_controller"], listening, True) == \
+        "view not subscribed to /master/joint_states, /slave/joint_states"
+    subs["/master/joint_states"].append("view")
+    assert observed.slave_blocker(True, listening) == "view not subscribed to /slave/joint_states"
+    subs["/slave/joint_states"] = ["view"]
+    assert observed.master_blocker(["master_controller"], listening, True) is None
 
 
 def test_realtime_stats_count_the_command_lag_of_each_step():

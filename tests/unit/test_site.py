@@ -88,6 +88,28 @@ def test_the_master_plant_awaits_the_recorder_on_every_plant_topic():
     assert v["master_plant"]["recorder_node"] == ""
 
 
+def test_the_plants_await_the_runs_view_and_named_observers_on_their_samples():
+    """`telerehab run --view` (RunOptions.observers) or observer_nodes given to a plant with
+    --set (for both plants): the master plant waits for them on both plants' topics, the slave plant on its
+    own, as for the recorder (a view started before the run then misses no first sample to
+    discovery); a single system's plant only on the topics it publishes; none: no wait."""
+    plants = ["/master/joint_states", "/master/human_torque", "/slave/joint_states",
+              "/slave/human_torque"]
+    _, v = prepare(RunOptions(scenario="qube-tele", observers=["view"]))
+    assert (v["master_plant"]["observer_nodes"], v["master_plant"]["observed_topics"]) == (
+        ["view"], plants)
+    assert (v["slave_plant"]["observer_nodes"], v["slave_plant"]["observed_topics"]) == (
+        ["view"], plants[2:])
+    _, v = prepare(RunOptions(scenario="qube-single", observers=["view"],
+                              sets=["master_plant.observer_nodes:=[logger]"]))
+    assert (v["master_plant"]["observer_nodes"], v["master_plant"]["observed_topics"]) == (
+        ["logger", "view"], plants[:2])
+    _, v = prepare(RunOptions(scenario="qube-tele", sets=["master_plant.observer_nodes:=[view]"]))
+    assert v["slave_plant"]["observer_nodes"] == ["view"]         # given once, both plants
+    _, v = prepare(RunOptions(scenario="qube-tele"))
+    assert [x for x in v["master_plant"]["observer_nodes"] if x] == []
+
+
 def test_a_mismatching_peer_of_a_running_site_is_named_once():
     """SiteLink._ignore: the first stray peer is logged with its reason, later ones not."""
     from types import SimpleNamespace

@@ -76,7 +76,10 @@ def _started(opts) -> tuple[dict | None, int]:
 
 def _run(args) -> int:
     from .launcher.report import format_table
-    metrics, code = _started(_run_options(args, compose=args.compose, plot=not args.no_plot))
+    # the view started before the run (--view) gets every sample: time waits until it listens
+    observers = ["view"] if args.view is not None else []
+    metrics, code = _started(_run_options(args, compose=args.compose, plot=not args.no_plot,
+                                          observers=observers))
     if code:
         return code
     print(format_table(metrics))

@@ -40,7 +40,7 @@ SITE_NODES = {
 # run_id: the slave takes the first run; the recorder (master site) is awaited by the
 # master plant, which sees the whole graph
 _LOCAL = {"thread_priority", "cpu_latency_us", "expected_nodes", "output", "run_id", "recorder_node",
-          "recorded_topics"}
+          "recorded_topics", "observer_nodes", "observed_topics"}
 
 
 # nodes of one site's recording, whatever the other site does

@@ -53,6 +53,7 @@ class RunOptions:
     force: bool = False               # replace an --out folder that holds an earlier run
     stall_timeout: float = 60.0
     site: object | None = None        # site.SiteOptions: start only that site's nodes (issue #5)
+    observers: list[str] = field(default_factory=list)   # readers time waits for (--view)
     # never all digits: a ROS parameter file would read "155047994e70" as a float
     run_id: str = field(default_factory=lambda: f"run-{uuid.uuid4().hex[:12]}")
 
@@ -210,7 +211,27 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
             if plant in sc.nodes and mine:
                 sc.set(plant, "recorder_node", recorder)
                 sc.set(plant, "recorded_topics", mine)
+    _observers(sc, opts)
     return sc, validate(sc)
+
+
+def _observers(sc: Scenario, opts: RunOptions) -> None:
+    """The readers started before the run (its ``--view``, or the ``observer_nodes`` given
+    to a plant with --set, which then count for both plants): each plant starts time once
+    they are subscribed to its samples (the master plant: both plants' topics; the slave
+    plant: its own), as it waits for the recorder, so they miss none of the first samples
+    to discovery."""
+    ours = set(topics_of(sc.nodes, PUBLISHERS, sc.get))
+    plants = [p for p in ("master_plant", "slave_plant") if p in sc.nodes]
+    names: list[str] = []
+    for given in [sc.get(p, "observer_nodes") or [] for p in plants] + [opts.observers]:
+        names += [x for x in given if x and x not in names]
+    for plant in plants:
+        topics = [t for t in _PLANT_TOPICS if t in ours
+                  and (plant == "master_plant" or t.startswith("/slave/"))]
+        if names and topics:
+            sc.set(plant, "observer_nodes", names)
+            sc.set(plant, "observed_topics", topics)
 
 
 def _recorded_topics(sc: Scenario) -> list[str]:
