@@ -371,7 +371,9 @@ def test_the_estimate_takes_compression_layout_and_split_into_account():
     """Issue #34: zstd chunks shrink the estimated bag by the ratio measured for the testbed
     and layout (the site layout's relays compress better); a split adds each further
     piece's summary and counts the files by wall time or size, whichever ends a piece
-    first; the printed line names wall time, bag, files and free disk; a bag that fits only
+    first (an hour in 10-minute files is 7: the recorder's receive times span the start and
+    the end too, a little more than the run; measured: docs/results.md "Third pass: the
+    hour"); the printed line names wall time, bag, files and free disk; a bag that fits only
     compressed is not refused when compressed."""
     from telerehab_launch.launcher.estimate import (PIECE_BYTES, ZSTD_RATIO, estimate,
                                                     estimate_bag, size_refusal)
@@ -385,14 +387,17 @@ def test_the_estimate_takes_compression_layout_and_split_into_account():
     assert site.bag_bytes == int(raw * ZSTD_RATIO[(True, "exo")][0]) < one.bag_bytes < raw
     split = estimate_bag(wall, raw, layout="site", recorder=dict(rec, max_bag_duration=600.0),
                          **args)
-    assert split.files == 6 and split.bag_bytes == raw + 5 * PIECE_BYTES
+    assert split.files == 7 and split.bag_bytes == raw + 6 * PIECE_BYTES
+    shorter = estimate_bag(wall - 1.0, raw, layout="site",
+                           recorder=dict(rec, max_bag_duration=600.0), **args)
+    assert shorter.files == 6
     by_size = estimate_bag(wall, raw, layout="site", recorder=dict(
         rec, max_bag_duration=3000.0, max_bag_size=10**9), **args)
     assert by_size.files == -(-raw // 10**9) > 2
     assert size_refusal(plain.wall_s, plain.bag_bytes, plain.free_bytes) is not None
     assert size_refusal(site.wall_s, site.bag_bytes, site.free_bytes) is None
     assert split.line() == (f"estimate: about 1.0 h of wall time, a bag of about "
-                            f"{split.bag_bytes / 1e9:.1f} GB in 6 files, 2.0 GB free")
+                            f"{split.bag_bytes / 1e9:.1f} GB in 7 files, 2.0 GB free")
     assert "zstd chunks" in site.line()
     assert estimate_bag(wall, 0, layout="site", recorder=None, **args).line() == \
         "estimate: about 1.0 h of wall time, no bag"

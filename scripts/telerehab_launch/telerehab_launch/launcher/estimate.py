@@ -133,7 +133,9 @@ def estimate_bag(wall_s: float, raw_bytes: int, *, bilateral: bool, testbed: str
     launcher's estimate), written by a recorder with parameters ``recorder`` (None: no
     recording): zstd chunks by the measured ratio of the testbed and layout; split by
     ``max_bag_duration`` (the recorder's receive times are wall-clock times, also in
-    lockstep) or ``max_bag_size``, whichever ends a piece first."""
+    lockstep, and span a little more than the run: the start before its first sample and
+    the end after its last, so a run of N whole durations makes N + 1 files) or
+    ``max_bag_size``, whichever ends a piece first."""
     if recorder is None or not raw_bytes:
         return BagEstimate(wall_s, 0, 0, "none", free_bytes)
     compression = recorder.get("compression", "none")
@@ -144,7 +146,7 @@ def estimate_bag(wall_s: float, raw_bytes: int, *, bilateral: bool, testbed: str
     files = 1
     duration, piece = recorder.get("max_bag_duration", 0.0), recorder.get("max_bag_size", 0)
     if duration:
-        files = max(files, math.ceil(wall_s / duration))
+        files = max(files, math.floor(wall_s / duration) + 1)
     if piece:
         files = max(files, math.ceil(size / piece))
     return BagEstimate(wall_s, int(size + (files - 1) * PIECE_BYTES), files, compression,
