@@ -34,6 +34,11 @@ from .plant_msgs import PlantPublishers
 from .realtime_loop import RealtimeLoop
 from .start_handshake import StartHandshake
 
+# [s] a finished plant repeats its final statistics this often while it holds zero torque,
+# so that a reader whose subscription matched after the end (a site's launcher, on a short
+# lockstep run across hosts) still learns that the run is over
+FINAL_REPEAT_S = 1.0
+
 
 class MasterPlantNode(Node):
     SITE = "master"
@@ -61,6 +66,8 @@ class MasterPlantNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.progress_wall = time.monotonic()
         self.run_wall_start = self.rt = self.rt_timer = None   # rt: the RealtimeLoop
+        self.final_stats: dict | None = None       # the end's statistics, once finished
+        self.final_next = 0.0                       # monotonic time of their next repeat
         self.create_timer(0.05, self.on_monitor, clock=self.steady)
         self.get_logger().info(f"{p['testbed']} plant, {len(self.names)} joint(s), period "
                                f"{p['period'] * 1e3:g} ms, {p['mode']}, waiting for peers")
@@ -144,6 +151,10 @@ class MasterPlantNode(Node):
         if self.core.grid is None:
             self.start.poll()
         elif self.core.finished:
+            if self.final_stats is not None and wall >= self.final_next:
+                self.final_next = wall + FINAL_REPEAT_S
+                publish_diagnostics(self, self.pub_diag, self.p["testbed"], self.final_stats,
+                                    True)
             return
         elif self.lockstep:
             if wall - self.progress_wall > self.p["lockstep_timeout"]:
@@ -173,6 +184,7 @@ class MasterPlantNode(Node):
         stats = self._publish_diagnostics(final=True)
         if fault:
             raise NodeExit(1, fault)
+        self.final_stats, self.final_next = stats, time.monotonic() + FINAL_REPEAT_S
         self.get_logger().info(
             f"run finished: {self.core.k} samples, {stats['wall_time_s']:.2f} s wall, "
             f"RTF {stats['real_time_factor']:.2f}; holding zero torque")
