@@ -27,17 +27,10 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from telerehab_eval.bag import BagSink
+from telerehab_eval.bag.pieces import pieces_of
 from telerehab_eval.recorder_core import STAMPED_STREAMS, cdr_stamp
 
 PER_SAMPLE = STAMPED_STREAMS - {"/clock"}
-
-
-def _pieces(bag: Path) -> list[Path]:
-    files = sorted(bag.glob("*.mcap"), key=lambda p: int(p.stem.rsplit("_", 1)[-1])
-                   if p.stem.rsplit("_", 1)[-1].isdigit() else 0)
-    if not files:
-        raise SystemExit(f"{bag}: no .mcap file")
-    return files
 
 
 def check(bag: Path, steps: int | None) -> bool:
@@ -47,7 +40,10 @@ def check(bag: Path, steps: int | None) -> bool:
     stamps: dict[str, Counter] = {}
     ok = True
     total = 0
-    for piece in _pieces(bag):
+    pieces = pieces_of(bag)
+    if not pieces:
+        raise SystemExit(f"{bag}: no .mcap file")
+    for piece in pieces:
         t0 = time.monotonic()
         n_rosbags = 0
         with Reader(piece) as r:
@@ -65,7 +61,7 @@ def check(bag: Path, steps: int | None) -> bool:
         ok &= n_rosbags == n_mcap == counted
         print(f"| {piece.name} | {size / 1e6:.1f} | {n_rosbags} | {n_mcap} | {counted} | "
               f"{time.monotonic() - t0:.1f} |")
-    print(f"bag {total / 1e6:.1f} MB in {len(_pieces(bag))} files; each file's three counts "
+    print(f"bag {total / 1e6:.1f} MB in {len(pieces)} files; each file's three counts "
           f"equal: {ok}")
     once = True
     for topic in sorted(stamps):
@@ -115,7 +111,7 @@ def main() -> int:
         try:
             print(f"\n| piece | MB | zstd MB | zstd / none | messages (mcap, the copy) |\n"
                   "|---|---|---|---|---|")
-            for piece in _pieces(args.bag)[:args.zstd]:
+            for piece in pieces_of(args.bag)[:args.zstd]:
                 size, n = rewrite_zstd(piece, tmp)
                 with open(piece, "rb") as f:
                     want = make_reader(f).get_summary().statistics.message_count

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import struct
 import subprocess
 import sys
@@ -44,34 +43,23 @@ from websockets.sync.client import connect
 from telerehab_eval.graph_types import GRAPH_TYPES
 from telerehab_eval.recorder_core import cdr_stamp
 from telerehab_eval.recorder_topics import message_class
+from telerehab_launch.live_view import LiveView
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PER_SAMPLE = [t for t in GRAPH_TYPES if t.startswith(("/master/", "/slave/"))
               and t != "/master/reference"]
-SERVING = re.compile(r"serving \d+ topics to Foxglove on (ws://\S+)")
 MESSAGE_DATA = 0x01              # Foxglove WebSocket binary opcode: sub id u32, log time u64, payload
 
 
 class ViewReader:
-    """`telerehab view` in its own process on ``domain_id`` and a Foxglove WebSocket client
-    subscribed to every per-sample channel: ``got`` is, per topic, stamp -> the log time the
-    view served it with [ns]."""
+    """The live view in its own process on ``domain_id`` (telerehab_launch.live_view, as
+    `run --view` starts it) and a Foxglove WebSocket client subscribed to every per-sample
+    channel: ``got`` is, per topic, stamp -> the log time the view served it with [ns]."""
 
     def __init__(self, domain_id: int):
-        self.proc = subprocess.Popen([str(Path(sys.prefix) / "bin" / "telerehab"), "view",
-                                      "--port", "0", "--domain-id", str(domain_id)],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        url = None
-        for line in self.proc.stdout:
-            found = SERVING.search(line)
-            if found:
-                url = found.group(1)
-                break
-        if url is None:
-            raise SystemExit(f"telerehab view did not serve (exit code {self.proc.wait()})")
-        threading.Thread(target=lambda: [None for _ in self.proc.stdout], daemon=True).start()
-        self.ws = connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+        self.view = LiveView(domain_id, port=0).__enter__()    # serving once this returns
+        self.ws = connect(self.view.url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
                           max_size=None)
         self.got: dict[str, dict[int, int]] = {t: {} for t in PER_SAMPLE}
         self.status: list[str] = []       # the server's status messages (a dropping backlog)
@@ -102,8 +90,7 @@ class ViewReader:
 
     def close(self) -> None:
         self.ws.close()
-        self.proc.terminate()
-        self.proc.wait(timeout=60)
+        self.view.stop()
         self.thread.join(timeout=10)
 
 

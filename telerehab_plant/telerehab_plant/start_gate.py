@@ -18,26 +18,23 @@ __all__ = ["StartGate"]
 class StartGate:
     def __init__(self, values: dict, command_topic: str):
         self.expected = [x for x in values["expected_nodes"] if x]
-        self.recorder = values["recorder_node"]
-        self.recorded = [x for x in values["recorded_topics"] if x] if self.recorder else []
-        self.observers = [x for x in values["observer_nodes"] if x]
-        self.observed = [x for x in values["observed_topics"] if x] if self.observers else []
+        recorder = values["recorder_node"]
+        observed = [x for x in values["observed_topics"] if x]
+        # the readers time waits for (the recorder, the observers), each with its topics
+        self.readers = (([(recorder, [x for x in values["recorded_topics"] if x])]
+                         if recorder else [])
+                        + [(x, observed) for x in values["observer_nodes"] if x])
         self.timeout = values["start_timeout"]
         self.command_topic = command_topic
 
-    def unrecorded(self, subscribers: Callable[[str], Iterable[str]]) -> list[str]:
-        """The recorded topics the recorder is not subscribed to yet; ``subscribers(topic)``
-        names the nodes subscribed to a topic."""
-        return [t for t in self.recorded if self.recorder not in set(subscribers(t))]
-
-    def _recorder_waits(self, subscribers) -> str | None:
-        unrecorded = self.unrecorded(subscribers)
-        if unrecorded:
-            return f"{self.recorder} not subscribed to {', '.join(unrecorded)}"
-        for observer in self.observers:
-            unobserved = [t for t in self.observed if observer not in set(subscribers(t))]
-            if unobserved:
-                return f"{observer} not subscribed to {', '.join(unobserved)}"
+    def unheard(self, subscribers: Callable[[str], Iterable[str]]) -> str | None:
+        """The first reader not subscribed to all of its topics yet, with those topics, as
+        a line (None: every reader listens); ``subscribers(topic)`` names the nodes
+        subscribed to a topic."""
+        for reader, topics in self.readers:
+            missing = [t for t in topics if reader not in set(subscribers(t))]
+            if missing:
+                return f"{reader} not subscribed to {', '.join(missing)}"
         return None
 
     def master_blocker(self, present: Iterable[str], subscribers,
@@ -47,14 +44,14 @@ class StartGate:
         missing = [x for x in self.expected if x not in present]
         if missing:
             return f"nodes {', '.join(missing)} not up"
-        return self._recorder_waits(subscribers) or (
+        return self.unheard(subscribers) or (
             None if controller_connected else f"no controller connected to {self.command_topic}")
 
     def slave_blocker(self, epoch_known: bool, subscribers) -> str | None:
         """Why the slave cannot start yet (None: it can)."""
         if not epoch_known:
             return "no /telerehab/start from the master plant"
-        return self._recorder_waits(subscribers)
+        return self.unheard(subscribers)
 
     def timed_out(self, waited_s: float, why: str) -> str | None:
         """The start timeout's one line, once ``start_timeout`` has passed."""

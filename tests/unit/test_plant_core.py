@@ -133,7 +133,7 @@ def test_start_gate_names_what_the_master_and_the_slave_wait_for():
     assert gate.timed_out(1.9, "x") is None
     assert gate.timed_out(2.1, "x") == "start timeout after 2 s: x"
     unrecorded = StartGate({**values, "recorder_node": ""}, "/master/command")
-    assert unrecorded.unrecorded(lambda topic: []) == []               # no recorder: no wait
+    assert unrecorded.unheard(lambda topic: []) is None                # no recorder: no wait
     # an observer (a live view started before the run) is waited for like the recorder
     observed = StartGate({**values, "observer_nodes": ["view", ""],
                           "observed_topics": ["/master/joint_states", "/slave/joint_states"]},

@@ -199,7 +199,7 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
             # (a slave site does not know whether the master site records: its plant
             # starts on the master's epoch, which the master plant sends once the recorder
             # listens to every plant topic of the graph)
-            mine = [t for t in recorded if plant == "master_plant" or t.startswith("/slave/")]
+            mine = _plant_share(plant, recorded)
             recorder = RECORDER
             if relays and plant == "master_plant":   # the relays' batches reach the recorder
                 # (the master site's relay is a node of the master plant's own process,
@@ -215,6 +215,12 @@ def prepare(opts: RunOptions) -> tuple[Scenario, dict]:
     return sc, validate(sc)
 
 
+def _plant_share(plant: str, topics: list[str]) -> list[str]:
+    """The plant topics a plant waits for its readers on: the master plant all of them (it
+    sees the whole graph and gives the epoch), the slave plant its own."""
+    return [t for t in topics if plant == "master_plant" or t.startswith("/slave/")]
+
+
 def _observers(sc: Scenario, opts: RunOptions) -> None:
     """The readers started before the run (its ``--view``, or the ``observer_nodes`` given
     to a plant with --set, which then count for both plants): each plant starts time once
@@ -227,8 +233,7 @@ def _observers(sc: Scenario, opts: RunOptions) -> None:
     for given in [sc.get(p, "observer_nodes") or [] for p in plants] + [opts.observers]:
         names += [x for x in given if x and x not in names]
     for plant in plants:
-        topics = [t for t in _PLANT_TOPICS if t in ours
-                  and (plant == "master_plant" or t.startswith("/slave/"))]
+        topics = _plant_share(plant, [t for t in _PLANT_TOPICS if t in ours])
         if names and topics:
             sc.set(plant, "observer_nodes", names)
             sc.set(plant, "observed_topics", topics)
