@@ -1,6 +1,7 @@
 """Child-process helpers for launchers and tests. No ROS."""
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import gc
 import os
@@ -10,7 +11,7 @@ import struct
 import sys
 import threading
 
-__all__ = ["freeze_garbage_collector", "FULL_COLLECTION_THRESHOLD", "die_with_parent",
+__all__ = ["freeze_garbage_collector", "collector_frozen", "FULL_COLLECTION_THRESHOLD", "die_with_parent",
            "fifo_allowed", "set_fifo_priority", "limit_rttime", "set_normal_scheduler",
            "RTTIME_EXIT_CODE", "hold_cpu_latency", "CPU_LATENCY_DEVICE"]
 
@@ -58,6 +59,25 @@ def freeze_garbage_collector() -> int:
     young0, young1, _ = gc.get_threshold()
     gc.set_threshold(young0, young1, FULL_COLLECTION_THRESHOLD)
     return gc.get_freeze_count()
+
+
+@contextlib.contextmanager
+def collector_frozen():
+    """For one in-process run (also a decorator): the objects the process holds when it
+    begins go to the collector's permanent generation and come back when it ends, so no
+    collection inside the run walks them. Why: after numba and the laws are loaded a full
+    collection walks ~10^6 objects, ~55 ms, once every few seconds of a run (docs/design.md
+    "Garbage collection"). Nothing is kept: unlike :func:`freeze_garbage_collector` it
+    neither collects first nor raises a threshold, and in a process that froze its heap
+    already (a node process) it leaves it as it is."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def fifo_allowed() -> bool:

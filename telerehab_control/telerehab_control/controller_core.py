@@ -30,6 +30,7 @@ __all__ = ["ControlOutput", "ControllerCore", "complete_sample"]
 
 _MAX_PENDING = 5000
 _REALTIME_KEEP = 8          # realtime: samples of parts kept behind the newest state
+_NOT_GIVEN = object()       # ControllerCore.sample: a part the sample does not have
 
 
 class ControlOutput(NamedTuple):
@@ -106,25 +107,53 @@ class ControllerCore:
     def state(self, ns: int, q: np.ndarray | InputError, qd: np.ndarray | None = None
               ) -> list[ControlOutput]:
         """The joint state of sample ``ns`` (q, q'), or why it was refused."""
+        return self._put_state(ns, q, qd) or self.try_step()
+
+    def human_torque(self, ns: int, tau: np.ndarray | InputError) -> list[ControlOutput]:
+        self._put_torque(ns, tau)
+        return self.try_step()
+
+    def site_motion(self, ns: int, ref: Sample | InputError | None) -> list[ControlOutput]:
+        """Slave: the master motion of sample ``ns`` (None: nothing arrived yet; an
+        InputError holds the last good one)."""
+        self._put_motion(ns, ref)
+        return self.try_step()
+
+    def tau_net(self, ns: int, tau: np.ndarray | InputError) -> list[ControlOutput]:
+        self._put_tau_net(ns, tau)
+        return self.try_step()
+
+    def sample(self, ns: int, q, qd, tau, motion=_NOT_GIVEN, tau_net=_NOT_GIVEN
+               ) -> list[ControlOutput]:
+        """The parts of sample ``ns`` at once (the in-process engine): what :meth:`state`,
+        :meth:`human_torque` and, when given, :meth:`site_motion` and :meth:`tau_net` take,
+        checked as they check them, with one step attempt after the last."""
+        refused = self._put_state(ns, q, qd)
+        self._put_torque(ns, tau)
+        if motion is not _NOT_GIVEN:
+            self._put_motion(ns, motion)
+        if tau_net is not _NOT_GIVEN:
+            self._put_tau_net(ns, tau_net)
+        return refused + self.try_step() if refused else self.try_step()
+
+    def _put_state(self, ns: int, q, qd) -> list[ControlOutput]:
+        """Keep the joint state of sample ``ns``; a refused one is answered at once."""
         if isinstance(q, InputError):
             return [ControlOutput(ns, None, None, None, self._bad("joint state", q))]
         self.states[ns] = (q, qd)
         if not self.lockstep:
             self._prune_realtime(ns)
-        return self.try_step()
+        return []
 
-    def human_torque(self, ns: int, tau: np.ndarray | InputError) -> list[ControlOutput]:
+    def _put_torque(self, ns: int, tau) -> None:
         if isinstance(tau, InputError):
             self._bad("human torque", tau)
             tau = None
         self.torques[ns] = tau
         if not self.lockstep:
             self._prune_realtime(ns)
-        return self.try_step()
 
-    def site_motion(self, ns: int, ref: Sample | InputError | None) -> list[ControlOutput]:
-        """Slave: the master motion of sample ``ns`` (None: nothing arrived yet; an
-        InputError holds the last good one)."""
+    def _put_motion(self, ns: int, ref) -> None:
         if isinstance(ref, InputError):
             self._bad("/slave/reference", ref)
             ref = self.latest_ref
@@ -134,9 +163,8 @@ class ControllerCore:
                 self.host.info("peer back: /slave/reference is back")
         if self.lockstep:
             self.refs[ns] = ref
-        return self.try_step()
 
-    def tau_net(self, ns: int, tau: np.ndarray | InputError) -> list[ControlOutput]:
+    def _put_tau_net(self, ns: int, tau) -> None:
         if isinstance(tau, InputError):
             self._bad("tau_net", tau)
             tau = None
@@ -144,7 +172,6 @@ class ControllerCore:
             self.tau_nets[ns] = tau
         elif tau is not None:
             self.latest_tau_net = tau
-        return self.try_step()
 
     # -- the control step -------------------------------------------------------
     def try_step(self) -> list[ControlOutput]:

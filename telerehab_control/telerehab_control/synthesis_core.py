@@ -49,22 +49,37 @@ class SynthesisCore:
 
     def patient_torque(self, ns: int, tau: np.ndarray | InputError) -> list[tuple[int, np.ndarray]]:
         """The measured tau_p of sample ``ns`` (or why it was refused)."""
-        if isinstance(tau, InputError):
-            self.host.rejected(f"/master/human_torque:{tau.kind}", f"rejected {tau}")
-            tau = None
-        self.tau_p[ns] = tau
+        self._put_patient(ns, tau)
         return self.try_step()
 
     def reflected_torque(self, ns: int, tau: np.ndarray | InputError) -> list[tuple[int, np.ndarray]]:
         """tau_refl of master sample ``ns`` as the channel delivered it (refused: zero)."""
+        return self.try_step() if self._put_reflected(ns, tau) else []
+
+    def sample(self, ns: int, tau_p, tau_refl) -> list[tuple[int, np.ndarray]]:
+        """Both torques of sample ``ns`` at once (the in-process engine), each checked as
+        :meth:`patient_torque` and :meth:`reflected_torque` check it, one step attempt."""
+        self._put_patient(ns, tau_p)
+        self._put_reflected(ns, tau_refl)
+        return self.try_step()
+
+    def _put_patient(self, ns: int, tau) -> None:
+        if isinstance(tau, InputError):
+            self.host.rejected(f"/master/human_torque:{tau.kind}", f"rejected {tau}")
+            tau = None
+        self.tau_p[ns] = tau
+
+    def _put_reflected(self, ns: int, tau) -> bool:
+        """Keep tau_refl (lockstep: for sample ``ns``; realtime: the newest); whether a
+        sample may be complete now (lockstep)."""
         if isinstance(tau, InputError):
             self.host.rejected(f"/master/tau_refl:{tau.kind}", f"rejected {tau}")
             tau = np.zeros(self.n)
         if not self.lockstep:
             self.latest_refl = (tau, self.host.wall())
-            return []
+            return False
         self.tau_refl[ns] = tau
-        return self.try_step()
+        return True
 
     def _realtime_refl(self) -> np.ndarray:
         refl, at = self.latest_refl

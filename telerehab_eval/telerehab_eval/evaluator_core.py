@@ -57,6 +57,17 @@ class EvaluatorCore:
 
     def part(self, ns: int, part: str, value) -> bool:
         """One part of sample ``ns`` (an InputError is refused); returns :attr:`done`."""
+        self._put(ns, part, value)
+        return self.done
+
+    def sample(self, ns: int, parts: dict) -> bool:
+        """Parts of sample ``ns`` at once (the in-process engine), {part: value}, each as
+        :meth:`part` takes it; returns :attr:`done`."""
+        for part, value in parts.items():
+            self._put(ns, part, value)
+        return self.done
+
+    def _put(self, ns: int, part: str, value) -> None:
         if isinstance(value, InputError):
             value = self.refuse(value)
         elif part == "q_imp" and isinstance(value[0], InputError):
@@ -67,7 +78,6 @@ class EvaluatorCore:
                 self.complete[ns] = got
             else:
                 self._score(ns, got)
-        return self.done
 
     def is_last_sample(self, ns: int) -> bool:
         """The plant's last sample of the run (realtime: the controller may skip late

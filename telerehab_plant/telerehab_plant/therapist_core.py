@@ -56,18 +56,7 @@ class TherapistCore:
 
     def reference(self, ns: int, q_desl) -> list[tuple[int, np.ndarray]]:
         """q_desL of master motion ``ns``: an array, SAME_AS_STATE, or why it was refused."""
-        if isinstance(q_desl, InputError):
-            self._bad("/slave/reference", q_desl)
-            q_desl = None
-        if self.joined:
-            if ns > self.done_ns:
-                self.refs[ns] = q_desl
-                return self.try_step()
-        elif ns > self.latest_ref[0]:
-            self.latest_ref = (ns, q_desl)
-            if self.ref_watch.heard(self.host.wall()) == "back":
-                self.host.info("peer back: /slave/reference is back")
-        return []
+        return self.try_step() if self._put_reference(ns, q_desl) else []
 
     def state(self, ns: int, q: np.ndarray | InputError) -> list[tuple[int, np.ndarray]]:
         """The slave's q_s of sample ``ns`` (or why it was refused)."""
@@ -78,6 +67,28 @@ class TherapistCore:
             self.states[ns] = q
             return self.try_step()
         return self._realtime_step(ns, q)
+
+    def sample(self, ns: int, q_desl, q) -> list[tuple[int, np.ndarray]]:
+        """q_desL and q_s of sample ``ns`` at once (the in-process engine), as
+        :meth:`reference` and then :meth:`state` take them, with one step attempt."""
+        self._put_reference(ns, q_desl)
+        return self.state(ns, q)
+
+    def _put_reference(self, ns: int, q_desl) -> bool:
+        """Keep q_desL (lockstep: of sample ``ns``; realtime: the newest); whether a
+        lockstep sample may be complete now."""
+        if isinstance(q_desl, InputError):
+            self._bad("/slave/reference", q_desl)
+            q_desl = None
+        if self.joined:
+            if ns > self.done_ns:
+                self.refs[ns] = q_desl
+                return True
+        elif ns > self.latest_ref[0]:
+            self.latest_ref = (ns, q_desl)
+            if self.ref_watch.heard(self.host.wall()) == "back":
+                self.host.info("peer back: /slave/reference is back")
+        return False
 
     def try_step(self) -> list[tuple[int, np.ndarray]]:
         """lockstep: answer the joined samples in stamp order."""

@@ -28,6 +28,7 @@ import numpy as np
 from telerehab_channel.channel_core import ChannelCore
 from telerehab_channel.config import CHANNEL_PARAMS, build_streams
 from telerehab_common.core import Host
+from telerehab_common.process import collector_frozen
 from telerehab_common.timing import SampleGrid
 from telerehab_control.config import (CONTROLLER_PARAMS, REFERENCE_PARAMS, SYNTHESIS_PARAMS,
                                       build_controller, build_synthesis, build_trajectory)
@@ -75,6 +76,7 @@ def _check_sources(v: dict) -> None:
                          "graph publishes /slave/tau_net")
 
 
+@collector_frozen()
 def simulate_bilateral(scenario, record: bool = False) -> dict:
     """Run a loaded bilateral scenario in process; returns the metrics (and traces)."""
     v = resolve_bilateral(scenario)
@@ -124,18 +126,16 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         _outputs(channel.master_state(stamp, (mm.position, mm.velocity)), "s2m", s2m_out)
         out = s2m_out.pop(stamp)
         refl = zero if out.item is None else np.asarray(out.item, dtype=float)
-        ((_, net),) = (core_syn.patient_torque(stamp, mm.human_torque)
-                       + core_syn.reflected_torque(stamp, refl))
+        ((_, net),) = core_syn.sample(stamp, mm.human_torque, refl)
         ref, fed = reference.feed(stamp, core_m)
-        o_m = complete_sample(fed + core_m.state(stamp, mm.position, mm.velocity)
-                              + core_m.human_torque(stamp, mm.human_torque)
-                              + (core_m.tau_net(stamp, net) if topic_m else []))
+        given = {"tau_net": net} if topic_m else {}
+        o_m = complete_sample(fed + core_m.sample(stamp, mm.position, mm.velocity,
+                                                  mm.human_torque, **given))
         st_m = o_m.step
-        evaluator.part(stamp, "q", mm.position)
-        evaluator.part(stamp, "q_imp", (st_m.position_impedance, False))
-        if evaluator.bilateral:
-            evaluator.part(stamp, "tau_p", mm.human_torque)
-            evaluator.part(stamp, "tau_refl", refl)
+        evaluator.sample(stamp, {"q": mm.position, "q_imp": (st_m.position_impedance, False),
+                                 "tau_p": mm.human_torque, "tau_refl": refl}
+                         if evaluator.bilateral else
+                         {"q": mm.position, "q_imp": (st_m.position_impedance, False)})
         channel.master_torque(stamp, mm.human_torque)         # joins m2s only with feedback
         _outputs(channel.master_control(stamp, ref.position), "m2s", m2s_out)
         # --- slave site: the newest master sample that arrived by t_k
@@ -145,12 +145,11 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         _outputs(sent, "m2s", m2s_out)
         _outputs(sent, "s2m", s2m_out)
         motion = m2s_out.pop(stamp).item
-        core_th.reference(stamp, SAME_AS_STATE if motion is None else motion[2])
-        ((_, tau_t),) = core_th.state(stamp, ms.position)                      # (4.19)
+        ((_, tau_t),) = core_th.sample(stamp, SAME_AS_STATE if motion is None else motion[2],
+                                       ms.position)                            # (4.19)
         motion_s = None if motion is None else Sample(motion[0], motion[1], zero)
-        st_s = complete_sample(core_s.site_motion(stamp, motion_s)
-                               + core_s.state(stamp, ms.position, ms.velocity)
-                               + core_s.human_torque(stamp, ms.human_torque)).step
+        st_s = complete_sample(core_s.sample(stamp, ms.position, ms.velocity, ms.human_torque,
+                                             motion_s)).step
         saturated[0].append(st_m.saturated)
         saturated[1].append(st_s.saturated)
         if record:

@@ -12,6 +12,7 @@ import numpy as np
 
 from telerehab_common.timing import SampleGrid
 from telerehab_common.core import Host
+from telerehab_common.process import collector_frozen
 from telerehab_control.controller_core import ControllerCore, complete_sample
 from telerehab_control.config import CONTROLLER_PARAMS, REFERENCE_PARAMS, build_controller, build_trajectory
 from telerehab_control.reference_core import ReferenceCore
@@ -61,6 +62,7 @@ class ReferenceFeed:
         return self.ahead.pop(stamp), outputs
 
 
+@collector_frozen()
 def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> dict:
     """Run a loaded scenario's plant/controller/reference loop; returns metrics (and traces).
 
@@ -92,10 +94,9 @@ def simulate_single(scenario, record: bool = False, command_delay: int = 0) -> d
         m = plant.measure()
         clock["now"] = stamp = grid.stamp(k)
         ref, fed = reference.feed(stamp, core)
-        step = complete_sample(fed + core.state(stamp, m.position, m.velocity)
-                               + core.human_torque(stamp, m.human_torque)).step
-        evaluator.part(stamp, "q", m.position)
-        evaluator.part(stamp, "q_imp", (step.position_impedance, False))
+        step = complete_sample(fed + core.sample(stamp, m.position, m.velocity,
+                                                 m.human_torque)).step
+        evaluator.sample(stamp, {"q": m.position, "q_imp": (step.position_impedance, False)})
         if record:
             trace.append(np.concatenate([[t], m.position, step.position_impedance, ref.position,
                                          m.human_torque, step.command]))
