@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
-"""Save and compare the in-process engine's traces, to show what a change of the laws'
-arithmetic does to them (issue #20 item 4: bit-identical where the arithmetic is the same,
-and where a faster form changes the last bits, by how much).
+"""Save and compare the in-process engine's traces and metrics, to show what a change of the
+laws' arithmetic does to them (issue #20 item 4: bit-identical where the arithmetic is the
+same, and where a faster form changes the last bits, by how much). The metrics (the scores
+4.23-4.26 overall and per region, faults, channel statistics) compare equal or not.
 
     scripts/trace_compare.py save DIR [--duration S]      # before the change
     scripts/trace_compare.py compare DIR [--duration S]   # after: bit-equal or max |diff|
@@ -12,6 +13,7 @@ controllers, baseline and case 3) over the first ``--duration`` simulated second
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import sys
 
@@ -31,15 +33,17 @@ RUNS = [  # (scenario, controller, strategy, case), as the reproduce table's job
 ]
 
 
-def trace(job, duration: float) -> np.ndarray:
+def run(job, duration: float) -> tuple[np.ndarray, str]:
+    """The job's trace and its metrics (JSON, keys sorted)."""
     from telerehab_launch.bilateral_sim import simulate_bilateral
     from telerehab_launch.reproduce import job_scenario
     from telerehab_launch.simulate import simulate_single
 
     sc = job_scenario(job, quick=False)
     sc.set("/**", "duration", duration)
-    run = simulate_bilateral if job.bilateral else simulate_single
-    return run(sc, record=True)["trace"]
+    out = (simulate_bilateral if job.bilateral else simulate_single)(sc, record=True)
+    x = out.pop("trace")
+    return x, json.dumps(out, sort_keys=True, default=float)
 
 
 def main(argv=None) -> int:
@@ -54,12 +58,17 @@ def main(argv=None) -> int:
     for scenario, controller, strategy, case in RUNS:
         job = Job(scenario, controller, strategy, case)
         label = job.name
-        x = trace(job, args.duration)
+        x, metrics = run(job, args.duration)
         path = args.folder / f"{label}.npy"
+        scores = path.with_suffix(".json")
         if args.action == "save":
             np.save(path, x)
+            scores.write_text(metrics)
             print(f"{label}: {x.shape[0]} samples saved")
             continue
+        if scores.exists() and scores.read_text() != metrics:
+            print(f"{label}: metrics differ")
+            worst = np.inf
         old = np.load(path)
         if old.shape != x.shape:
             print(f"{label}: shape {x.shape} against {old.shape}")

@@ -119,6 +119,27 @@ class ChannelCore:
         released = self._port_sample("s2m", ns, None if value is None else value[1])
         return released + self._join(0, self.topics["master_joint_states"], ns, value)
 
+    def master_port(self, ns: int, velocity) -> list[Emit]:
+        """With tdpa: q_m' of master sample ``ns`` (None: its state was refused) as the port
+        variable of the s2m output, which :meth:`master_state` takes from its joint state;
+        with :meth:`master_sample`, the in-process engine's form of it."""
+        if self._defer(self.master_port, ns, velocity):
+            return []
+        return self._port_sample("s2m", ns, velocity)
+
+    def master_sample(self, ns: int, state, control, torque=None) -> list[Emit]:
+        """The m2s parts of master sample ``ns`` at once (the in-process engine, with
+        :meth:`master_port`): each as :meth:`master_state`, :meth:`master_control` and, with
+        feedback, :meth:`master_torque` take it, joined once (a stamp from the future is
+        refused once, in the joint state's name)."""
+        if self._defer(self.master_sample, ns, state, control, torque):
+            return []
+        values = [self._usable(v, key) for v, key in zip((state, control, torque), self.parts)]
+        topic = self.topics[self.parts[0]]
+        if self._future(topic, ns):
+            return []
+        return self._resolved(topic, *self.join.add_all(ns, values))
+
     def master_control(self, ns: int, value) -> list[Emit]:
         """q_d of master sample ``ns`` (or why it was refused)."""
         return self._master(1, self.master_control, ns, value)
@@ -151,7 +172,10 @@ class ChannelCore:
     def _join(self, part: int, topic: str, ns: int, value) -> list[Emit]:
         if self._future(topic, ns):
             return []
-        resolved, reason = self.join.add(part, ns, value)
+        return self._resolved(topic, *self.join.add(part, ns, value))
+
+    def _resolved(self, topic: str, resolved, reason) -> list[Emit]:
+        """The m2s items of the samples the join resolved (a refused part logged)."""
         if reason:
             self._bad(topic, reason)
         out: list[Emit] = []

@@ -12,7 +12,7 @@ safety limits of section 4.4.2 are part of the law.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -40,7 +40,7 @@ def tau_net_of(source: str, tau_p, from_topic=None):
     zero (the slave tracks the delayed master motion stiffly)."""
     if source == "topic":
         return from_topic
-    return tau_p if source == "patient" else np.zeros(np.shape(tau_p))
+    return tau_p if source == "patient" else np.zeros(len(tau_p))
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,6 @@ class ControlStep:
     adapting: bool
     estimates: np.ndarray
     fault: str = ""
-    extra: dict = field(default_factory=dict)
 
 
 def _per_joint(values, n: int) -> list[float]:

@@ -12,6 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from telerehab_common import compiled
+from telerehab_common.compiled import kernel
+
 __all__ = ["JointMetrics", "TrackingScore", "TelepresenceScore", "RegionScore", "SampleJoin",
            "RunScore", "BAD", "longest_run_s"]
 
@@ -46,61 +49,137 @@ def longest_run_s(flags, period: float) -> float:
     return longest * period
 
 
-def impedance_error(q, q_imp) -> list[float]:
-    """xi~ = q - q_d,imp, eq. (5.13), per joint (plain floats: it runs every sample)."""
-    return [a - b for a, b in zip(_floats(q), _floats(q_imp))]
+@kernel
+def impedance_error(q, q_imp, xi) -> None:
+    """xi~ = q - q_d,imp, eq. (5.13), per joint, into xi."""
+    for i in range(len(xi)):
+        xi[i] = q[i] - q_imp[i]
 
 
-def _floats(x) -> list[float]:
-    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+@kernel
+def tracking_add(q, q_imp, s, xi) -> None:
+    """One sample of (4.23)-(4.24): its xi~ (5.13) into xi, and per joint the sum of xi~^2
+    (row 0 of ``s``), max |xi~| (row 1) and the range of q_d,imp (rows 2, 3); NaN wins, as
+    with np.maximum / np.minimum."""
+    impedance_error(q, q_imp, xi)
+    for i in range(len(xi)):
+        x, y = xi[i], q_imp[i]
+        s[0][i] += x * x
+        a = abs(x)
+        if a > s[1][i] or a != a:
+            s[1][i] = a
+        if y > s[2][i] or y != y:
+            s[2][i] = y
+        if y < s[3][i] or y != y:
+            s[3][i] = y
 
 
-def _max(m: float, x: float) -> float:
-    """np.maximum of two floats (NaN wins), without a numpy call."""
-    return x if (x > m or x != x) else m
+@kernel
+def telepresence_add(t: float, q_imp, tau_p, tau_refl, c, s) -> None:
+    """One sample of (4.25)-(4.26) at time t. ``c``: each joint's start of region E, then
+    the F threshold; ``s`` rows: q_d,imp at the start of E, the start of F (NaN before),
+    the count, the sum of (tau_p + tau_refl)^2 and its max |.|, from F on. F starts at the
+    first sample of E where q_d,imp has moved more than the threshold from its E value."""
+    n = len(q_imp)
+    for i in range(n):
+        if t < c[i]:
+            continue
+        if math.isnan(s[0][i]):
+            s[0][i] = q_imp[i]
+        if math.isnan(s[1][i]) and abs(q_imp[i] - s[0][i]) > c[n]:
+            s[1][i] = t
+        if not math.isnan(s[1][i]):
+            tp = tau_p[i] + tau_refl[i]
+            s[2][i] += 1.0
+            s[3][i] += tp * tp
+            a = abs(tp)
+            if a > s[4][i]:
+                s[4][i] = a
 
 
-def _min(m: float, x: float) -> float:
-    """np.minimum of two floats (NaN wins)."""
-    return x if (x < m or x != x) else m
+@kernel
+def region_sample(s, n: int, i: int, r: int, x: float) -> None:
+    """xi~ ``x`` of joint i counted in region r: rows i (count), n + i (sum of xi~^2) and
+    2n + i (max |xi~|) of ``s``, column r."""
+    s[i][r] += 1.0
+    s[n + i][r] += x * x
+    a = abs(x)
+    if a > s[2 * n + i][r]:
+        s[2 * n + i][r] = a
+
+
+@kernel
+def region_add(t: float, xi, c, s, telepresence: bool, tc, ts) -> None:
+    """One sample's xi~ at time t in its region of A-D (``c``: each joint's starts of B, C,
+    D) and, with ``telepresence`` (its constants and state, after their update of t), in
+    E from its start and in F once it started."""
+    n = len(xi)
+    for i in range(n):
+        x = xi[i]
+        r = 0
+        for j in range(3):
+            if t >= c[i][j]:
+                r += 1
+        region_sample(s, n, i, r, x)
+        if telepresence:
+            if t >= tc[i]:
+                region_sample(s, n, i, 4, x)
+            if not math.isnan(ts[1][i]):
+                region_sample(s, n, i, 5, x)
+
+
+@kernel
+def score_sample(t: float, q, q_imp, tau_p, tau_refl, track, xi, telepresence: bool, tc, ts,
+                 regions: bool, rc, rs) -> None:
+    """One complete sample of a run in one call: :func:`tracking_add`, then with
+    ``telepresence`` :func:`telepresence_add`, then with ``regions`` :func:`region_add`
+    (after it: F may start at this sample)."""
+    tracking_add(q, q_imp, track, xi)
+    if telepresence:
+        telepresence_add(t, q_imp, tau_p, tau_refl, tc, ts)
+    if regions:
+        region_add(t, xi, rc, rs, telepresence, tc, ts)
+
+
+def _checked(x, n: int, what: str):
+    """A sample's per-joint vector as a kernel argument, refused when its length is not n."""
+    v = compiled.arg(x)
+    if len(v) != n:
+        raise ValueError(f"{what}: {len(v)} values for {n} joints")
+    return v
 
 
 class TrackingScore:
     """xi~_max = max |xi~| (4.24) and xi~_RMSE = sqrt(mean xi~^2) (4.23) per joint.
 
     Fed one sample at a time with the measured position q and the controller's q_d,imp of
-    the same stamp; also tracks the range of q_d,imp. O(1) per sample, plain floats.
+    the same stamp; also tracks the range of q_d,imp. O(1) per sample (:func:`tracking_add`).
     """
 
     def __init__(self, names: list[str]):
         self.names = list(names)
-        n = len(self.names)
+        self.n = n = len(self.names)
         self.count = 0
-        self.sum_sq = [0.0] * n
-        self.abs_max = [0.0] * n
-        self.imp_max = [-math.inf] * n
-        self.imp_min = [math.inf] * n
+        self.state = compiled.matrix(4, n)
+        for i in range(n):
+            self.state[2][i], self.state[3][i] = -math.inf, math.inf
+        self.xi = compiled.vector(n)
 
     def update(self, q, q_imp) -> list[float]:
         """Add one sample; returns its xi~ (5.13)."""
-        imp = _floats(q_imp)
-        xi = impedance_error(q, imp)
         self.count += 1
-        sum_sq, abs_max, imp_max, imp_min = self.sum_sq, self.abs_max, self.imp_max, self.imp_min
-        for i, x in enumerate(xi):
-            sum_sq[i] += x * x
-            abs_max[i] = _max(abs_max[i], abs(x))
-            imp_max[i] = _max(imp_max[i], imp[i])
-            imp_min[i] = _min(imp_min[i], imp[i])
-        return xi
+        tracking_add(_checked(q, self.n, "q"), _checked(q_imp, self.n, "q_imp"), self.state,
+                     self.xi)
+        return [float(x) for x in self.xi]
 
     def result(self) -> list[JointMetrics]:
         out = []
+        sum_sq, abs_max, imp_max, imp_min = ([float(x) for x in row] for row in self.state)
         for i, name in enumerate(self.names):
             if self.count:
-                rmse = math.sqrt(self.sum_sq[i] / self.count)
-                out.append(JointMetrics(name, math.degrees(self.abs_max[i]), math.degrees(rmse),
-                                        math.degrees(self.imp_max[i]), math.degrees(self.imp_min[i]),
+                rmse = math.sqrt(sum_sq[i] / self.count)
+                out.append(JointMetrics(name, math.degrees(abs_max[i]), math.degrees(rmse),
+                                        math.degrees(imp_max[i]), math.degrees(imp_min[i]),
                                         self.count))
             else:
                 nan = float("nan")
@@ -114,49 +193,44 @@ class TelepresenceScore:
     Region E (bilateral operation possible) starts at a given time per joint; region F
     starts at the first sample of E where q_d,imp has moved more than ``threshold`` from
     its value at the start of E, i.e. when the master begins to move in response to the
-    therapist (Table 5.9). The metrics cover F to the end of the run.
+    therapist (Table 5.9). The metrics cover F to the end of the run
+    (:func:`telepresence_add`).
     """
 
     def __init__(self, names: list[str], region_e_start, threshold_rad: float = math.radians(0.5)):
         self.names = list(names)
-        n = len(self.names)
+        self.n = n = len(self.names)
         self.e_start = np.asarray(region_e_start, dtype=float)
         if self.e_start.shape != (n,):
             raise ValueError(f"region_e_start: expected {n} values")
         self.threshold = threshold_rad
-        self.q_imp_at_e = [math.nan] * n
-        self.f_start = [math.nan] * n
-        self.count = [0] * n
-        self.sum_sq = [0.0] * n
-        self.abs_max = [0.0] * n
-        self._e_start = self.e_start.tolist()
+        self.const = compiled.vector([*self.e_start.tolist(), float(threshold_rad)])
+        self.state = compiled.matrix(5, n)
+        for i in range(n):
+            self.state[0][i] = self.state[1][i] = math.nan
+
+    @property
+    def f_start(self) -> list[float]:
+        """Each joint's start of region F [s] (NaN before it)."""
+        return [float(x) for x in self.state[1]]
 
     def update(self, t: float, q_imp, tau_p, tau_refl) -> None:
-        q_imp, tau_p, tau_refl = _floats(q_imp), _floats(tau_p), _floats(tau_refl)
-        for i in range(len(self.names)):
-            if t < self._e_start[i]:
-                continue
-            if math.isnan(self.q_imp_at_e[i]):
-                self.q_imp_at_e[i] = q_imp[i]
-            if math.isnan(self.f_start[i]) and abs(q_imp[i] - self.q_imp_at_e[i]) > self.threshold:
-                self.f_start[i] = t
-            if not math.isnan(self.f_start[i]):
-                tp = tau_p[i] + tau_refl[i]
-                self.count[i] += 1
-                self.sum_sq[i] += tp * tp
-                self.abs_max[i] = max(self.abs_max[i], abs(tp))
+        n = self.n
+        telepresence_add(float(t), _checked(q_imp, n, "q_imp"), _checked(tau_p, n, "tau_p"),
+                         _checked(tau_refl, n, "tau_refl"), self.const, self.state)
 
     def result(self) -> list[dict]:
         out = []
+        at_e, f_start, count, sum_sq, abs_max = ([float(x) for x in row] for row in self.state)
         for i, name in enumerate(self.names):
-            c = int(self.count[i])
+            c = int(count[i])
             out.append({"name": name,
-                        "tp_max_nm": float(self.abs_max[i]) if c else None,
-                        "tp_rmse_nm": math.sqrt(self.sum_sq[i] / c) if c else None,
+                        "tp_max_nm": abs_max[i] if c else None,
+                        "tp_rmse_nm": math.sqrt(sum_sq[i] / c) if c else None,
                         # NaN (None) until the run has reached region E
-                        "region_e_start_s": (None if math.isnan(self.q_imp_at_e[i])
+                        "region_e_start_s": (None if math.isnan(at_e[i])
                                              else float(self.e_start[i])),
-                        "region_f_start_s": None if math.isnan(self.f_start[i]) else float(self.f_start[i]),
+                        "region_f_start_s": None if math.isnan(f_start[i]) else f_start[i],
                         "tp_samples": c})
         return out
 
@@ -166,50 +240,40 @@ class RegionScore:
 
     ``starts``: per joint the starts of B, C and D [s] (regions.region_starts); A-D split
     the run by time. With a TelepresenceScore, E (from its region E start) and F (from
-    its detected start) are scored too, to the end of the run. O(1) per sample and joint,
-    plain floats (no allocation per sample).
+    its detected start) are scored too, to the end of the run. O(1) per sample and joint
+    (:func:`region_add`).
     """
 
     def __init__(self, names: list[str], starts, telepresence: "TelepresenceScore | None" = None):
         self.names = list(names)
-        n = len(self.names)
+        self.n = n = len(self.names)
         self.starts = [tuple(float(x) for x in s) for s in starts]
         if len(self.starts) != n or any(len(s) != 3 for s in self.starts):
             raise ValueError(f"region starts: expected {n} joints x (B, C, D)")
         self.telepresence = telepresence
         self.regions = TIMED_REGIONS + (("E", "F") if telepresence is not None else ())
-        k = len(self.regions)
-        self.count = [[0] * k for _ in range(n)]
-        self.sum_sq = [[0.0] * k for _ in range(n)]
-        self.abs_max = [[0.0] * k for _ in range(n)]
-
-    def _add(self, i: int, r: int, x: float) -> None:
-        self.count[i][r] += 1
-        self.sum_sq[i][r] += x * x
-        a = abs(x)
-        if a > self.abs_max[i][r]:
-            self.abs_max[i][r] = a
+        self.const = compiled.matrix(n, 3)
+        for i, row in enumerate(self.starts):
+            for j, x in enumerate(row):
+                self.const[i][j] = x
+        self.state = compiled.matrix(3 * n, 6)       # count, sum of xi~^2, max |xi~| by joint
+        self._tp = telepresence if telepresence is not None else TelepresenceScore(
+            self.names, [math.inf] * n)               # (never reached: E and F stay empty)
 
     def update(self, t: float, xi) -> None:
         """One sample's xi~ at time t (after the TelepresenceScore's update of t)."""
-        tp = self.telepresence
-        for i in range(len(self.names)):
-            x = float(xi[i])
-            b, c, d = self.starts[i]
-            self._add(i, (t >= b) + (t >= c) + (t >= d), x)
-            if tp is not None:
-                if t >= tp._e_start[i]:
-                    self._add(i, 4, x)
-                if not math.isnan(tp.f_start[i]):
-                    self._add(i, 5, x)
+        region_add(float(t), _checked(xi, self.n, "xi"), self.const, self.state,
+                   self.telepresence is not None, self._tp.const, self._tp.state)
 
     def result(self) -> list[dict]:
         """Per joint {region: {start_s, end_s, xi_max_deg, xi_rmse_deg, samples}} (None
         where a region has no samples; end_s None: the end of the run); F also carries
         TP_max/TP_RMSE (4.25-4.26), which are scored from F."""
         tp = self.telepresence.result() if self.telepresence is not None else None
+        n = self.n
+        rows = [[float(x) for x in row] for row in self.state]
         out = []
-        for i in range(len(self.names)):
+        for i in range(n):
             b, c, d = self.starts[i]
             bounds = [(0.0, b), (b, c), (c, d), (d, None)]
             if tp is not None:
@@ -217,10 +281,11 @@ class RegionScore:
                            (tp[i]["region_f_start_s"], None)]
             joint = {}
             for r, name in enumerate(self.regions):
-                cnt = self.count[i][r]
+                cnt = int(rows[i][r])
+                sum_sq, abs_max = rows[n + i][r], rows[2 * n + i][r]
                 joint[name] = {"start_s": bounds[r][0], "end_s": bounds[r][1],
-                               "xi_max_deg": math.degrees(self.abs_max[i][r]) if cnt else None,
-                               "xi_rmse_deg": (math.degrees(math.sqrt(self.sum_sq[i][r] / cnt))
+                               "xi_max_deg": math.degrees(abs_max) if cnt else None,
+                               "xi_rmse_deg": (math.degrees(math.sqrt(sum_sq / cnt))
                                                if cnt else None),
                                "samples": cnt}
             if tp is not None:
@@ -313,6 +378,15 @@ class RunScore:
         self.telepresence = telepresence
         self.regions = (RegionScore(names, region_starts, telepresence)
                         if region_starts is not None else None)
+        # the kernel's arguments for what this run does not score
+        n = len(names)
+        self._no_tp = telepresence or TelepresenceScore(names, [math.inf] * n)
+        self._no_regions = (compiled.matrix(n, 3), compiled.matrix(3 * n, 6))
+        z = compiled.vector(n)
+        compiled.prepare("the run's scores", [(score_sample, (
+            0.0, z, z, z, z, compiled.matrix(4, n), compiled.vector(n), True,
+            self._no_tp.const, compiled.matrix(5, n), True, compiled.matrix(n, 3),
+            compiled.matrix(3 * n, 6)))])
         self.rejected = 0
         self.unscored = 0
 
@@ -321,13 +395,23 @@ class RunScore:
         return self.tracking.count + self.unscored
 
     def update(self, t: float, got: dict) -> None:
-        if any(v is BAD for v in got.values()) or got["q_imp"][0] is BAD:
+        for v in got.values():
+            if v is BAD:
+                self.unscored += 1
+                return
+        if got["q_imp"][0] is BAD:
             self.unscored += 1
             return
         q_imp, rejected = got["q_imp"]
         self.rejected += int(bool(rejected))
-        xi = self.tracking.update(got["q"], q_imp)
-        if self.telepresence is not None:
-            self.telepresence.update(t, q_imp, got["tau_p"], got["tau_refl"])
-        if self.regions is not None:
-            self.regions.update(t, xi)
+        track, tp, regions, n = self.tracking, self.telepresence, self.regions, self.tracking.n
+        q_imp = _checked(q_imp, n, "q_imp")
+        tau_p, tau_refl = ((_checked(got["tau_p"], n, "tau_p"),
+                            _checked(got["tau_refl"], n, "tau_refl")) if tp is not None
+                           else (q_imp, q_imp))
+        tp = tp if tp is not None else self._no_tp
+        rc, rs = (regions.const, regions.state) if regions is not None else self._no_regions
+        track.count += 1
+        score_sample(float(t), _checked(got["q"], n, "q"), q_imp, tau_p, tau_refl, track.state,
+                     track.xi, self.telepresence is not None, tp.const, tp.state,
+                     regions is not None, rc, rs)

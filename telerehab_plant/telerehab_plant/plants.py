@@ -258,6 +258,25 @@ def plant_step(c, x, command, ext, torque_max, applied, dt: float, substeps: int
         rk4_combine(x, h, k1, k2, k3, k4)
 
 
+@kernel
+def hold_therapist_torque(tau, limit, ext) -> bool:
+    """The therapist torque held over the next step into ``ext``, within +-limit, zero on
+    every joint when one is non-finite; whether it had to be clipped."""
+    n = len(ext)
+    for i in range(n):
+        if not math.isfinite(tau[i]):
+            for j in range(n):
+                ext[j] = 0.0
+            return True
+    clipped = False
+    for i in range(n):
+        v = min(max(tau[i], -limit[i]), limit[i])
+        if v != tau[i]:
+            clipped = True
+        ext[i] = v
+    return clipped
+
+
 @dataclass
 class Measurement:
     """What one plant sample reports (SI units)."""
@@ -460,7 +479,8 @@ class SlavePlant(_Plant):
         self.rest = np.zeros(self.n_joints) if rest is None else np.asarray(rest, dtype=float)
         self._friction = self.viscous_friction.tolist()
         super().__init__(limits, noise, seed, substeps)
-        self._hold([0.0] * self.n_joints)
+        compiled.prepare("the slave's therapist torque", [(hold_therapist_torque, (
+            compiled.vector(self.n_joints), self._human_max, compiled.vector(self.n_joints)))])
 
     def initial_state(self) -> np.ndarray:
         return np.concatenate([self.rest, np.zeros(self.n_joints)])
@@ -468,25 +488,17 @@ class SlavePlant(_Plant):
     def set_therapist_torque(self, tau_t) -> bool:
         """Hold tau_t over the next step, clipped to +-limits.human_torque_max (zero when
         non-finite). Returns True when it had to be clipped."""
-        t = np.asarray(tau_t, dtype=float).ravel().tolist()   # floats: this runs every sample
-        if not all(math.isfinite(x) for x in t):
-            self._hold([0.0] * self.n_joints)
-            return True
-        limit = self._human_max
-        clipped = t if limit is None else [min(max(x, -m), m) for x, m in zip(t, limit)]  # np.clip
-        self._hold(clipped)
-        return clipped != t
+        tau = compiled.arg(tau_t if getattr(tau_t, "ndim", 0) == 1 else np.ravel(tau_t))
+        if len(tau) != self.n_joints:
+            raise ValueError(f"therapist torque: {len(tau)} values for {self.n_joints} joints")
+        return bool(hold_therapist_torque(tau, self._human_max, self._ext))
 
     @cached_property
-    def _human_max(self) -> list[float] | None:
+    def _human_max(self):
+        """+-limits.human_torque_max per joint (none: infinite), a kernel argument."""
         limit = self.limits.human_torque_max
-        return None if limit is None else np.broadcast_to(
-            np.asarray(limit, dtype=float), (self.n_joints,)).tolist()
-
-    def _hold(self, tau_t: list[float]) -> None:
-        """Hold tau_t (floats) over the next step."""
-        for i, v in enumerate(tau_t):
-            self._ext[i] = v
+        return compiled.vector(np.broadcast_to(
+            np.inf if limit is None else np.asarray(limit, dtype=float), (self.n_joints,)))
 
     @property
     def tau_t(self) -> np.ndarray:

@@ -169,3 +169,37 @@ def test_a_frozen_process_keeps_its_frozen_heap():
     out = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True,
                          check=True, timeout=60).stdout.split()
     assert out == ["True"]
+
+
+def _emits(emits) -> list:
+    return [(e.kind, e.prefix, e.stamp_ns, None if e.output is None else
+             (e.output.stamp_ns, e.output.sent_ns, repr(e.output.item))) for e in emits]
+
+
+@pytest.mark.parametrize("feedback,passivity", [(False, "none"), (True, "none"),
+                                                (False, "tdpa")])
+def test_channel_master_sample_is_its_parts(values, feedback, passivity):
+    from telerehab_channel.channel_core import ChannelCore
+    from telerehab_channel.config import build_streams
+    cv = {**values["channel"], "feedback": feedback, "passivity": passivity,
+          "mode": "lockstep", "duration": N * 1e-3, "m2s.mean": 0.003, "s2m.mean": 0.003}
+    runs = []
+    for whole in (False, True):
+        host = Host.collecting(lambda: 0)
+        core = ChannelCore(dict(cv), build_streams(cv), host)
+        got = _emits(core.start(0))
+        for k in range(N):
+            q, qd, tau, motion = _parts(k)
+            state = q if isinstance(q, InputError) else (q, qd)
+            control = motion if isinstance(motion, InputError) else np.array([0.03 * k])
+            if whole:
+                got += _emits(core.master_port(k * MS, None if state is q else qd))
+                got += _emits(core.master_sample(k * MS, state, control, tau))
+            else:
+                got += _emits(core.master_state(k * MS, state))
+                got += _emits(core.master_torque(k * MS, tau) + core.master_control(k * MS, control))
+            got += _emits(core.slave_torque(k * MS, np.array([0.05])))
+        runs.append((got, host.lines))
+    assert runs[0] == runs[1]
+    assert any(kind == "output" and prefix == "m2s" and out[2] != "None"
+               for kind, prefix, _, out in runs[0][0]) and runs[0][1]

@@ -123,7 +123,7 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         mm = master.measure()
         clock["now"] = stamp
         # the master's velocity is the port variable of the s2m output (passivity: tdpa)
-        _outputs(channel.master_state(stamp, (mm.position, mm.velocity)), "s2m", s2m_out)
+        _outputs(channel.master_port(stamp, mm.velocity), "s2m", s2m_out)
         out = s2m_out.pop(stamp)
         refl = zero if out.item is None else np.asarray(out.item, dtype=float)
         ((_, net),) = core_syn.sample(stamp, mm.human_torque, refl)
@@ -136,8 +136,9 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
                                  "tau_p": mm.human_torque, "tau_refl": refl}
                          if evaluator.bilateral else
                          {"q": mm.position, "q_imp": (st_m.position_impedance, False)})
-        channel.master_torque(stamp, mm.human_torque)         # joins m2s only with feedback
-        _outputs(channel.master_control(stamp, ref.position), "m2s", m2s_out)
+        # tau_p joins m2s only with feedback
+        _outputs(channel.master_sample(stamp, (mm.position, mm.velocity), ref.position,
+                                       mm.human_torque), "m2s", m2s_out)
         # --- slave site: the newest master sample that arrived by t_k
         ms = slave.measure()
         # the slave's measured tau_t: the s2m input and the port variable of the m2s output

@@ -26,13 +26,26 @@ class StampJoin:
     def add(self, part: int, stamp_ns: int,
             value: Any) -> tuple[list[tuple[int, tuple]], Optional[str]]:
         """Add one message; returns the stamps it resolves [(stamp, parts)] and a refusal reason."""
-        stamp_ns = int(stamp_ns)
+        reason = self._put(part, int(stamp_ns), value)
+        return ([], reason) if reason else (self._resolve(), None)
+
+    def add_all(self, stamp_ns: int, values) -> tuple[list[tuple[int, tuple]], Optional[str]]:
+        """Every part of one stamp at once (``values`` in part order), as :meth:`add` takes
+        each, resolved once; the reason is the first refused part's."""
+        stamp_ns, reasons = int(stamp_ns), []
+        for part, value in enumerate(values):
+            reason = self._put(part, stamp_ns, value)
+            if reason:
+                reasons.append(reason)
+        return self._resolve(), (reasons[0] if reasons else None)
+
+    def _put(self, part: int, stamp_ns: int, value) -> Optional[str]:
         last = self._last[part]
         if last is not None and stamp_ns <= last:
-            return [], f"stamp {stamp_ns} ns is not after the previous one ({last} ns)"
+            return f"stamp {stamp_ns} ns is not after the previous one ({last} ns)"
         self._last[part] = stamp_ns
         self._pending.setdefault(stamp_ns, [MISSING] * self.parts)[part] = value
-        return self._resolve(), None
+        return None
 
     def _resolve(self) -> list[tuple[int, tuple]]:
         out = []
