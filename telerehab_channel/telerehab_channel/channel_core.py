@@ -61,6 +61,7 @@ class ChannelCore:
         self.end_ns = 0
         self.stats_every = max(1, int(round(values["stats_period"] / values["period"])))
         self.release_at_input = True           # realtime: an input releases what is due
+        self._inputs = {prefix: f"{prefix} input" for prefix in models}   # names in the log
 
     @property
     def finished(self) -> bool:
@@ -182,10 +183,13 @@ class ChannelCore:
         for stamp, parts in resolved:
             item = None
             missing = None
+            complete = True                  # every part came and none was refused (None)
             for key, v in zip(self.parts, parts):
                 if v is MISSING:
                     missing = key
                     break
+                if v is None:
+                    complete = False
             if missing is not None:
                 what = missing
                 text = f"no {self.topics[what]} for stamp {stamp} ns"
@@ -193,7 +197,7 @@ class ChannelCore:
                     self._bad("master sample", text)
                 else:       # realtime: a part lost in a stall beyond the 64-sample backlog
                     self.host.rejected(f"missing:{what}", f"dropped master sample: {text}")
-            elif all(v is not None for v in parts):
+            elif complete:
                 (q, dq), desired, *tau_p = parts
                 item = (q, dq, desired, *tau_p)
             out += self._input("m2s", stamp, item)
@@ -220,7 +224,7 @@ class ChannelCore:
         return True
 
     def _input(self, prefix: str, ns: int, item) -> list[Emit]:
-        if prefix in self.done or self._future(f"{prefix} input", ns):
+        if prefix in self.done or self._future(self._inputs[prefix], ns):
             return []
         receipt = self.timing[prefix].receive(ns, item)
         if receipt.reason:

@@ -159,7 +159,8 @@ class ControllerCore:
             ref = self.latest_ref
         if ref is not None:
             self.latest_ref = ref
-            if self.ref_watch.heard(self.host.wall()) == "back":
+            # the peer watch is realtime's (lockstep never checks it, so never loses it)
+            if not self.lockstep and self.ref_watch.heard(self.host.wall()) == "back":
                 self.host.info("peer back: /slave/reference is back")
         if self.lockstep:
             self.refs[ns] = ref

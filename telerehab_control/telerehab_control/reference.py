@@ -87,3 +87,10 @@ class Trajectory:
         q, qd, qdd = zip(*[self._joint(p, t) for p in self.profiles])
         return Sample(np.array(q, dtype=float), np.array(qd, dtype=float),
                       np.array(qdd, dtype=float))
+
+    def samples(self, times) -> list[Sample]:
+        """:meth:`sample` of each of ``times`` (a chunk), the same numbers, from one array
+        (each Sample's vectors are views into it)."""
+        a = np.array([[self._joint(p, t) for p in self.profiles] for t in times], dtype=float)
+        return [Sample(r[0], r[1], r[2]) for r in a.reshape(-1, len(self.profiles), 3)
+                .transpose(0, 2, 1).copy()]

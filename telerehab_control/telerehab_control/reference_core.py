@@ -48,7 +48,7 @@ class ReferenceCore:
         chunks = []
         while self.next_k < self.n_steps and self.next_k <= limit:
             ks = range(self.next_k, min(self.next_k + self.chunk, self.n_steps))
-            chunks.append([(self.grid.stamp(k), self.trajectory.sample(self.grid.time(k)))
-                           for k in ks])
+            chunks.append(list(zip(map(self.grid.stamp, ks),
+                                   self.trajectory.samples(map(self.grid.time, ks)))))
             self.next_k += self.chunk
         return chunks

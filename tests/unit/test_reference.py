@@ -153,6 +153,9 @@ def test_reference_core_sends_whole_chunks_up_to_the_horizon_and_ends():
         def sample(self, t):
             return SimpleNamespace(position=np.array([t]))
 
+        def samples(self, times):                 # a chunk's (what ReferenceCore asks for)
+            return [self.sample(t) for t in times]
+
     values = {"period": 0.01, "chunk_length": 0.1, "horizon": 0.3, "duration": 0.55}
     core = ReferenceCore(values, Ramp())
     assert core.ahead(0) == [] and core.start(1_000_000_000) and not core.start(0)
@@ -167,3 +170,18 @@ def test_reference_core_sends_whole_chunks_up_to_the_horizon_and_ends():
     assert stamps == [1_000_000_000 + k * 10_000_000 for k in range(56)]
     with pytest.raises(ParamError, match="horizon must be at least twice chunk_length"):
         ReferenceCore({**values, "horizon": 0.15}, Ramp())
+
+
+def test_a_chunk_of_samples_is_each_sample():
+    from telerehab_control.config import build_trajectory
+    from telerehab_control.config import REFERENCE_PARAMS
+    from telerehab_common.spec import resolve
+    from telerehab_launch.scenario import load
+    rv = resolve(REFERENCE_PARAMS, load("exo-tele").values_for("reference"), "reference")
+    traj = build_trajectory(rv)
+    times = [0.0, 0.3, 47.9, 61.2, 70.05, 149.999]
+    for one, chunk in zip(map(traj.sample, times), traj.samples(times)):
+        for field in ("position", "velocity", "acceleration"):
+            a, b = getattr(one, field), getattr(chunk, field)
+            assert a.tolist() == b.tolist() and b.flags.c_contiguous and b.dtype == np.float64
+    assert traj.samples([]) == []

@@ -32,8 +32,10 @@ class ChannelStats:
         d = int(release_ns) - int(stamp_ns)
         self.delivered += 1
         self._sum_ns += d
-        self._min_ns = d if self._min_ns is None else min(self._min_ns, d)
-        self._max_ns = d if self._max_ns is None else max(self._max_ns, d)
+        if self._min_ns is None or d < self._min_ns:
+            self._min_ns = d
+        if self._max_ns is None or d > self._max_ns:
+            self._max_ns = d
         self._last_ns = d
 
     @staticmethod

@@ -166,19 +166,18 @@ class LockstepStream:
 
     def receive(self, stamp_ns: int, item: Any) -> Receipt:
         """One input (item None: refused for its content); returns the outputs it releases."""
-        if self.finished:
+        if self.next_k >= self.n_steps:         # finished
             return Receipt([], None, ())
         j, reason, events = self.stream._take(stamp_ns, item)
         outputs = [] if j is None else self._emit_upto(j + 1)
         return Receipt(outputs, reason, events)
 
     def _emit_upto(self, k_last: int) -> list[Output]:
-        s = self.stream
-        out = []
-        for k in range(self.next_k, min(k_last, self.n_steps - 1) + 1):
-            t = s.grid.stamp(k)
-            out.append(s.output(t, bool(s.release(t))))
-        self.next_k = max(self.next_k, min(k_last, self.n_steps - 1) + 1)
+        s, stamp = self.stream, self.stream.grid.stamp
+        end = min(k_last, self.n_steps - 1) + 1
+        out = [s.output(t, bool(s.release(t))) for t in map(stamp, range(self.next_k, end))]
+        if end > self.next_k:
+            self.next_k = end
         return out
 
 
