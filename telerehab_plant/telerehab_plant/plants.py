@@ -277,6 +277,10 @@ def hold_therapist_torque(tau, limit, ext) -> bool:
     return clipped
 
 
+_NO_BODY = np.zeros(0)
+_NO_BODY.setflags(write=False)      # a slave's human_position: no second body (shared, empty)
+
+
 @dataclass
 class Measurement:
     """What one plant sample reports (SI units)."""
@@ -514,4 +518,4 @@ class SlavePlant(_Plant):
         n = self.n_joints
         x = np.array(self.x, dtype=float)
         tau_t, tau_meas = self._torques()
-        return Measurement(x[:n], x[n:], self.applied, tau_t, tau_meas)
+        return Measurement(x[:n], x[n:], self.applied, tau_t, tau_meas, _NO_BODY)

@@ -59,11 +59,12 @@ def resolve_bilateral(scenario) -> dict:
     return {node: section(scenario, node, table) for node, table in tables.items()}
 
 
-def _outputs(emits, prefix: str, into: dict) -> None:
-    """Keep the outputs of stream ``prefix`` by receiver sample (statistics are the node's)."""
+def _outputs(emits, into: dict) -> None:
+    """Keep each stream's outputs by receiver sample, into[prefix][stamp] (statistics are
+    the node's)."""
     for e in emits:
-        if e.kind == "output" and e.prefix == prefix:
-            into[e.stamp_ns] = e.output
+        if e.kind == "output":
+            into[e.prefix][e.stamp_ns] = e.output
 
 
 def _check_sources(v: dict) -> None:
@@ -103,8 +104,8 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
     for core in (core_m, core_s, core_syn, core_th):
         core.start(0)
     started = channel.start(0)
-    _outputs(started, "m2s", m2s_out)
-    _outputs(started, "s2m", s2m_out)
+    outputs = {"m2s": m2s_out, "s2m": s2m_out}
+    _outputs(started, outputs)
     topic_m = cm["tau_net_source"] == "topic"
     evaluator = EvaluatorCore(v["evaluator"], host)
     evaluator.start(0)
@@ -123,7 +124,7 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         mm = master.measure()
         clock["now"] = stamp
         # the master's velocity is the port variable of the s2m output (passivity: tdpa)
-        _outputs(channel.master_port(stamp, mm.velocity), "s2m", s2m_out)
+        _outputs(channel.master_port(stamp, mm.velocity), outputs)
         out = s2m_out.pop(stamp)
         refl = zero if out.item is None else np.asarray(out.item, dtype=float)
         ((_, net),) = core_syn.sample(stamp, mm.human_torque, refl)
@@ -138,13 +139,11 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
                          {"q": mm.position, "q_imp": (st_m.position_impedance, False)})
         # tau_p joins m2s only with feedback
         _outputs(channel.master_sample(stamp, (mm.position, mm.velocity), ref.position,
-                                       mm.human_torque), "m2s", m2s_out)
+                                       mm.human_torque), outputs)
         # --- slave site: the newest master sample that arrived by t_k
         ms = slave.measure()
         # the slave's measured tau_t: the s2m input and the port variable of the m2s output
-        sent = channel.slave_torque(stamp, ms.human_torque)
-        _outputs(sent, "m2s", m2s_out)
-        _outputs(sent, "s2m", s2m_out)
+        _outputs(channel.slave_torque(stamp, ms.human_torque), outputs)
         motion = m2s_out.pop(stamp).item
         ((_, tau_t),) = core_th.sample(stamp, SAME_AS_STATE if motion is None else motion[2],
                                        ms.position)                            # (4.19)
