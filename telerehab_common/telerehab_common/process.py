@@ -66,8 +66,8 @@ def collector_frozen():
     """For one in-process run (also a decorator): the objects the process holds when it
     begins go to the collector's permanent generation and come back when it ends, so no
     collection inside the run walks them. Why: after numba and the laws are loaded a full
-    collection walks ~10^6 objects, ~55 ms, once every few seconds of a run (docs/design.md
-    "Garbage collection"). Nothing is kept: unlike :func:`freeze_garbage_collector` it
+    collection walks ~110 000 objects, 32-38 ms (docs/design.md "Garbage collection").
+    Nothing is kept: unlike :func:`freeze_garbage_collector` it
     neither collects first nor raises a threshold, and in a process that froze its heap
     already (a node process) it leaves it as it is."""
     if gc.get_freeze_count():
