@@ -283,9 +283,13 @@ _telerehab_setup() (
     say "[4/5] Python packages up to date"
   fi
 
-  # -- 5. the laws compiled once (numba's on-disk cache; every run loads them) -------
-  STAGE="compile the laws (telerehab laws)"
-  say "[5/5] compiling the laws with numba (about 20 s on a fresh machine; cached)"
+  # -- 5. the laws compiled once (numba's on-disk cache; every run loads them), and the
+  #       cores (Cython extension modules; a .pth installs their finder at start-up) -----
+  STAGE="compile the laws and the cores (telerehab laws)"
+  # (one line: site runs a .pth line that begins with "import"; a missing package is no error)
+  printf '%s\n' 'import sys; exec("try:\n import telerehab_common.cores_compiled as c\n c.install()\nexcept ImportError:\n pass")' \
+    >"$("$VPY" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/telerehab_cores.pth"
+  say "[5/5] compiling the laws with numba and the cores with Cython (about 1.5 min on a fresh machine; cached)"
   run laws "$VPY" -m telerehab_launch.laws
   say "[5/5] $(tail -n 1 "$LOGDIR/laws.log")"
 

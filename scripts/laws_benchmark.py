@@ -95,6 +95,8 @@ def _env(form: str, baseline: Path | None) -> dict:
     if form == "baseline":
         env["PYTHONPATH"] = os.pathsep.join(str(baseline / p) for p in PACKAGES)
         env.pop("TELEREHAB_LAWS", None)
+        env["TELEREHAB_CORES"] = "python"   # its modules as they were (a core unchanged
+        #                                      since would otherwise load compiled)
     else:
         env["TELEREHAB_LAWS"] = form
     return env

@@ -1,7 +1,9 @@
 """``telerehab laws``: compile (or load from numba's cache) every law kernel the scenarios
-use, and say which form the laws run in. The bootstrap runs it once so that a fresh
-clone's first run does not compile; later, a change of a law's source recompiles on the
-next run (a progress bar while it does)."""
+use, build the cores' extension modules (telerehab_common.cores_compiled) that are not
+built from their current source, and say which form both run in. The bootstrap runs it
+once so that a fresh clone's first run does not compile; later, a change of a law's
+source recompiles on the next run (a progress bar while it does), and a changed core
+runs as Python until this command runs again."""
 from __future__ import annotations
 
 import time
@@ -35,17 +37,24 @@ def prepare_all() -> list[str]:
 
 
 def notice() -> str | None:
-    """The one line a run prints when its laws run interpreted (None when compiled)."""
-    from telerehab_common import compiled
-    return None if compiled.is_compiled() else f"telerehab: {compiled.status()}"
+    """The one line a run prints when its laws or its cores run as Python (None when both
+    run compiled)."""
+    from telerehab_common import compiled, cores_compiled
+    if compiled.is_compiled() and len(cores_compiled.compiled_modules()) == len(
+            cores_compiled.CORE_MODULES):
+        return None
+    return f"telerehab: {compiled.status()}; {cores_compiled.status()}"
 
 
 def main() -> int:
-    from telerehab_common import compiled
+    from telerehab_common import compiled, cores_compiled
     t0 = time.perf_counter()
     built = prepare_all()
+    failed = "" if cores_compiled.disabled() else cores_compiled.build()
+    if failed:
+        print(f"the cores could not be compiled ({failed}): they run as Python")
     print(f"{compiled.status()}; laws of {', '.join(built)} ready in "
-          f"{time.perf_counter() - t0:.1f} s")
+          f"{time.perf_counter() - t0:.1f} s; {cores_compiled.status()}")
     return 0
 
 
