@@ -64,3 +64,22 @@ def test_without_cython_the_cores_run_as_python_and_say_why(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "FAILED: ImportError: no Cython here" in out.stdout
     assert "the cores run as Python: 17 of 17 modules not built" in out.stdout.splitlines()[-1]
+
+
+def test_a_node_host_logs_two_severities_from_one_caller():
+    """rclpy refuses two severities from one caller frame; a compiled core has none of its
+    own, so its info and warning would share the node's frame (core_host wraps each)."""
+    out = _python(textwrap.dedent("""
+        import rclpy
+        from rclpy.node import Node
+        from telerehab_common.ros.endpoints import core_host
+        rclpy.init()
+        node = Node("log_check")
+        host = core_host(node)
+        for log in (host.warning, host.info, host.error, host.info):
+            log("one caller, another severity")
+        print("logged")
+        node.destroy_node()
+        rclpy.try_shutdown()
+    """), ROS_DOMAIN_ID="97", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    assert out.returncode == 0 and "logged" in out.stdout, out.stderr[-500:]

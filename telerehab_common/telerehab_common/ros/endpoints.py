@@ -31,9 +31,20 @@ def core_host(node) -> Host:
         with clock:
             return clock.get_now().nanoseconds
 
-    return Host(now_ns=now_ns, wall=time.monotonic,
-                rejected=KeyedThrottle(log.error), info=log.info, warning=log.warning,
-                error=log.error)
+    # rclpy keys a log call by its caller's Python frame and refuses two severities from one
+    # caller; a compiled core (telerehab_common.cores_compiled) has no frames, so each
+    # severity is called from a function of its own here
+    def info(text: str) -> None:
+        log.info(text)
+
+    def warning(text: str) -> None:
+        log.warning(text)
+
+    def error(text: str) -> None:
+        log.error(text)
+
+    return Host(now_ns=now_ns, wall=time.monotonic, rejected=KeyedThrottle(error),
+                info=info, warning=warning, error=error)
 
 
 class _LocalPublisher(Publisher):
