@@ -133,10 +133,10 @@ def simulate_bilateral(scenario, record: bool = False) -> dict:
         o_m = complete_sample(fed + core_m.sample(stamp, mm.position, mm.velocity,
                                                   mm.human_torque, **given))
         st_m = o_m.step
-        evaluator.sample(stamp, {"q": mm.position, "q_imp": (st_m.position_impedance, False),
-                                 "tau_p": mm.human_torque, "tau_refl": refl}
-                         if evaluator.bilateral else
-                         {"q": mm.position, "q_imp": (st_m.position_impedance, False)})
+        parts = {"q": mm.position, "q_imp": (st_m.position_impedance, False)}
+        if evaluator.bilateral:
+            parts["tau_p"], parts["tau_refl"] = mm.human_torque, refl
+        evaluator.sample(stamp, parts)
         # tau_p joins m2s only with feedback
         _outputs(channel.master_sample(stamp, (mm.position, mm.velocity), ref.position,
                                        mm.human_torque), outputs)
