@@ -29,6 +29,7 @@ from .relay_core import RELAY_PARAMS, RelayBuffer
 __all__ = ["RELAY_PARAMS", "RecordRelayNode"]
 
 _BATCH = maker(RecordBatch)
+_HOLD_MAX = 200_000     # messages kept while no recorder is matched (a minute of a site)
 
 
 class RecordRelayNode(Node):
@@ -63,8 +64,13 @@ class RecordRelayNode(Node):
         return take
 
     def flush(self) -> None:
-        """Publish what waits as one batch (nothing if nothing waits)."""
+        """Publish what waits as one batch (nothing if nothing waits). While no recorder is
+        matched yet it keeps waiting (up to _HOLD_MAX messages): the run starts when the
+        recorder listens as the master site sees it, and this site may discover the recorder
+        later; a batch sent before that would be lost to it."""
         if not len(self.buffer):
+            return
+        if self.pub.get_subscription_count() == 0 and len(self.buffer) < _HOLD_MAX:
             return
         topics, times, sizes, data = self.buffer.take()
         self.pub.publish(_BATCH(header=stamped_header(time.time_ns(), self.p["run_id"]),

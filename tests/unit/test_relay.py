@@ -52,3 +52,41 @@ def test_the_recorder_reads_the_codecs_bytes_and_refuses_what_is_not_relayed_to_
     report = reader.report()
     assert report.startswith("1 relayed messages of topics not relayed here")
     assert "1 batches refused" in report
+
+
+def test_the_relay_holds_its_batches_until_a_recorder_is_matched():
+    """The run starts when the recorder listens as the master site sees it; a slave site may
+    discover it later, and a batch sent before that would be lost: the relay keeps it."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent("""
+        import time
+        import rclpy
+        from rclpy.node import Node
+        from telerehab_common.ros.qos import RELAY_QOS
+        from telerehab_eval.record_relay_node import RecordRelayNode
+        from telerehab_msgs.msg import RecordBatch
+        rclpy.init()
+        relay = RecordRelayNode()
+        relay.buffer.add("/slave/command", 1, b"abcd")
+        relay.flush()
+        held = len(relay.buffer)
+        got = []
+        peer = Node("recorder_stand_in")
+        peer.create_subscription(RecordBatch, relay.p["relay_topic"], got.append, RELAY_QOS)
+        deadline = time.monotonic() + 20
+        while relay.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(peer, timeout_sec=0.05)
+        relay.flush()
+        while not got and time.monotonic() < deadline:
+            rclpy.spin_once(peer, timeout_sec=0.05)
+        print(held, len(relay.buffer), len(got), list(got[0].topics) if got else None)
+        relay.destroy_node(); peer.destroy_node(); rclpy.try_shutdown()
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, env={**os.environ, "ROS_DOMAIN_ID": "96",
+                                           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert out.returncode == 0, out.stderr[-800:]
+    assert out.stdout.split()[:3] == ["1", "0", "1"] and "/slave/command" in out.stdout
