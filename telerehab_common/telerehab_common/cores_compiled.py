@@ -111,11 +111,12 @@ def compiled_modules() -> list[str]:
     return [n for n, src in _sources().items() if _built(n, src.read_bytes()).is_file()]
 
 
-def status() -> str:
-    """One line: the cores compiled, or why (some of) them run as Python."""
+def status(done: list[str] | None = None) -> str:
+    """One line: the cores compiled, or why (some of) them run as Python (``done``: what
+    :func:`compiled_modules` returned, when the caller has it)."""
     if disabled():
         return f"the cores run as Python ({disabled()})"
-    total, done = len(CORE_MODULES), len(compiled_modules())
+    total, done = len(CORE_MODULES), len(compiled_modules() if done is None else done)
     if done == total:
         return f"the cores run compiled (Cython, {total} modules)"
     return (f"the cores run as Python: {total - done} of {total} modules not built from "

@@ -11,7 +11,8 @@ import struct
 import sys
 import threading
 
-__all__ = ["freeze_garbage_collector", "collector_frozen", "FULL_COLLECTION_THRESHOLD", "die_with_parent",
+__all__ = ["freeze_garbage_collector", "collector_frozen", "FULL_COLLECTION_THRESHOLD",
+           "die_with_parent",
            "fifo_allowed", "set_fifo_priority", "limit_rttime", "set_normal_scheduler",
            "RTTIME_EXIT_CODE", "hold_cpu_latency", "CPU_LATENCY_DEVICE"]
 

@@ -134,7 +134,7 @@ class ControllerCore:
             self._put_motion(ns, motion)
         if tau_net is not _NOT_GIVEN:
             self._put_tau_net(ns, tau_net)
-        return refused + self.try_step() if refused else self.try_step()
+        return refused + self.try_step()
 
     def _put_state(self, ns: int, q, qd) -> list[ControlOutput]:
         """Keep the joint state of sample ``ns``; a refused one is answered at once."""

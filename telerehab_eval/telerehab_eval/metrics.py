@@ -141,6 +141,12 @@ def score_sample(t: float, q, q_imp, tau_p, tau_refl, track, xi, telepresence: b
         region_add(t, xi, rc, rs, telepresence, tc, ts)
 
 
+def _no_telepresence(names: list[str]) -> "TelepresenceScore":
+    """A telepresence score whose region E never starts: the kernels' argument where a run
+    scores no telepresence (its E and F stay empty)."""
+    return TelepresenceScore(names, [math.inf] * len(names))
+
+
 def _checked(x, n: int, what: str):
     """A sample's per-joint vector as a kernel argument, refused when its length is not n."""
     v = compiled.arg(x)
@@ -257,8 +263,7 @@ class RegionScore:
             for j, x in enumerate(row):
                 self.const[i][j] = x
         self.state = compiled.matrix(3 * n, 6)       # count, sum of xi~^2, max |xi~| by joint
-        self._tp = telepresence if telepresence is not None else TelepresenceScore(
-            self.names, [math.inf] * n)               # (never reached: E and F stay empty)
+        self._tp = telepresence if telepresence is not None else _no_telepresence(self.names)
 
     def update(self, t: float, xi) -> None:
         """One sample's xi~ at time t (after the TelepresenceScore's update of t)."""
@@ -378,15 +383,15 @@ class RunScore:
         self.telepresence = telepresence
         self.regions = (RegionScore(names, region_starts, telepresence)
                         if region_starts is not None else None)
-        # the kernel's arguments for what this run does not score
-        n = len(names)
-        self._no_tp = telepresence or TelepresenceScore(names, [math.inf] * n)
-        self._no_regions = (compiled.matrix(n, 3), compiled.matrix(3 * n, 6))
-        z = compiled.vector(n)
+        # the kernel's arguments for what this run does not score, and its scratch copies
+        no_regions = [(math.inf,) * 3] * len(names)
+        self._tp = telepresence or _no_telepresence(names)
+        self._regions = self.regions or RegionScore(names, no_regions)
+        z = compiled.vector(len(names))
+        scratch_tp, scratch_regions = _no_telepresence(names), RegionScore(names, no_regions)
         compiled.prepare("the run's scores", [(score_sample, (
-            0.0, z, z, z, z, compiled.matrix(4, n), compiled.vector(n), True,
-            self._no_tp.const, compiled.matrix(5, n), True, compiled.matrix(n, 3),
-            compiled.matrix(3 * n, 6)))])
+            0.0, z, z, z, z, TrackingScore(names).state, z.copy(), True, scratch_tp.const,
+            scratch_tp.state, True, scratch_regions.const, scratch_regions.state))])
         self.rejected = 0
         self.unscored = 0
 
@@ -409,9 +414,7 @@ class RunScore:
         tau_p, tau_refl = ((_checked(got["tau_p"], n, "tau_p"),
                             _checked(got["tau_refl"], n, "tau_refl")) if tp is not None
                            else (q_imp, q_imp))
-        tp = tp if tp is not None else self._no_tp
-        rc, rs = (regions.const, regions.state) if regions is not None else self._no_regions
         track.count += 1
         score_sample(float(t), _checked(got["q"], n, "q"), q_imp, tau_p, tau_refl, track.state,
-                     track.xi, self.telepresence is not None, tp.const, tp.state,
-                     regions is not None, rc, rs)
+                     track.xi, tp is not None, self._tp.const, self._tp.state,
+                     regions is not None, self._regions.const, self._regions.state)

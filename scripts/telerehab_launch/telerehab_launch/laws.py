@@ -40,10 +40,10 @@ def notice() -> str | None:
     """The one line a run prints when its laws or its cores run as Python (None when both
     run compiled)."""
     from telerehab_common import compiled, cores_compiled
-    if compiled.is_compiled() and len(cores_compiled.compiled_modules()) == len(
-            cores_compiled.CORE_MODULES):
+    done = cores_compiled.compiled_modules()
+    if compiled.is_compiled() and len(done) == len(cores_compiled.CORE_MODULES):
         return None
-    return f"telerehab: {compiled.status()}; {cores_compiled.status()}"
+    return f"telerehab: {compiled.status()}; {cores_compiled.status(done)}"
 
 
 def main() -> int:
